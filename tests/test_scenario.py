@@ -1,0 +1,96 @@
+"""Scenario files: the shipped ones load; bad ones stop with file and key named."""
+
+from pathlib import Path
+
+import pytest
+
+from usn_drake.station.scenario import BarrettDriver, PandaDriver, load_scenario
+from usn_drake.station.yaml_check import ScenarioError
+
+from conftest import DEFAULT_SCENARIO, REPO
+
+
+@pytest.mark.parametrize("overlay", [None] + sorted((REPO / "scenarios" / "overlays").glob("*.yaml")),
+                         ids=lambda p: p.name if p else "default")
+def test_shipped_scenarios_load(overlay):
+    s = load_scenario(DEFAULT_SCENARIO, *([overlay] if overlay else []))
+    assert isinstance(s.model_drivers["panda"], PandaDriver)
+    assert s.perception.camera in s.cameras
+
+
+def test_default_scenario_contents(default_scenario):
+    s = default_scenario
+    assert s.object.source == "ycb" and s.object.name == "006_mustard_bottle"
+    assert set(s.cameras) == {"camera_left", "camera_across"}
+    assert isinstance(s.model_drivers["barrett"], BarrettDriver)
+    assert s.plant_config.discrete_contact_approximation == "sap"
+
+
+def _write(tmp_path: Path, extra: str) -> Path:
+    base = DEFAULT_SCENARIO.read_text()
+    path = tmp_path / "bad.yaml"
+    path.write_text(base + "\n" + extra)
+    return path
+
+
+@pytest.mark.parametrize("extra,key,words", [
+    ("colour: red\n", "colour", "unknown key"),
+    ("perception:\n  camera: camera_left\n  tabel_margin: 0.01\n", "perception.tabel_margin", "unknown key"),
+    ("simulation_duration: soon\n", "simulation_duration", "expected a number"),
+    ("random_seed: 1.5\n", "random_seed", "expected an integer"),
+    ("perception:\n  workspace_min: 0.3\n", "perception.workspace_min", "expected a list"),
+    ("model_drivers:\n  panda: !IiwaDriver {}\n", "model_drivers.panda", "unknown tag"),
+    ("model_drivers:\n  panda: !PandaDriver {kp: [1, 2]}\n  barrett: !BarrettDriver {}\n",
+     "model_drivers.panda.kp", "7 values"),
+    ("object:\n  name: 999_unicorn\n", "object.name", "unknown YCB object"),
+    ("object:\n  source: cad\n", "object.source", "'ycb' or 'mesh'"),
+    ("object:\n  source: mesh\n  mesh_file: nowhere.obj\n", "object.mesh_file", "not found"),
+    ("perception:\n  camera: camera_top\n", "perception.camera", "no camera named"),
+    ("perception:\n  workspace_min: [1, 1, 1]\n", "perception.workspace_min", "below"),
+    ("plant_config:\n  time_step: 0.0\n", "plant_config.time_step", "discrete"),
+    ("cameras:\n  camera_left:\n    name: camera_left\n    widht: 3\n", "cameras.camera_left.widht", "unknown key"),
+])
+def test_bad_scenarios_name_file_and_key(tmp_path, extra, key, words):
+    path = _write(tmp_path, extra)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert str(path) in message
+    assert key in message
+    assert words in message
+
+
+def test_error_reports_line_number(tmp_path):
+    path = tmp_path / "typo.yaml"
+    path.write_text("random_seed: 3\nsimulation_durashun: 2.0\n")
+    with pytest.raises(ScenarioError, match=r"typo\.yaml:2: simulation_durashun: unknown key"):
+        load_scenario(path)
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(ScenarioError, match="not found"):
+        load_scenario(tmp_path / "absent.yaml")
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("cameras: [unclosed\n")
+    with pytest.raises(ScenarioError, match="broken.yaml: not valid YAML"):
+        load_scenario(broken)
+
+
+def test_overlay_overrides_only_what_it_names(tmp_path):
+    overlay = tmp_path / "o.yaml"
+    overlay.write_text("perception:\n  camera: camera_across\nobject:\n  yaw_deg: 5.0\n")
+    s = load_scenario(DEFAULT_SCENARIO, overlay)
+    assert s.perception.camera == "camera_across"
+    assert s.perception.table_margin == pytest.approx(0.004)
+    assert s.object.yaw_deg == 5.0 and s.object.name == "006_mustard_bottle"
+    assert set(s.cameras) == {"camera_left", "camera_across"}
+
+
+def test_mesh_file_is_relative_to_the_file_naming_it(tmp_path):
+    import trimesh
+
+    trimesh.creation.box(extents=[0.05, 0.05, 0.1]).export(tmp_path / "block.obj")
+    overlay = tmp_path / "mesh.yaml"
+    overlay.write_text("object:\n  source: mesh\n  name: block\n  mesh_file: block.obj\n")
+    s = load_scenario(DEFAULT_SCENARIO, overlay)
+    assert Path(s.object.mesh_file) == (tmp_path / "block.obj").resolve()

@@ -1,0 +1,110 @@
+"""The real station: Drake plant, VTK depth rendering, segmentation, drivers."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from usn_drake.station.builder import build_station, points_in_object_frame
+
+from conftest import DEFAULT_SCENARIO, fixed_context
+
+
+@pytest.fixture(scope="module")
+def station(default_scenario):
+    return build_station(default_scenario, DEFAULT_SCENARIO)
+
+
+@pytest.mark.parametrize("camera", ["camera_left", "camera_across"])
+def test_camera_sees_the_object(default_scenario, camera):
+    scenario = dataclasses.replace(default_scenario,
+                                   perception=dataclasses.replace(default_scenario.perception, camera=camera))
+    station = build_station(scenario, DEFAULT_SCENARIO)
+    context = fixed_context(station)
+    cloud = station.diagram.GetOutputPort("object_cloud").Eval(context).xyzs().T
+    assert len(cloud) >= 500
+    lo, hi = station.object_mesh.bounds
+    p_O = points_in_object_frame(station, cloud)
+    assert np.all(p_O >= lo - 0.005) and np.all(p_O <= hi + 0.005)
+    # A single view: points cover the side facing the camera, not the far side.
+    C_O = points_in_object_frame(station, station.X_WC[camera].translation()[None])[0]
+    centre = (lo + hi) / 2
+    towards = (C_O - centre)[:2] / np.linalg.norm((C_O - centre)[:2])
+    assert np.mean((p_O - centre)[:, :2] @ towards > 0) > 0.8
+
+
+def test_depth_image_is_metric(station):
+    context = fixed_context(station)
+    depth = np.squeeze(station.diagram.GetOutputPort("camera_left.depth_image").Eval(context).data)
+    assert depth.shape == (480, 640)
+    centre = depth[240, 320]
+    # The camera is 0.65 m to the side of the object and 0.32 m above its middle.
+    assert 0.55 < centre < 0.8
+
+
+def test_object_rests_on_table_and_hand_tracks_commands(station, default_scenario):
+    context = fixed_context(station)
+    station.diagram.GetInputPort("barrett.command").FixValue(context, np.array([0.6, 0.9, 0.9, 0.9]))
+    simulator = Simulator(station.diagram, context)
+    simulator.AdvanceTo(0.6)
+    plant = station.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    X = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("object"))
+    assert np.linalg.norm(X.translation() - station.X_WO.translation()) < 0.005
+    j = lambda name: plant.GetJointByName(name).get_angle(plant_context)
+    assert j("bh_finger1_spread") == pytest.approx(0.6, abs=0.02)
+    assert j("bh_finger2_spread") == pytest.approx(j("bh_finger1_spread"), abs=1e-3)  # mimic
+    assert j("bh_finger3_proximal_joint") == pytest.approx(0.9, abs=0.03)
+    assert j("bh_finger3_distal_joint") == pytest.approx(0.9 / 3 + np.deg2rad(42), abs=0.03)
+    q_panda = plant.GetPositions(plant_context, plant.GetModelInstanceByName("panda"))
+    np.testing.assert_allclose(q_panda, default_scenario.model_drivers["panda"].initial_position, atol=0.01)
+
+
+def test_exported_ports(station):
+    names = {station.diagram.get_input_port(i).get_name() for i in range(station.diagram.num_input_ports())}
+    assert {"panda.position", "barrett.command"} <= names
+    outs = {station.diagram.get_output_port(i).get_name() for i in range(station.diagram.num_output_ports())}
+    assert {"object_cloud", "plant_state", "body_poses", "camera_left.depth_image",
+            "camera_across.depth_image"} <= outs
+
+
+@pytest.mark.slow
+def test_cli_run_writes_summary_cloud_and_recording(tmp_path):
+    from usn_drake.cli import main
+
+    out = tmp_path / "run"
+    html = tmp_path / "rec.html"
+    assert main(["run", str(DEFAULT_SCENARIO), "--until", "perception", "--out", str(out), "--html", str(html)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["perception"]["point_count"] >= 500
+    assert summary["object"]["name"] == "006_mustard_bottle"
+    assert set(summary["timings"]) >= {"build", "perception", "total"}
+    cloud = np.load(out / "object_cloud.npz")
+    assert cloud["points"].shape == (summary["perception"]["point_count"], 3)
+    assert cloud["X_WC"].shape == (4, 4)
+    assert (out / "object_cloud.ply").stat().st_size > 1000
+    text = html.read_text()
+    assert "<html" in text.lower() and len(text) > 100_000
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+
+
+def test_cli_reports_user_errors_without_traceback(tmp_path, capsys):
+    from usn_drake.cli import main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(DEFAULT_SCENARIO.read_text() + "\nobject:\n  name: not_an_object\n")
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "object.name" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_reports_camera_that_misses_the_object(tmp_path, capsys):
+    from usn_drake.cli import main
+
+    bad = tmp_path / "empty.yaml"
+    bad.write_text(DEFAULT_SCENARIO.read_text() + "\nobject:\n  name: 006_mustard_bottle\n  x: -0.3\n")
+    assert main(["run", str(bad), "--until", "perception", "--out", str(tmp_path / "o")]) == 2
+    assert "sees only" in capsys.readouterr().err

@@ -1,0 +1,152 @@
+"""Turns a watertight mesh into a Drake-loadable object model, cached on disk.
+
+Drake renders .obj files with normals and treats any mesh used for contact as
+its convex hull, so a non-convex object is given a convex decomposition (CoACD)
+whose pieces carry compliant hydroelastic properties: fingers then touch the
+object's real shape, and the squeezed object does not creep out of the hand.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+CACHE_VERSION = 1
+
+
+def cache_root() -> Path:
+    """``$USN_DRAKE_CACHE`` or ``~/.cache/usn_drake``."""
+    return Path(os.environ.get("USN_DRAKE_CACHE", Path.home() / ".cache" / "usn_drake"))
+
+
+@dataclass(frozen=True)
+class ObjectModelOptions:
+    mass: float | None = None          # kg; None: from density and volume
+    density: float = 500.0             # kg/m^3, used when mass is None
+    friction: float = 1.0              # the paper's GraspIt value (rubber on wood/plastic)
+    hydroelastic_modulus: float = 5.0e5  # Pa; soft enough to hold, stiff enough not to sink
+    max_convex_pieces: int = 16
+    decomposition_threshold: float = 0.08  # CoACD concavity threshold
+
+
+@dataclass(frozen=True)
+class ObjectModel:
+    name: str
+    sdf_path: Path
+    visual_path: Path
+    collision_paths: tuple[Path, ...]
+    mass: float
+    bounds: np.ndarray  # 2x3, object frame
+
+
+def _key(name: str, mesh: trimesh.Trimesh, options: ObjectModelOptions) -> str:
+    h = hashlib.sha1()
+    h.update(f"{CACHE_VERSION}|{name}|{json.dumps(asdict(options), sort_keys=True)}".encode())
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()[:16]
+
+
+def convex_pieces(mesh: trimesh.Trimesh, options: ObjectModelOptions) -> list[trimesh.Trimesh]:
+    """CoACD convex decomposition; a convex mesh is returned as its own hull."""
+    hull = mesh.convex_hull
+    if mesh.is_watertight and mesh.volume > 0.97 * hull.volume:
+        return [hull]
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+        threshold=options.decomposition_threshold,
+        max_convex_hull=options.max_convex_pieces,
+        preprocess_resolution=30,
+        resolution=1000,
+        mcts_iterations=60,
+        mcts_max_depth=2,
+        seed=0,
+    )
+    return [trimesh.Trimesh(v, f).convex_hull for v, f in parts]
+
+
+def _inertia_xml(mesh: trimesh.Trimesh, mass: float) -> str:
+    scaled = mesh.copy()
+    scaled.density = mass / mesh.volume
+    com = scaled.center_mass
+    I = scaled.moment_inertia  # about the centre of mass, object axes
+    return (f"<inertial><pose>{com[0]:.6g} {com[1]:.6g} {com[2]:.6g} 0 0 0</pose><mass>{mass:.6g}</mass>"
+            f"<inertia><ixx>{I[0, 0]:.6g}</ixx><ixy>{I[0, 1]:.6g}</ixy><ixz>{I[0, 2]:.6g}</ixz>"
+            f"<iyy>{I[1, 1]:.6g}</iyy><iyz>{I[1, 2]:.6g}</iyz><izz>{I[2, 2]:.6g}</izz></inertia></inertial>")
+
+
+def _sdf(name: str, mesh: trimesh.Trimesh, mass: float, n_pieces: int, options: ObjectModelOptions) -> str:
+    collisions = "".join(
+        f'<collision name="collision_{i}"><geometry><mesh><uri>collision_{i}.obj</uri></mesh></geometry>'
+        f"<drake:proximity_properties><drake:compliant_hydroelastic/>"
+        f"<drake:hydroelastic_modulus>{options.hydroelastic_modulus:.6g}</drake:hydroelastic_modulus>"
+        f"<drake:hunt_crossley_dissipation>3.0</drake:hunt_crossley_dissipation>"
+        f"<drake:mu_dynamic>{options.friction}</drake:mu_dynamic><drake:mu_static>{options.friction}</drake:mu_static>"
+        f"</drake:proximity_properties></collision>"
+        for i in range(n_pieces)
+    )
+    return (
+        '<?xml version="1.0"?>\n<sdf version="1.9" xmlns:drake="http://drake.mit.edu">\n'
+        f'<model name="{name}"><link name="object">{_inertia_xml(mesh, mass)}'
+        f'<visual name="visual"><geometry><mesh><uri>visual.obj</uri></mesh></geometry>'
+        f"<material><diffuse>0.85 0.65 0.15 1</diffuse></material></visual>"
+        f"{collisions}</link></model>\n</sdf>\n"
+    )
+
+
+def build_object_model(name: str, mesh: trimesh.Trimesh,
+                       options: ObjectModelOptions = ObjectModelOptions()) -> ObjectModel:
+    """Write (or reuse from the cache) ``object.sdf`` with its visual and collision meshes."""
+    if not mesh.is_watertight or mesh.volume <= 0:
+        raise ValueError(f"object {name!r}: mesh is not watertight with positive volume; clean it first")
+    folder = cache_root() / "objects" / f"{name}-{_key(name, mesh, options)}"
+    meta_path = folder / "meta.json"
+    if not meta_path.exists():
+        print(f"usn-drake: building the object model of {name} (convex decomposition, cached in {folder.parent})",
+              file=sys.stderr, flush=True)
+        _write_model_folder(folder, name, mesh, options)
+    meta = json.loads(meta_path.read_text())
+    return ObjectModel(
+        name=name,
+        sdf_path=folder / "object.sdf",
+        visual_path=folder / "visual.obj",
+        collision_paths=tuple(folder / f"collision_{i}.obj" for i in range(meta["pieces"])),
+        mass=meta["mass"],
+        bounds=np.array(meta["bounds"]),
+    )
+
+
+def _write_model_folder(folder: Path, name: str, mesh: trimesh.Trimesh, options: ObjectModelOptions) -> None:
+    """Build in a temporary folder and rename it into place: never half a model."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+    try:
+        mass = options.mass if options.mass is not None else options.density * mesh.volume
+        pieces = convex_pieces(mesh, options)
+        mesh.export(tmp / "visual.obj", include_normals=True)
+        for i, piece in enumerate(pieces):
+            piece.export(tmp / f"collision_{i}.obj", include_normals=True)
+        (tmp / "object.sdf").write_text(_sdf(name, mesh, mass, len(pieces), options))
+        meta = {"name": name, "mass": mass, "pieces": len(pieces), "bounds": mesh.bounds.tolist(),
+                "volume": mesh.volume, "options": asdict(options)}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=2))
+        try:
+            os.rename(tmp, folder)
+        except OSError:
+            if not (folder / "meta.json").exists():  # lost a race with nothing usable: retry once
+                shutil.rmtree(folder, ignore_errors=True)
+                os.rename(tmp, folder)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -1,0 +1,214 @@
+"""Builds the station diagram from a scenario.
+
+Build order follows Drake's hardware_sim: AddMultibodyPlant -> directives ->
+object -> driver gains -> Finalize -> LCM buses -> drivers -> cameras ->
+perception -> visualisation -> Build. The diagram exports:
+
+- ``panda.position`` (7): commanded joint positions; ``barrett.command`` (4):
+  spread and three flexion motor angles (rad);
+- ``plant_state``, ``body_poses``, ``object_cloud`` (world-frame PointCloud of
+  the perception camera), and ``{camera}.depth_image`` / ``{camera}.color_image``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from pydrake.geometry import Meshcat
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.tree import JointActuatorIndex, PdControllerGains
+from pydrake.perception import DepthImageToPointCloud
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.lcm import ApplyLcmBusConfig
+from pydrake.systems.primitives import ConstantValueSource, StateInterpolatorWithDiscreteDerivative
+from pydrake.systems.sensors import ApplyCameraConfig, PixelType
+from pydrake.common.value import AbstractValue
+from pydrake.visualization import ApplyVisualizationConfig
+
+from usn_drake.data.object_model import ObjectModel, ObjectModelOptions, build_object_model
+from usn_drake.data.ycb import load_ycb
+from usn_drake.geometry.clouds import transform_points
+from usn_drake.robots import barrett as bh
+from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
+from usn_drake.systems.drivers import BarrettMotorsToDesiredState, GravityCompensation
+from usn_drake.systems.perception import ObjectCloudSegmenter
+
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+TABLE_TOP_Z = 0.0
+DROP_HEIGHT = 0.001  # the object starts 1 mm above the table, never inside it
+
+
+@dataclass
+class Station:
+    diagram: Diagram
+    plant: MultibodyPlant
+    scenario: Scenario
+    object_model: ObjectModel
+    object_mesh: trimesh.Trimesh          # in the object frame
+    X_WO: RigidTransform                  # the object's initial pose
+    X_WC: dict[str, RigidTransform] = field(default_factory=dict)  # depth sensor poses
+    meshcat: Meshcat | None = None
+
+    def object_mesh_in_world(self) -> trimesh.Trimesh:
+        out = self.object_mesh.copy()
+        out.apply_transform(self.X_WO.GetAsMatrix4())
+        return out
+
+
+def load_object_mesh(scenario: Scenario, scenario_path: Path | None) -> tuple[str, trimesh.Trimesh]:
+    o = scenario.object
+    if o.source == "ycb":
+        return o.name, load_ycb(o.name)
+    from usn_drake.data.ycb import centre_on_footprint, clean_mesh
+
+    path = Path(o.mesh_file)  # made absolute by load_scenario
+    try:
+        mesh = trimesh.load_mesh(path, force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise ScenarioError(f"object.mesh_file: cannot read {path}: {exc}") from None
+    mesh = centre_on_footprint(clean_mesh(mesh))
+    if not mesh.is_watertight:
+        raise ScenarioError(f"object.mesh_file: {path} is not watertight; the station needs a closed mesh")
+    return o.name or path.stem, mesh
+
+
+def _actuator_indices(plant: MultibodyPlant, instance) -> list[JointActuatorIndex]:
+    """The instance's actuators in index order (GetJointActuatorIndices is empty before Finalize)."""
+    return [JointActuatorIndex(i) for i in range(plant.num_actuators())
+            if plant.get_joint_actuator(JointActuatorIndex(i)).model_instance() == instance]
+
+
+def _actuated_joint_names(plant: MultibodyPlant, instance) -> list[str]:
+    return [plant.get_joint_actuator(i).joint().name() for i in _actuator_indices(plant, instance)]
+
+
+def _set_gains(plant: MultibodyPlant, instance, kp, kd) -> None:
+    for i, index in enumerate(_actuator_indices(plant, instance)):
+        plant.get_mutable_joint_actuator(index).set_controller_gains(PdControllerGains(p=kp[i], d=kd[i]))
+
+
+def _barrett_gains(driver: BarrettDriver, joints: list[str]) -> tuple[list[float], list[float]]:
+    kp = [driver.kp_spread if j.endswith("_spread") else driver.kp_finger for j in joints]
+    kd = [driver.kd_spread if j.endswith("_spread") else driver.kd_finger for j in joints]
+    return kp, kd
+
+
+def build_station(scenario: Scenario, scenario_path: Path | None = None,
+                  meshcat: Meshcat | None = None) -> Station:
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    parser = Parser(plant)
+    parser.package_map().Add("usn_drake", str(MODELS_DIR))
+    try:
+        ProcessModelDirectives(ModelDirectives(directives=scenario.directives), parser)
+    except Exception as exc:
+        raise ScenarioError(f"directives: {exc}") from None
+
+    name, mesh = load_object_mesh(scenario, scenario_path)
+    o = scenario.object
+    model = build_object_model(name, mesh, ObjectModelOptions(
+        mass=o.mass or None, density=o.density, friction=o.friction))
+    (object_instance,) = parser.AddModels(str(model.sdf_path))
+    X_WO = RigidTransform(RollPitchYaw(0.0, 0.0, np.deg2rad(o.yaw_deg)), [o.x, o.y, TABLE_TOP_Z + DROP_HEIGHT])
+    object_body = plant.GetBodyByName("object", object_instance)
+    plant.SetDefaultFloatingBaseBodyPose(object_body, X_WO)
+
+    drivers = scenario.model_drivers
+    instances = {}
+    for instance_name, driver in drivers.items():
+        if not plant.HasModelInstanceNamed(instance_name):
+            raise ScenarioError(f"model_drivers.{instance_name}: no model instance of that name in directives")
+        instance = plant.GetModelInstanceByName(instance_name)
+        instances[instance_name] = instance
+        if isinstance(driver, PandaDriver):
+            _set_gains(plant, instance, driver.kp, driver.kd)
+            for j, q in zip(_actuated_joint_names(plant, instance), driver.initial_position):
+                plant.GetJointByName(j, instance).set_default_angle(q)
+        elif isinstance(driver, BarrettDriver):
+            joints = _actuated_joint_names(plant, instance)
+            _set_gains(plant, instance, *_barrett_gains(driver, joints))
+            q0 = BarrettMotorsToDesiredState(joints).joint_targets(np.array([driver.initial_spread, 0, 0, 0]))
+            for j, q in zip(joints, q0):
+                plant.GetJointByName(j, instance).set_default_angle(q)
+            mimic = plant.GetJointByName("bh_finger2_spread", instance)
+            mimic.set_default_angle(driver.initial_spread)
+    plant.Finalize()
+
+    lcm_buses = ApplyLcmBusConfig(scenario.lcm_buses, builder) if scenario.lcm_buses else None
+
+    builder.ExportOutput(plant.get_state_output_port(), "plant_state")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    dt = scenario.plant_config.time_step
+    for instance_name, driver in drivers.items():
+        instance = instances[instance_name]
+        if isinstance(driver, PandaDriver):
+            interp = builder.AddNamedSystem(f"{instance_name}.interpolator",
+                                            StateInterpolatorWithDiscreteDerivative(7, dt, True))
+            builder.Connect(interp.get_output_port(), plant.get_desired_state_input_port(instance))
+            builder.ExportInput(interp.get_input_port(), f"{instance_name}.position")
+        else:
+            hand = builder.AddNamedSystem(f"{instance_name}.motors",
+                                          BarrettMotorsToDesiredState(_actuated_joint_names(plant, instance)))
+            builder.Connect(hand.get_output_port(), plant.get_desired_state_input_port(instance))
+            builder.ExportInput(hand.get_input_port(), f"{instance_name}.command")
+        gravity = builder.AddNamedSystem(f"{instance_name}.gravity_compensation", GravityCompensation(plant, instance))
+        builder.Connect(plant.get_state_output_port(), gravity.get_input_port())
+        builder.Connect(gravity.get_output_port(), plant.get_actuation_input_port(instance))
+
+    X_WC: dict[str, RigidTransform] = {}
+    for cam_name, cam in scenario.cameras.items():
+        if cam.name != cam_name:
+            raise ScenarioError(f"cameras.{cam_name}.name: must equal its key, got {cam.name!r}")
+        try:
+            ApplyCameraConfig(config=cam, builder=builder, lcm_buses=lcm_buses, plant=plant,
+                              scene_graph=scene_graph)
+        except Exception as exc:
+            raise ScenarioError(f"cameras.{cam_name}: {exc}") from None
+        sensor = builder.GetSubsystemByName(f"rgbd_sensor_{cam_name}")
+        if cam.depth:
+            builder.ExportOutput(sensor.GetOutputPort("depth_image_32f"), f"{cam_name}.depth_image")
+        if cam.rgb:
+            builder.ExportOutput(sensor.GetOutputPort("color_image"), f"{cam_name}.color_image")
+        X_PB = cam.X_PB.GetDeterministicValue()
+        if cam.X_PB.base_frame not in (None, "", "world"):
+            raise ScenarioError(f"cameras.{cam_name}.X_PB.base_frame: only world-fixed cameras are supported")
+        X_WC[cam_name] = X_PB @ cam.X_BD.GetDeterministicValue()
+
+    p = scenario.perception
+    cam = scenario.cameras[p.camera]
+    _, depth_camera = cam.MakeCameras()
+    to_cloud = builder.AddNamedSystem("depth_to_cloud", DepthImageToPointCloud(
+        depth_camera.core().intrinsics(), PixelType.kDepth32F))
+    sensor = builder.GetSubsystemByName(f"rgbd_sensor_{p.camera}")
+    builder.Connect(sensor.GetOutputPort("depth_image_32f"), to_cloud.depth_image_input_port())
+    pose_source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(X_WC[p.camera])))
+    builder.Connect(pose_source.get_output_port(), to_cloud.camera_pose_input_port())
+    segmenter = builder.AddNamedSystem("object_segmenter", ObjectCloudSegmenter(
+        p.workspace_min, p.workspace_max, TABLE_TOP_Z, p.table_margin))
+    builder.Connect(to_cloud.point_cloud_output_port(), segmenter.get_input_port())
+    builder.ExportOutput(segmenter.get_output_port(), "object_cloud")
+
+    if meshcat is not None:
+        ApplyVisualizationConfig(scenario.visualization, builder, lcm_buses=lcm_buses, plant=plant,
+                                 scene_graph=scene_graph, meshcat=meshcat)
+    diagram = builder.Build()
+    diagram.set_name("usn_drake_station")
+    return Station(diagram=diagram, plant=plant, scenario=scenario, object_model=model, object_mesh=mesh,
+                   X_WO=X_WO, X_WC=X_WC, meshcat=meshcat)
+
+
+def object_box_in_world(station: Station, grow: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of the object's box (object frame) and the pose that puts it in the world.
+
+    Returns (X_WO as 4x4, [lo, hi] in the object frame grown by ``grow``)."""
+    lo, hi = station.object_mesh.bounds
+    return station.X_WO.GetAsMatrix4(), np.array([lo - grow, hi + grow])
+
+
+def points_in_object_frame(station: Station, points_W: np.ndarray) -> np.ndarray:
+    return transform_points(station.X_WO.inverse().GetAsMatrix4(), points_W)

@@ -1,0 +1,195 @@
+"""Typed scenario files, in the shape of Drake's hardware_sim scenarios.
+
+A scenario YAML names the world (``directives``), the plant and simulator
+settings, cameras, drivers and visualisation exactly as Drake's own
+``examples/hardware_sim`` does, plus this project's sections (``object``,
+``perception``). It is checked structurally first (unknown keys and bad
+values are reported with file, line and key path), then loaded with pydrake's
+``yaml_load_typed``, then checked for meaning (``validate_scenario``).
+"""
+
+# No "from __future__ import annotations": pydrake.yaml reads field types at run time.
+
+import dataclasses as dc
+import typing
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.lcm import DrakeLcmParams
+from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.sensors import CameraConfig
+from pydrake.visualization import VisualizationConfig
+
+from usn_drake.data.ycb import ycb_names
+from usn_drake.station.yaml_check import ScenarioError, check_yaml_against_schema
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SCENARIO_DIR = REPO_ROOT / "scenarios"
+
+
+@dc.dataclass
+class PandaDriver:
+    """Joint-position control of the Panda.
+
+    In simulation the plant's own implicit PD controllers track the command
+    (stable at any gain with SAP); ``lcm_bus`` other than "default" is reserved
+    for the real robot's LCM driver.
+    """
+
+    hand_model_name: str = "barrett"
+    lcm_bus: str = "default"
+    kp: typing.List[float] = dc.field(default_factory=lambda: [2000.0, 2000.0, 2000.0, 2000.0, 500.0, 500.0, 500.0])
+    kd: typing.List[float] = dc.field(default_factory=lambda: [120.0, 120.0, 120.0, 120.0, 30.0, 30.0, 30.0])
+    initial_position: typing.List[float] = dc.field(
+        default_factory=lambda: [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
+
+
+@dc.dataclass
+class BarrettDriver:
+    """The BH8-282's four motors (spread, three flexion motors).
+
+    The driver maps each flexion motor angle to its finger's proximal joint and,
+    through the distal coupling, to its distal joint; because the distal target
+    follows the motor and not the (possibly stalled) proximal link, breakaway
+    happens by itself.
+    """
+
+    lcm_bus: str = "default"
+    kp_spread: float = 20.0
+    kd_spread: float = 1.0
+    kp_finger: float = 10.0
+    kd_finger: float = 0.3
+    initial_spread: float = 0.0
+
+
+DriverConfig = typing.Union[PandaDriver, BarrettDriver]
+
+
+@dc.dataclass
+class ObjectConfig:
+    """The object on the table: a YCB object by name, or any watertight mesh file."""
+
+    source: str = "ycb"            # "ycb" | "mesh"
+    name: str = "006_mustard_bottle"
+    mesh_file: str = ""            # for source "mesh": .obj/.stl/.ply, metres
+    # Footprint centre on the table top (world x, y) and heading about z.
+    x: float = 0.55
+    y: float = 0.0
+    yaw_deg: float = 0.0
+    mass: float = 0.0              # kg; 0 means from density and volume
+    density: float = 500.0
+    friction: float = 1.0
+
+
+@dc.dataclass
+class PerceptionConfig:
+    """Which camera sees the object and how its cloud is cut out of the scene."""
+
+    camera: str = "camera_left"
+    # World-frame box the object must lie in; everything else is dropped.
+    workspace_min: typing.List[float] = dc.field(default_factory=lambda: [0.25, -0.35, -0.02])
+    workspace_max: typing.List[float] = dc.field(default_factory=lambda: [0.85, 0.35, 0.45])
+    # Points closer than this above the table top are the table, not the object.
+    table_margin: float = 0.004
+    settle_time: float = 0.05      # seconds simulated before the image is taken
+    min_points: int = 50
+
+
+@dc.dataclass
+class Scenario:
+    random_seed: int = 0
+    simulation_duration: float = 1.0
+    simulator_config: SimulatorConfig = dc.field(
+        default_factory=lambda: SimulatorConfig(max_step_size=0.01, use_error_control=False, accuracy=1e-2))
+    plant_config: MultibodyPlantConfig = dc.field(
+        default_factory=lambda: MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap",
+                                                     contact_model="hydroelastic_with_fallback"))
+    directives: typing.List[ModelDirective] = dc.field(default_factory=list)
+    lcm_buses: typing.Mapping[str, DrakeLcmParams] = dc.field(default_factory=dict)
+    model_drivers: typing.Mapping[str, DriverConfig] = dc.field(default_factory=dict)
+    cameras: typing.Mapping[str, CameraConfig] = dc.field(default_factory=dict)
+    visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
+    object: ObjectConfig = dc.field(default_factory=ObjectConfig)
+    perception: PerceptionConfig = dc.field(default_factory=PerceptionConfig)
+
+
+def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) -> Scenario:
+    """Load and check one scenario file, or a base file plus overlays.
+
+    Each later file overrides only the keys it names (mappings such as
+    ``cameras`` merge key by key). Any problem raises ScenarioError naming the
+    file, and the key path where it can.
+    """
+    if not filenames:
+        raise ScenarioError("no scenario file given")
+    scenario = Scenario()
+    for filename in filenames:
+        path = Path(filename)
+        if not path.is_file():
+            raise ScenarioError(f"{path}: scenario file not found")
+        text = path.read_text()
+        check_yaml_against_schema(text, Scenario, path, child_name=scenario_name)
+        try:
+            scenario = yaml_load_typed(schema=Scenario, data=text, child_name=scenario_name, defaults=scenario)
+        except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
+            raise ScenarioError(f"{path}: {exc}") from None
+        mesh = scenario.object.mesh_file
+        if mesh and not Path(mesh).is_absolute():  # relative to the file that names it
+            scenario.object.mesh_file = str((path.parent / mesh).resolve())
+    validate_scenario(scenario, Path(filenames[-1]))
+    return scenario
+
+
+def _bad(path: Path, key: str, message: str) -> typing.NoReturn:
+    raise ScenarioError(f"{path}: {key}: {message}")
+
+
+def validate_scenario(s: Scenario, path: Path) -> None:
+    """Checks of meaning that the schema cannot express."""
+    if s.simulation_duration < 0:
+        _bad(path, "simulation_duration", f"must be >= 0, got {s.simulation_duration}")
+    if s.plant_config.time_step <= 0:
+        _bad(path, "plant_config.time_step", "the station needs a discrete plant (time_step > 0)")
+    if s.plant_config.discrete_contact_approximation not in ("sap", "lagged", "similar"):
+        _bad(path, "plant_config.discrete_contact_approximation",
+             "the Barrett's coupled spread (drake:mimic) and the PD drivers need a SAP-family "
+             f"approximation ('sap', 'similar' or 'lagged'), got {s.plant_config.discrete_contact_approximation!r}")
+    o = s.object
+    if o.source not in ("ycb", "mesh"):
+        _bad(path, "object.source", f"must be 'ycb' or 'mesh', got {o.source!r}")
+    if o.source == "ycb" and o.name not in ycb_names():
+        close = [n for n in ycb_names() if o.name.lower() in n.lower()][:5]
+        hint = f"; did you mean {', '.join(close)}?" if close else "; run `usn-drake objects` for the list"
+        _bad(path, "object.name", f"unknown YCB object {o.name!r}{hint}")
+    if o.source == "mesh":
+        if not o.mesh_file or not Path(o.mesh_file).is_file():
+            _bad(path, "object.mesh_file", f"mesh file {o.mesh_file!r} not found")
+    if o.mass < 0 or o.density <= 0 or o.friction <= 0:
+        _bad(path, "object", "mass must be >= 0, density and friction > 0")
+    p = s.perception
+    if p.camera not in s.cameras:
+        _bad(path, "perception.camera", f"no camera named {p.camera!r} (cameras: {', '.join(s.cameras) or 'none'})")
+    cam = s.cameras[p.camera]
+    if not cam.depth:
+        _bad(path, f"cameras.{p.camera}.depth", "the perception camera must render depth")
+    if len(p.workspace_min) != 3 or len(p.workspace_max) != 3:
+        _bad(path, "perception.workspace_min/max", "need 3 values each (x, y, z)")
+    if np.any(np.asarray(p.workspace_min) >= np.asarray(p.workspace_max)):
+        _bad(path, "perception.workspace_min", "must be below workspace_max in every axis")
+    for name, driver in s.model_drivers.items():
+        key = f"model_drivers.{name}"
+        if driver.lcm_bus != "default" and driver.lcm_bus not in s.lcm_buses:
+            _bad(path, f"{key}.lcm_bus", f"no LCM bus named {driver.lcm_bus!r} in lcm_buses")
+        if driver.lcm_bus != "default":
+            _bad(path, f"{key}.lcm_bus", "hardware LCM drivers are not available in this version; use 'default'")
+        if isinstance(driver, PandaDriver):
+            for field in ("kp", "kd", "initial_position"):
+                if len(getattr(driver, field)) != 7:
+                    _bad(path, f"{key}.{field}", f"needs 7 values, got {len(getattr(driver, field))}")
+            if driver.hand_model_name not in s.model_drivers:
+                _bad(path, f"{key}.hand_model_name", f"no driver for hand model {driver.hand_model_name!r}")
+    if "panda" not in s.model_drivers or not isinstance(s.model_drivers["panda"], PandaDriver):
+        _bad(path, "model_drivers.panda", "a !PandaDriver for the model instance 'panda' is required")

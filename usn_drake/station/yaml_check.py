@@ -1,0 +1,158 @@
+"""Structural check of a YAML document against a typed schema, before Drake loads it.
+
+pydrake's ``yaml_load_typed`` rejects unknown keys and bad values but does not
+say where ("The fields ['kpp'] were unknown to the schema"). This walks the
+YAML node tree alongside the schema (Python dataclasses and pydrake's bound
+structs, which list their ``__fields__``) and reports the first problem as
+``file:line: key.path: what is wrong``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+
+class ScenarioError(ValueError):
+    """A user mistake in a scenario file; the message names the file and key."""
+
+
+def _fields(schema) -> dict[str, object] | None:
+    if dataclasses.is_dataclass(schema):
+        hints = typing.get_type_hints(schema)
+        return {f.name: hints.get(f.name, object) for f in dataclasses.fields(schema)}
+    bound = getattr(schema, "__fields__", None)
+    if isinstance(bound, tuple) and all(hasattr(f, "name") for f in bound):
+        return {f.name: f.type for f in bound}
+    return None
+
+
+_SCALAR_WORDS = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
+
+
+def _type_name(t) -> str:
+    return getattr(t, "__name__", str(t))
+
+
+class _Checker:
+    def __init__(self, filename: str):
+        self.filename = filename
+
+    def fail(self, node: yaml.Node, path: str, message: str) -> typing.NoReturn:
+        line = node.start_mark.line + 1 if node is not None else "?"
+        where = path or "(top level)"
+        raise ScenarioError(f"{self.filename}:{line}: {where}: {message}")
+
+    def check(self, node: yaml.Node, schema, path: str) -> None:
+        origin = typing.get_origin(schema)
+        args = typing.get_args(schema)
+        if origin is typing.Union:
+            self._check_union(node, args, path)
+            return
+        if origin in (list, typing.List, tuple) or schema in (list,):
+            if not isinstance(node, yaml.SequenceNode):
+                self.fail(node, path, f"expected a list, got {self._describe(node)}")
+            for i, item in enumerate(node.value):
+                self.check(item, args[0] if args else object, f"{path}[{i}]")
+            return
+        if origin in (dict, typing.Mapping, typing.Dict) or origin is typing.get_origin(typing.Mapping[str, int]):
+            if not isinstance(node, yaml.MappingNode):
+                self.fail(node, path, f"expected a mapping, got {self._describe(node)}")
+            for key, value in node.value:
+                self.check(value, args[1] if len(args) > 1 else object, f"{path}.{key.value}" if path else key.value)
+            return
+        if schema is np.ndarray:
+            self._check_numbers(node, path)
+            return
+        if schema in (float, int, bool, str):
+            self._check_scalar(node, schema, path)
+            return
+        fields = _fields(schema)
+        if fields is None:
+            return  # opaque type: Drake checks it when loading
+        if isinstance(node, yaml.ScalarNode) and node.value in ("", "~", "null") and node.tag.endswith(":null"):
+            return
+        if not isinstance(node, yaml.MappingNode):
+            self.fail(node, path, f"expected a mapping for {_type_name(schema)}, got {self._describe(node)}")
+        for key, value in node.value:
+            name = key.value
+            sub = f"{path}.{name}" if path else name
+            if name not in fields:
+                known = ", ".join(sorted(fields))
+                self.fail(key, sub, f"unknown key {name!r} (known keys: {known})")
+            self.check(value, fields[name], sub)
+
+    def _check_union(self, node: yaml.Node, options, path: str) -> None:
+        if type(None) in options and isinstance(node, yaml.ScalarNode) and node.tag.endswith(":null"):
+            return
+        options = [o for o in options if o is not type(None)]
+        tag = node.tag if node.tag.startswith("!") and not node.tag.startswith("!!") else None
+        if tag:
+            wanted = tag[1:]
+            for option in options:
+                if _type_name(option) == wanted:
+                    self.check(node, option, path)
+                    return
+            names = ", ".join("!" + _type_name(o) for o in options)
+            self.fail(node, path, f"unknown tag {tag} (expected one of {names})")
+        # Untagged: Drake takes the first alternative; scalars may match any scalar type.
+        scalar_options = [o for o in options if o in (float, int, bool, str)]
+        if isinstance(node, yaml.ScalarNode) and scalar_options:
+            self._check_scalar(node, scalar_options[0], path)
+            return
+        self.check(node, options[0], path)
+
+    def _check_scalar(self, node: yaml.Node, schema, path: str) -> None:
+        if not isinstance(node, yaml.ScalarNode):
+            self.fail(node, path, f"expected {_SCALAR_WORDS[schema]}, got {self._describe(node)}")
+        text = node.value
+        if schema is str:
+            return
+        if schema is bool:
+            if text.lower() not in ("true", "false", "yes", "no", "on", "off"):
+                self.fail(node, path, f"expected true or false, got {text!r}")
+            return
+        try:
+            value = int(text) if schema is int else float(text)
+        except ValueError:
+            self.fail(node, path, f"expected {_SCALAR_WORDS[schema]}, got {text!r}")
+        if schema is float and not math.isfinite(value) and text.lower() not in (".inf", "-.inf", "inf", "-inf"):
+            self.fail(node, path, f"expected a finite number, got {text!r}")
+
+    def _check_numbers(self, node: yaml.Node, path: str) -> None:
+        if isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                self._check_numbers(item, f"{path}[{i}]")
+        elif isinstance(node, yaml.MappingNode):
+            return  # a tagged random vector; Drake checks it
+        else:
+            self._check_scalar(node, float, path)
+
+    @staticmethod
+    def _describe(node: yaml.Node) -> str:
+        if isinstance(node, yaml.ScalarNode):
+            return f"{node.value!r}"
+        return "a list" if isinstance(node, yaml.SequenceNode) else "a mapping"
+
+
+def check_yaml_against_schema(text: str, schema, filename: str | Path, child_name: str | None = None) -> None:
+    """Raise ScenarioError naming file, line and key path for the first mismatch."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{filename}: not valid YAML: {exc}") from None
+    if root is None:
+        return
+    if child_name is not None:
+        if not isinstance(root, yaml.MappingNode):
+            raise ScenarioError(f"{filename}: expected a mapping at the top level")
+        matches = [v for k, v in root.value if k.value == child_name]
+        if not matches:
+            raise ScenarioError(f"{filename}: no top-level key {child_name!r}")
+        root = matches[0]
+    _Checker(str(filename)).check(root, schema, "")

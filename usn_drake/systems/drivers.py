@@ -1,0 +1,65 @@
+"""Simulated drivers: what the real robots' command interfaces become in Drake."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from usn_drake.robots import barrett as bh
+
+BARRETT_MOTORS = ("spread", "finger1", "finger2", "finger3")
+
+
+class BarrettMotorsToDesiredState(LeafSystem):
+    """Barrett command (spread, three flexion motor angles) -> plant desired state.
+
+    Each flexion motor drives its proximal joint to the motor angle and its
+    distal joint to the coupled angle of that motor angle. A proximal link that
+    stalls on contact leaves its distal target moving with the motor: breakaway.
+    ``actuated_joints`` lists the hand's actuated joint names in the plant's
+    actuator order, which is the order of the desired-state port.
+    """
+
+    def __init__(self, actuated_joints: list[str]):
+        super().__init__()
+        self._joints = list(actuated_joints)
+        self.DeclareVectorInputPort("command", 4)
+        self.DeclareVectorOutputPort("desired_state", 2 * len(self._joints), self._calc)
+
+    def joint_targets(self, command: np.ndarray) -> np.ndarray:
+        spread, motors = float(command[0]), np.asarray(command[1:4], dtype=float)
+        q = np.zeros(len(self._joints))
+        for i, name in enumerate(self._joints):
+            if name.endswith("_spread"):
+                q[i] = spread
+            else:
+                finger = int(name[len("bh_finger")])
+                motor = motors[finger - 1]
+                q[i] = bh.coupled_distal(motor) if name.endswith("_distal_joint") else motor
+        return q
+
+    def _calc(self, context, output: BasicVector) -> None:
+        q = self.joint_targets(self.get_input_port(0).Eval(context))
+        output.SetFromVector(np.concatenate([q, np.zeros_like(q)]))
+
+
+class GravityCompensation(LeafSystem):
+    """Feed-forward torques that cancel gravity on one model instance's actuated joints."""
+
+    def __init__(self, plant: MultibodyPlant, model_instance):
+        super().__init__()
+        self._plant = plant
+        self._context = plant.CreateDefaultContext()
+        self._instance = model_instance
+        self._n = plant.num_actuated_dofs(model_instance)
+        B = plant.MakeActuationMatrix()
+        cols = [int(i) for i in plant.GetJointActuatorIndices(model_instance)]
+        self._B = B[:, cols]  # nv x n_actuators of this instance
+        self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
+        self.DeclareVectorOutputPort("actuation", self._n, self._calc)
+
+    def _calc(self, context, output: BasicVector) -> None:
+        self._plant.SetPositionsAndVelocities(self._context, self.get_input_port(0).Eval(context))
+        tau_g = self._plant.CalcGravityGeneralizedForces(self._context)
+        output.SetFromVector(-self._B.T @ tau_g)

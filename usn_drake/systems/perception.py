@@ -1,0 +1,33 @@
+"""Cuts the object's points out of the camera's world-frame point cloud."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.perception import BaseField, Fields, PointCloud
+from pydrake.systems.framework import LeafSystem
+
+from usn_drake.geometry.clouds import crop_to_object
+
+
+class ObjectCloudSegmenter(LeafSystem):
+    """Input ``cloud`` (PointCloud, world frame) -> output ``object_cloud``.
+
+    Keeps the points inside a world-frame workspace box and above the table top.
+    """
+
+    def __init__(self, box_min, box_max, table_z: float, table_margin: float):
+        super().__init__()
+        self._box_min = np.asarray(box_min, dtype=float)
+        self._box_max = np.asarray(box_max, dtype=float)
+        self._table_z = float(table_z)
+        self._margin = float(table_margin)
+        self.DeclareAbstractInputPort("cloud", AbstractValue.Make(PointCloud()))
+        self.DeclareAbstractOutputPort("object_cloud", lambda: AbstractValue.Make(PointCloud()), self._calc)
+
+    def _calc(self, context, output) -> None:
+        cloud = self.get_input_port(0).Eval(context)
+        pts = crop_to_object(cloud.xyzs().T, self._box_min, self._box_max, self._table_z, self._margin)
+        out = PointCloud(len(pts), Fields(BaseField.kXYZs))
+        out.mutable_xyzs()[:] = pts.T
+        output.set_value(out)
