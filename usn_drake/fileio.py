@@ -10,6 +10,12 @@ from pathlib import Path
 from typing import Any, Callable
 
 
+def cache_root() -> Path:
+    """Where derived files (object models, cleaned meshes) are cached:
+    ``$USN_DRAKE_CACHE`` or ``~/.cache/usn_drake``."""
+    return Path(os.environ.get("USN_DRAKE_CACHE", Path.home() / ".cache" / "usn_drake"))
+
+
 def write_atomically(path: str | Path, data: str | bytes) -> Path:
     """Write text or bytes to ``path`` via a temporary file in the same folder."""
     mode = "wb" if isinstance(data, bytes) else "w"

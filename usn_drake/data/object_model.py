@@ -20,12 +20,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from usn_drake.fileio import cache_root
+
 CACHE_VERSION = 1
-
-
-def cache_root() -> Path:
-    """``$USN_DRAKE_CACHE`` or ``~/.cache/usn_drake``."""
-    return Path(os.environ.get("USN_DRAKE_CACHE", Path.home() / ".cache" / "usn_drake"))
 
 
 @dataclass(frozen=True)

@@ -67,7 +67,21 @@ def centre_on_footprint(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return out
 
 
+CLEAN_VERSION = 1
+
+
 def load_ycb(name: str) -> trimesh.Trimesh:
-    """The cleaned, re-centred mesh of one YCB object (metres)."""
-    raw = trimesh.load_mesh(ycb_mesh_path(name), process=False)
-    return centre_on_footprint(clean_mesh(raw))
+    """The cleaned, re-centred mesh of one YCB object (metres), cached on disk."""
+    from usn_drake.fileio import cache_root, write_with
+
+    source = ycb_mesh_path(name)
+    cached = cache_root() / "ycb_clean" / f"{name}-v{CLEAN_VERSION}.npz"
+    if cached.exists():
+        try:
+            with np.load(cached) as z:
+                return trimesh.Trimesh(z["vertices"], z["faces"], process=False)
+        except Exception:  # a damaged cache entry: rebuild it below
+            pass
+    mesh = centre_on_footprint(clean_mesh(trimesh.load_mesh(source, process=False)))
+    write_with(cached, lambda f: np.savez(f, vertices=mesh.vertices, faces=mesh.faces))
+    return mesh

@@ -63,3 +63,61 @@ def bench_station(scenario: Path, repeats: int = 3) -> dict:
     return {"benchmark": "station", "scenario": str(scenario), "target_s": 10.0,
             "best_wall_s": best["wall_s"], "meets_target": best["wall_s"] < 10.0,
             "runs": runs, "machine": machine_info()}
+
+
+def bench_data(workers: int | None = None, examples_per_family: int = 24) -> dict:
+    """Dataset generation throughput (examples/s) with every core, into a temporary folder."""
+    import os
+    import tempfile
+
+    from usn_drake.data.dataset import DatasetSpec, build_dataset
+
+    spec = DatasetSpec(procedural_per_family=4, procedural_holdout_per_family=0, use_ycb=True,
+                       views_train=max(1, examples_per_family // 4), views_holdout_view=0, views_holdout_model=0,
+                       shard_size=128)
+    workers = workers or len(os.sched_getaffinity(0))
+    with tempfile.TemporaryDirectory() as tmp:
+        # Warm the caches (cleaned YCB meshes) so the number is the steady state.
+        from usn_drake.data import catalog
+
+        for name in spec.models("train"):
+            catalog.load_object(name)
+        t = time.perf_counter()
+        manifest = build_dataset(Path(tmp) / "ds", spec, splits=("train",), workers=workers, progress=False)
+        wall = time.perf_counter() - t
+    n = manifest["splits"]["train"]["examples"]
+    rate = n / wall
+    return {"benchmark": "data", "examples": n, "workers": workers, "wall_s": round(wall, 3),
+            "examples_per_s": round(rate, 1), "target_examples_per_s": 30.0, "meets_target": rate >= 30.0,
+            "machine": machine_info()}
+
+
+def bench_meshing(repeats: int = 5) -> dict:
+    """Milliseconds to mesh one 40^3 probability grid (target grids of real objects, blurred
+    like a network's output), with and without observed points."""
+    import numpy as np
+    from scipy import ndimage
+
+    from usn_drake.data import catalog
+    from usn_drake.data.dataset import DatasetSpec, make_example
+    from usn_drake.geometry.meshing import grid_to_mesh
+
+    spec = DatasetSpec()
+    cases = []
+    rng = np.random.default_rng(0)
+    for name in ("006_mustard_bottle", "025_mug", "proc_bowl_0", "proc_superquadric_1", "proc_box_2"):
+        ex = make_example(catalog.load_object(name), rng, spec)
+        prob = ndimage.gaussian_filter(ex.targets.astype(np.float32), 1.0)
+        cases.append((name, prob, ex.frame, ex.points_W))
+    grid_to_mesh(cases[0][1], cases[0][2])  # warm-up
+    per_case = {}
+    for name, prob, frame, points in cases:
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            grid_to_mesh(prob, frame, observed_points_W=points)
+            times.append(time.perf_counter() - t)
+        per_case[name] = round(1000 * min(times), 2)
+    worst = max(per_case.values())
+    return {"benchmark": "meshing", "ms_per_grid": per_case, "worst_ms": worst, "target_ms": 50.0,
+            "meets_target": worst < 50.0, "machine": machine_info()}

@@ -56,3 +56,44 @@ def save_perception_figure(path: Path, color: np.ndarray | None, depth: np.ndarr
     data = _figure_bytes(fig)
     plt.close(fig)
     return write_atomically(path, data)
+
+
+def _voxel_scatter(ax, grid: np.ndarray, colour: str, alpha: float, size: float, label: str) -> None:
+    idx = np.argwhere(grid) + 0.5
+    if len(idx):
+        ax.scatter(idx[:, 0], idx[:, 2], -idx[:, 1], s=size, c=colour, alpha=alpha, label=label, depthshade=False)
+
+
+def save_grid_pair_figure(path: Path, inputs: np.ndarray, targets: np.ndarray, title: str,
+                          extra: dict[str, np.ndarray] | None = None) -> Path:
+    """Partial input, ground truth and their overlay, in grid coordinates.
+
+    Axes are the camera's: x right, z away from the camera, y down (drawn up)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("partial input", [(inputs, "crimson", 0.9, 4)]),
+              ("ground truth", [(targets, "steelblue", 0.25, 3)]),
+              ("overlay", [(targets, "steelblue", 0.08, 3), (inputs, "crimson", 0.9, 4)])]
+    for name, grid in (extra or {}).items():
+        panels.append((name, [(grid, "seagreen", 0.25, 3)]))
+    fig = plt.figure(figsize=(4.5 * len(panels), 4.5))
+    n = inputs.shape[0]
+    for i, (name, layers) in enumerate(panels, 1):
+        ax = fig.add_subplot(1, len(panels), i, projection="3d")
+        for grid, colour, alpha, size in layers:
+            _voxel_scatter(ax, grid, colour, alpha, size, name)
+        ax.set_xlim(0, n)
+        ax.set_ylim(0, n)
+        ax.set_zlim(-n, 0)
+        ax.set_xlabel("x (right)")
+        ax.set_ylabel("z (depth)")
+        ax.set_zlabel("-y (up)")
+        ax.view_init(elev=20, azim=-70)
+        ax.set_title(f"{name} ({int(sum(g.sum() for g, *_ in layers[-1:]))} voxels)")
+    fig.suptitle(title)
+    data = _figure_bytes(fig)
+    plt.close(fig)
+    return write_atomically(path, data)

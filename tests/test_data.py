@@ -1,0 +1,127 @@
+"""Objects, partial views and dataset shards."""
+
+import json
+
+import numpy as np
+import pytest
+
+from usn_drake.data import catalog, procedural
+from usn_drake.data.dataset import DatasetError, DatasetSpec, build_dataset, jobs_for, load_split, make_example
+from usn_drake.data.views import CameraIntrinsics, DepthNoise, look_at, render_partial_view
+from usn_drake.geometry.grids import varley_fit
+
+
+@pytest.mark.parametrize("family", list(procedural.FAMILIES))
+def test_procedural_families_are_watertight_and_graspable(family):
+    for seed in (0, 1, procedural.HOLDOUT_SEED_OFFSET):
+        mesh = procedural.make_procedural(family, seed)
+        assert mesh.is_watertight and mesh.volume > 0
+        assert 0.04 <= mesh.extents.max() <= 0.25
+        assert mesh.bounds[0][2] == pytest.approx(0.0)
+    again = procedural.make_procedural(family, 0)
+    np.testing.assert_allclose(again.vertices, procedural.make_procedural(family, 0).vertices)
+
+
+def test_split_by_object():
+    assert len(procedural.FAMILIES) >= 12
+    train = set(catalog.procedural_training(3)) | set(catalog.ycb_training())
+    hold = set(catalog.procedural_holdout(3)) | set(catalog.YCB_HOLDOUT)
+    assert not train & hold
+    assert all(not catalog.is_holdout(n) for n in train)
+    assert all(catalog.is_holdout(n) for n in hold)
+    train_families = {procedural.parse_procedural_name(n).family for n in train if n.startswith("proc_")}
+    assert not train_families & set(procedural.HOLDOUT_FAMILIES) and len(procedural.HOLDOUT_FAMILIES) >= 2
+    assert len(catalog.ycb_training()) + len(catalog.YCB_HOLDOUT) == 78
+
+
+def test_partial_view_holds_only_the_visible_side():
+    import trimesh
+
+    mesh = trimesh.creation.box(extents=[0.06, 0.08, 0.12])
+    centre = mesh.bounds.mean(axis=0)
+    X_WC = look_at(centre + [0.6, 0.0, 0.0], centre)
+    view = render_partial_view(mesh, X_WC)
+    assert len(view.points_W) > 500
+    # Only the face turned to the camera (+x) is seen.
+    np.testing.assert_allclose(view.points_W[:, 0], mesh.bounds[1][0], atol=1e-6)
+    np.testing.assert_allclose(view.points_C @ X_WC[:3, :3].T + X_WC[:3, 3], view.points_W, atol=1e-12)
+    K = CameraIntrinsics()
+    u = K.fx * view.points_C[:, 0] / view.points_C[:, 2] + K.cx
+    np.testing.assert_allclose(u, view.pixels[:, 0], atol=1e-6)  # each point on its pixel's ray
+
+
+def test_noise_model_perturbs_depth_and_drops_pixels():
+    mesh = catalog.load_object("proc_can_0")
+    centre = mesh.bounds.mean(axis=0)
+    X_WC = look_at(centre + [0.5, 0.2, 0.3], centre)
+    clean = render_partial_view(mesh, X_WC)
+    noisy = render_partial_view(mesh, X_WC, noise=DepthNoise(), rng=np.random.default_rng(0))
+    assert 0.8 * len(clean.points_W) < len(noisy.points_W) < len(clean.points_W)
+    assert render_partial_view(mesh, look_at(centre + [0.5, 0, 0], centre + [1.5, 0, 0])).points_W.shape == (0, 3)
+
+
+def test_example_grids_share_a_frame():
+    spec = DatasetSpec()
+    mesh = catalog.load_object("proc_bottle_1")
+    ex = make_example(mesh, np.random.default_rng(3), spec)
+    assert ex.inputs.shape == ex.targets.shape == (40, 40, 40)
+    # Every observed voxel lies on the object: (almost) all inside or next to the target.
+    from scipy import ndimage
+
+    near_target = ndimage.binary_dilation(ex.targets, iterations=2)
+    assert np.mean(near_target[ex.inputs]) > 0.97
+    assert ex.targets.sum() > 2 * ex.inputs.sum()  # the back side is unseen
+    np.testing.assert_allclose(ex.frame.R_WG, ex.X_WC[:3, :3])
+
+
+def test_shards_round_trip_and_resume(tmp_path):
+    spec = DatasetSpec(procedural_per_family=1, procedural_holdout_per_family=1, use_ycb=False, views_train=2,
+                       views_holdout_view=1, views_holdout_model=1, shard_size=8)
+    out = tmp_path / "ds"
+    manifest = build_dataset(out, spec, workers=1, progress=False)
+    assert manifest["complete"] and manifest["splits"]["train"]["examples"] == len(jobs_for(spec, "train"))
+    train = load_split(out, "train")
+    assert len(train) == 2 * len(procedural.TRAINING_FAMILIES)
+    job = jobs_for(spec, "train")[5]
+    again = make_example(catalog.load_object(job.object_name), np.random.default_rng(job.seed), spec)
+    assert np.array_equal(train.unpack("inputs", 5), again.inputs)
+    assert np.array_equal(train.unpack("targets", 5), again.targets)
+    np.testing.assert_allclose(train.frame(5).X_WG(), again.frame.X_WG())
+    assert train.object_names[5] == job.object_name
+    # Interrupted build: a shard lost (or truncated) is rebuilt; the others are kept.
+    shard0 = out / "train" / "shard-00000.npz"
+    shard1 = out / "train" / "shard-00001.npz"
+    shard0.unlink()
+    shard1.write_bytes(b"truncated")
+    kept = (out / "train" / "shard-00002.npz").stat().st_mtime_ns
+    build_dataset(out, spec, workers=1, progress=False)
+    assert np.array_equal(load_split(out, "train").inputs, train.inputs)
+    assert (out / "train" / "shard-00002.npz").stat().st_mtime_ns == kept
+    with pytest.raises(DatasetError, match="other settings"):
+        build_dataset(out, DatasetSpec(seed=5), workers=1, progress=False)
+    assert json.loads((out / "dataset.json").read_text())["complete"]
+
+
+def test_load_split_errors(tmp_path):
+    with pytest.raises(DatasetError, match="no dataset.json"):
+        load_split(tmp_path, "train")
+
+
+def test_partial_view_matches_station_camera(default_scenario):
+    """The fast ray-cast view agrees with Drake's VTK depth camera to a few mm."""
+    from scipy.spatial import cKDTree
+
+    from conftest import DEFAULT_SCENARIO, fixed_context
+    from usn_drake.station.builder import build_station
+
+    station = build_station(default_scenario, DEFAULT_SCENARIO)
+    cloud = station.diagram.GetOutputPort("object_cloud").Eval(fixed_context(station)).xyzs().T
+    cam = default_scenario.cameras["camera_left"]
+    K = CameraIntrinsics.from_fov_y(cam.width, cam.height, cam.focal.y)
+    view = render_partial_view(station.object_mesh_in_world(), station.X_WC["camera_left"].GetAsMatrix4(), K)
+    view_pts = view.points_W[view.points_W[:, 2] > 0.004]  # the station drops the table margin
+    d_station, _ = cKDTree(view_pts).query(cloud)
+    d_view, _ = cKDTree(cloud).query(view_pts)
+    assert np.median(d_station) < 0.002 and np.percentile(d_station, 95) < 0.004
+    assert np.median(d_view) < 0.002 and np.percentile(d_view, 95) < 0.004
+    assert abs(len(view_pts) - len(cloud)) < 0.05 * len(cloud)

@@ -1,0 +1,112 @@
+"""Voxel grids, Varley's fit, meshing and Jaccard (plain numpy/trimesh, no Drake)."""
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from usn_drake.geometry.grids import (CloudError, GridFrame, check_cloud, occupancy_from_points, solid_voxelize,
+                                      varley_fit)
+from usn_drake.geometry.jaccard import jaccard_grids, jaccard_meshes
+from usn_drake.geometry.meshing import grid_to_mesh, mean_grid, upsample2_linear
+
+
+def _rotation(seed=0):
+    return Rotation.random(random_state=seed).as_matrix()
+
+
+def test_grid_world_round_trip():
+    frame = GridFrame(np.array([0.3, -0.2, 0.5]), _rotation(1), 0.004)
+    pts = np.random.default_rng(0).normal(size=(100, 3))
+    np.testing.assert_allclose(frame.to_world(frame.to_index(pts)), pts, atol=1e-12)
+    np.testing.assert_allclose(GridFrame.from_array(frame.as_array()).X_WG(), frame.X_WG())
+    centres = frame.voxel_centres_W()
+    assert centres.shape == (40 ** 3, 3)
+    np.testing.assert_allclose(frame.to_index(centres[:1]), [[0.5, 0.5, 0.5]], atol=1e-12)
+
+
+def test_varley_fit_centres_box_on_voxel_20_20_18():
+    R = _rotation(2)
+    pts = np.random.default_rng(1).uniform(-0.05, 0.05, size=(500, 3)) * [1.0, 0.6, 0.3] + [0.5, 0.1, 0.2]
+    frame = varley_fit(pts, R)
+    p_C = pts @ R
+    centre_C = (p_C.min(0) + p_C.max(0)) / 2
+    assert np.array_equal(np.floor(frame.to_index((R @ centre_C)[None])[0]), [20, 20, 18])
+    # The largest side spans 80 % of the grid.
+    assert frame.voxel_size == pytest.approx(np.max(np.ptp(p_C, axis=0)) / 32)
+    np.testing.assert_allclose(frame.R_WG, R)
+
+
+def test_sphere_grid_mesh_jaccard():
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    sphere.apply_translation([0.4, 0.1, 0.3])
+    frame = varley_fit(sphere.vertices, _rotation(3))
+    grid = solid_voxelize(sphere, frame)
+    inside = np.linalg.norm(frame.voxel_centres_W() - [0.4, 0.1, 0.3], axis=1) < 0.05
+    assert np.mean(grid.ravel() != inside) < 0.001
+    mesh = grid_to_mesh(grid.astype(float), frame)
+    assert mesh.is_watertight and mesh.volume > 0
+    assert jaccard_meshes(mesh, sphere, 40) >= 0.9
+    assert jaccard_meshes(mesh, sphere, 80) >= 0.9
+    assert mesh.volume == pytest.approx(sphere.volume, rel=0.05)  # Taubin keeps the volume
+
+
+def test_observed_points_are_trusted():
+    frame = GridFrame(np.zeros(3), np.eye(3), 0.01)
+    pts = np.array([[0.2074, 0.2074, 0.2074]])
+    mesh = grid_to_mesh(np.zeros((40, 40, 40)), frame, observed_points_W=pts, smooth_iterations=0)
+    assert len(mesh.faces) > 0
+    assert np.all(mesh.bounds[0] <= pts[0]) and np.all(mesh.bounds[1] >= pts[0])
+    assert len(grid_to_mesh(np.zeros((40, 40, 40)), frame).faces) == 0  # nothing occupied: empty mesh
+
+
+def test_upsample_matches_scipy_zoom():
+    from scipy import ndimage
+
+    a = np.random.default_rng(0).random((6, 7, 8)).astype(np.float32)
+    expected = ndimage.zoom(a, 2, order=1, grid_mode=True, mode="nearest")
+    np.testing.assert_allclose(upsample2_linear(a), expected, atol=1e-6)
+
+
+def test_mean_grid_and_grid_jaccard():
+    a = np.zeros((4, 4, 4), bool)
+    b = np.zeros((4, 4, 4), bool)
+    a[:2] = True
+    b[1:3] = True
+    assert jaccard_grids(a, b) == pytest.approx(16 / 48)
+    assert jaccard_grids(a, a) == 1.0
+    assert jaccard_grids(np.zeros((2, 2, 2)), np.zeros((2, 2, 2))) == 1.0
+    np.testing.assert_allclose(mean_grid(np.stack([a, b]).astype(float))[1], 1.0)
+    with pytest.raises(ValueError, match="shapes differ"):
+        jaccard_grids(a, np.zeros((3, 3, 3)))
+
+
+def test_jaccard_of_shifted_boxes():
+    a = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    b = a.copy()
+    b.apply_translation([0.05, 0, 0])
+    assert jaccard_meshes(a, b, 80) == pytest.approx(1 / 3, abs=0.03)
+
+
+@pytest.mark.parametrize("bad,match", [
+    (np.zeros((0, 3)), "no finite points"),
+    (np.full((5, 3), np.nan), "no finite points"),
+    (np.zeros((4, 2)), "Nx3"),
+])
+def test_bad_clouds_get_clear_errors(bad, match):
+    with pytest.raises(CloudError, match=match):
+        varley_fit(bad, np.eye(3))
+
+
+def test_cloud_edge_cases_are_defined():
+    # NaN rows are dropped, not propagated.
+    pts = np.array([[0.0, 0.0, 0.5], [np.nan, 0, 0], [0.01, 0.02, 0.52]])
+    assert len(check_cloud(pts)) == 2
+    # A single point: a 1 cm box, the point in voxel (20, 20, 18).
+    frame = varley_fit(np.array([[0.1, 0.2, 0.6]]), np.eye(3))
+    assert frame.voxel_size == pytest.approx(0.01 / 32)
+    assert np.array_equal(np.floor(frame.to_index([[0.1, 0.2, 0.6]])[0]), [20, 20, 18])
+    # Points outside a given grid are counted, not silently wrapped.
+    small = GridFrame(np.zeros(3), np.eye(3), 0.001)
+    grid, outside = occupancy_from_points(np.array([[0.0105, 0.0105, 0.0105], [1.0, 1.0, 1.0]]), small)
+    assert grid.sum() == 1 and grid[10, 10, 10] and outside == 1

@@ -1,0 +1,235 @@
+"""Shape-completion datasets: partial-view grids and ground-truth grids, in shards.
+
+Three splits, as in the paper: ``train`` (training models, training views),
+``holdout_view`` (training models seen from new viewpoints) and
+``holdout_model`` (objects never trained on). Each example is one object seen
+by one camera; the input is the partial cloud's occupancy in the Varley-fit
+grid and the target the full mesh's solid voxelization in the same frame.
+
+Shards are compressed .npz files written atomically, so an interrupted build
+resumes by skipping the shards already on disk. The job list is a pure
+function of the spec, so a resumed build makes exactly the same dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from usn_drake.data import catalog
+from usn_drake.data.views import CameraIntrinsics, DepthNoise, render_partial_view, sample_viewpoint
+from usn_drake.fileio import write_json, write_with
+from usn_drake.geometry.grids import GRID_SIZE, GridFrame, occupancy_from_points, solid_voxelize, varley_fit
+
+SPLITS = ("train", "holdout_view", "holdout_model")
+FORMAT_VERSION = 1
+MIN_VIEW_POINTS = 40
+
+
+class DatasetError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    procedural_per_family: int = 40        # training models per training family
+    procedural_holdout_per_family: int = 4  # holdout models per family (all families)
+    use_ycb: bool = True
+    views_train: int = 16                  # per training model
+    views_holdout_view: int = 2            # per training model, new viewpoints
+    views_holdout_model: int = 8           # per holdout model
+    noise: bool = True
+    seed: int = 0
+    shard_size: int = 256
+    grid_size: int = GRID_SIZE
+
+    def models(self, split: str) -> tuple[str, ...]:
+        ycb_train = catalog.ycb_training() if self.use_ycb else ()
+        ycb_hold = catalog.YCB_HOLDOUT if self.use_ycb else ()
+        if split in ("train", "holdout_view"):
+            return catalog.procedural_training(self.procedural_per_family) + ycb_train
+        if split == "holdout_model":
+            return catalog.procedural_holdout(self.procedural_holdout_per_family) + ycb_hold
+        raise DatasetError(f"unknown split {split!r} (splits: {', '.join(SPLITS)})")
+
+    def views(self, split: str) -> int:
+        return {"train": self.views_train, "holdout_view": self.views_holdout_view,
+                "holdout_model": self.views_holdout_model}[split]
+
+
+@dataclass(frozen=True)
+class Job:
+    split: str
+    object_name: str
+    object_index: int
+    view: int
+    seed: tuple[int, ...]
+
+
+def jobs_for(spec: DatasetSpec, split: str) -> list[Job]:
+    """All examples of a split, object-major (a shard touches few objects)."""
+    split_id = SPLITS.index(split)
+    names = spec.models(split)
+    return [Job(split, name, i, v, (spec.seed, split_id, i, v))
+            for i, name in enumerate(names) for v in range(spec.views(split))]
+
+
+@dataclass
+class Example:
+    inputs: np.ndarray      # bool n^3: voxels holding observed points
+    targets: np.ndarray     # bool n^3: voxel centres inside the full mesh
+    frame: GridFrame
+    X_WC: np.ndarray
+    points_W: np.ndarray = field(repr=False)
+
+
+def make_example(mesh, rng: np.random.Generator, spec: DatasetSpec,
+                 intrinsics: CameraIntrinsics = CameraIntrinsics()) -> Example:
+    """One random view of ``mesh`` (object frame = world) and its two grids."""
+    lo, hi = mesh.bounds
+    target = (lo + hi) / 2
+    noise = DepthNoise() if spec.noise else None
+    for _ in range(8):
+        X_WC = sample_viewpoint(rng, target)
+        view = render_partial_view(mesh, X_WC, intrinsics, noise=noise, rng=rng)
+        if len(view.points_W) >= MIN_VIEW_POINTS:
+            break
+    else:
+        raise DatasetError(f"no view of the object with {MIN_VIEW_POINTS}+ points after 8 tries")
+    frame = varley_fit(view.points_W, X_WC[:3, :3], size=spec.grid_size)
+    inputs, _ = occupancy_from_points(view.points_W, frame)
+    targets = solid_voxelize(mesh, frame)
+    return Example(inputs, targets, frame, X_WC, view.points_W)
+
+
+def shard_path(out: Path, split: str, index: int) -> Path:
+    return out / split / f"shard-{index:05d}.npz"
+
+
+def _build_shard(args: tuple[DatasetSpec, str, int, list[Job], str]) -> tuple[str, int, int]:
+    spec, split, index, jobs, out = args
+    inputs, targets, frames, poses, object_ids = [], [], [], [], []
+    for job in jobs:
+        mesh = catalog.load_object(job.object_name)
+        ex = make_example(mesh, np.random.default_rng(job.seed), spec)
+        inputs.append(np.packbits(ex.inputs.ravel()))
+        targets.append(np.packbits(ex.targets.ravel()))
+        frames.append(ex.frame.as_array())
+        poses.append(ex.X_WC)
+        object_ids.append(job.object_index)
+    path = shard_path(Path(out), split, index)
+    arrays = dict(inputs=np.stack(inputs), targets=np.stack(targets), frames=np.stack(frames),
+                  X_WC=np.stack(poses), object_index=np.array(object_ids, dtype=np.int32),
+                  view=np.array([j.view for j in jobs], dtype=np.int32),
+                  grid_size=np.array(spec.grid_size), version=np.array(FORMAT_VERSION))
+    write_with(path, lambda f: np.savez_compressed(f, **arrays))
+    return split, index, len(jobs)
+
+
+def _shard_is_complete(path: Path, expected: int) -> bool:
+    try:
+        with np.load(path) as z:
+            return int(z["inputs"].shape[0]) == expected
+    except Exception:  # a truncated or foreign file: rebuild it
+        return False
+
+
+def build_dataset(out: Path, spec: DatasetSpec, splits=SPLITS, workers: int | None = None,
+                  progress: bool = True) -> dict:
+    """Write (or finish writing) the dataset in ``out``; returns the manifest."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    manifest_path = out / "dataset.json"
+    if manifest_path.exists():
+        old = json.loads(manifest_path.read_text())
+        if old.get("spec") != asdict(spec):
+            raise DatasetError(f"{out} holds a dataset made with other settings ({manifest_path}); "
+                               "use another --out or the same options")
+    manifest = {"version": FORMAT_VERSION, "spec": asdict(spec), "complete": False,
+                "objects": {s: list(spec.models(s)) for s in splits}, "splits": {}}
+    write_json(manifest_path, manifest)
+
+    tasks, done = [], 0
+    for split in splits:
+        jobs = jobs_for(spec, split)
+        n_shards = (len(jobs) + spec.shard_size - 1) // spec.shard_size
+        manifest["splits"][split] = {"examples": len(jobs), "shards": n_shards}
+        for i in range(n_shards):
+            chunk = jobs[i * spec.shard_size:(i + 1) * spec.shard_size]
+            if _shard_is_complete(shard_path(out, split, i), len(chunk)):
+                done += len(chunk)
+            else:
+                tasks.append((spec, split, i, chunk, str(out)))
+    total = sum(v["examples"] for v in manifest["splits"].values())
+    workers = workers or min(len(os.sched_getaffinity(0)), max(1, len(tasks)))
+    bar = tqdm(total=total, initial=done, unit="ex", desc="dataset", disable=not progress, smoothing=0.1)
+    if workers <= 1:
+        for t in tasks:
+            bar.update(_build_shard(t)[2])
+    else:
+        with get_context("fork" if os.name == "posix" else "spawn").Pool(workers) as pool:
+            for _, _, n in pool.imap_unordered(_build_shard, tasks):
+                bar.update(n)
+    bar.close()
+    manifest["complete"] = True
+    write_json(manifest_path, manifest)
+    return manifest
+
+
+@dataclass
+class SplitData:
+    inputs: np.ndarray        # uint8, packed bits: N x ceil(n^3 / 8)
+    targets: np.ndarray
+    frames: np.ndarray        # N x 14 (GridFrame.as_array)
+    X_WC: np.ndarray          # N x 4 x 4
+    object_names: list[str]   # per example
+    grid_size: int
+
+    def __len__(self) -> int:
+        return len(self.inputs)
+
+    def unpack(self, which: str, index) -> np.ndarray:
+        """Bool grids (n^3 each) of ``which`` = "inputs" | "targets" for ``index`` (int or slice/array)."""
+        n = self.grid_size
+        packed = getattr(self, which)[index]
+        bits = np.unpackbits(np.atleast_2d(packed), axis=1, count=n ** 3).astype(bool)
+        grids = bits.reshape(-1, n, n, n)
+        return grids[0] if np.isscalar(index) or isinstance(index, (int, np.integer)) else grids
+
+    def frame(self, index: int) -> GridFrame:
+        return GridFrame.from_array(self.frames[index])
+
+
+def load_split(data_dir: Path, split: str) -> SplitData:
+    """All shards of one split (packed: 16 kB per example in memory)."""
+    data_dir = Path(data_dir)
+    manifest_path = data_dir / "dataset.json"
+    if not manifest_path.exists():
+        raise DatasetError(f"{data_dir}: no dataset.json (make one with `usn-drake data make`)")
+    manifest = json.loads(manifest_path.read_text())
+    if split not in manifest["splits"]:
+        raise DatasetError(f"{data_dir}: no split {split!r} (has {', '.join(manifest['splits'])})")
+    names = manifest["objects"][split]
+    parts = {k: [] for k in ("inputs", "targets", "frames", "X_WC", "object_index")}
+    grid_size = manifest["spec"]["grid_size"]
+    for i in range(manifest["splits"][split]["shards"]):
+        path = shard_path(data_dir, split, i)
+        try:
+            with np.load(path) as z:
+                for k in parts:
+                    parts[k].append(z[k])
+        except FileNotFoundError:
+            raise DatasetError(f"{path}: missing shard; rerun `usn-drake data make` to finish the dataset") from None
+        except Exception as exc:
+            raise DatasetError(f"{path}: unreadable shard ({exc}); delete it and rerun `usn-drake data make`") from None
+    if not parts["inputs"]:
+        raise DatasetError(f"{data_dir}: split {split!r} is empty")
+    arrays = {k: np.concatenate(v) for k, v in parts.items()}
+    return SplitData(arrays["inputs"], arrays["targets"], arrays["frames"], arrays["X_WC"],
+                     [names[i] for i in arrays["object_index"]], grid_size)
