@@ -8,8 +8,10 @@ import sys
 import time
 from pathlib import Path
 
+from usn_drake.completion.checkpoints import CheckpointError
 from usn_drake.data.dataset import DatasetError
 from usn_drake.geometry.grids import CloudError
+from usn_drake.grasping.run import GraspFileError
 from usn_drake.station.yaml_check import ScenarioError
 
 
@@ -93,6 +95,97 @@ def _cmd_data_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_complete(args: argparse.Namespace) -> int:
+    from usn_drake.completion.run import complete_file
+
+    out = Path(args.out or f"runs/complete_{Path(args.cloud).stem}")
+    s = complete_file(Path(args.cloud), out, samples=args.samples, method=args.method, seed=args.seed,
+                      checkpoint=Path(args.checkpoint) if args.checkpoint else None,
+                      sample_meshes=not args.no_sample_meshes, plot=not args.no_plot)
+    t = s["timings"]
+    print(f"{args.cloud}: {s['points']} points -> {s['samples']} {args.method} sample(s); wrote {out}/ "
+          f"(mean.obj, {len(s['files'].get('sample_meshes', []))} sample meshes, grids.npz, summary.json)")
+    print(f"completion + meshes {t['completion_and_meshes']:.3f} s (forward {t['forward']:.3f}, "
+          f"meshing {t['meshing']:.3f}); total {t['total']:.2f} s")
+    return 0
+
+
+def _cmd_grasp(args: argparse.Namespace) -> int:
+    from usn_drake.grasping.run import plan_from_cloud
+
+    out = Path(args.out)
+    doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples, candidates=args.candidates,
+                          metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
+                          checkpoint=Path(args.checkpoint) if args.checkpoint else None, top=args.top)
+    t = doc["timings"]
+    print(f"{len(doc['grasps'])} grasps reaching the mean shape (of {doc['candidates']} candidates, "
+          f"{doc['samples']} samples); wrote {out}")
+    for g in doc["grasps"][:5]:
+        print(f"  #{g['rank']}: mean epsilon {g['mean_epsilon']:.4f}, mean volume {g['mean_volume']:.4f}, "
+              f"spread {g['spread']:.2f}, {len(g['contacts'])} contacts")
+    print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()) +
+          f"; {doc['pairs_scored_per_s']} grasp-shape pairs scored per second")
+    return 0
+
+
+def _cmd_quality(args: argparse.Namespace) -> int:
+    from usn_drake.grasping.run import score_on_mesh
+
+    doc = score_on_mesh(Path(args.mesh), Path(args.grasps), mu=args.mu, out=Path(args.out) if args.out else None)
+    for r in doc["results"][: args.show]:
+        planned = r["planned_mean_epsilon"]
+        print(f"  #{r['rank']}: epsilon {r['epsilon']:.4f} (planned mean {planned if planned is None else round(planned, 4)}),"
+              f" volume {r['volume']:.4f}{'' if r['reached'] else ', never reached the mesh'}")
+    if args.out:
+        print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from usn_drake.completion.training import TrainConfig, train
+
+    network = {}
+    if args.width is not None:
+        if args.model != "usn":
+            raise UserError("--width applies to --model usn")
+        network["width"] = args.width
+    if args.va_hidden:
+        if args.model != "va":
+            raise UserError("--va-hidden applies to --model va")
+        network["hidden"] = tuple(int(h) for h in args.va_hidden.split(","))
+    if args.va_filters:
+        network["filters"] = args.va_filters
+    out = args.out or f"runs/train_{args.model}"
+    config = TrainConfig(data=args.data, out=out, model=args.model, network=network or None, epochs=args.epochs,
+                         batch_size=args.batch_size, lr=args.lr, seed=args.seed, val_examples=args.val_examples,
+                         max_steps_per_epoch=args.max_steps, threads=args.threads, device=args.device)
+    result = train(config)
+    print(f"{out}: {result['epochs']} epochs, best holdout-model Jaccard {result['best_holdout_model_jaccard']:.3f}"
+          f" ({result['parameters']:,} parameters, {result['device']}); log in {out}/log.csv")
+    if args.export:
+        from usn_drake.completion.checkpoints import load_checkpoint, save_checkpoint
+
+        model, meta = load_checkpoint(Path(out) / "best.pt")
+        meta = {**meta, "data": str(args.data), "train_config": str(config)}
+        save_checkpoint(args.export, model, meta=meta, half=True)
+        print(f"exported half-precision weights to {args.export}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from usn_drake.completion.sampler import DEFAULT_CHECKPOINTS
+    from usn_drake.experiments.completion_eval import evaluate_completion, table_markdown
+    from usn_drake.fileio import write_json
+
+    va = None if args.no_va else Path(args.va or DEFAULT_CHECKPOINTS["va"])
+    result = evaluate_completion(Path(args.data), Path(args.usn or DEFAULT_CHECKPOINTS["usn"]), va,
+                                 samples=args.samples, limit=args.limit or None)
+    print(table_markdown(result))
+    if args.out:
+        write_json(args.out, result)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from usn_drake.experiments import bench
 
@@ -102,6 +195,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_data()
     elif args.what == "meshing":
         result = bench.bench_meshing(repeats=args.repeats)
+    elif args.what == "completion":
+        result = bench.bench_completion(repeats=args.repeats)
     else:  # argparse restricts the choices
         raise UserError(f"unknown benchmark {args.what!r}")
     text = json.dumps(result, indent=2)
@@ -153,8 +248,69 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--out", help="PNG path (default: <split>-<index>.png)")
     show.set_defaults(func=_cmd_data_show)
 
+    co = sub.add_parser("complete", help="complete one partial cloud: sampled shapes, mean, uncertainty, meshes")
+    co.add_argument("--cloud", required=True, help=".npy (camera frame), .npz (points + X_WC) or .ply")
+    co.add_argument("--samples", type=int, default=20)
+    co.add_argument("--method", choices=["usn", "sn", "va"], default="usn")
+    co.add_argument("--seed", type=int, default=0)
+    co.add_argument("--checkpoint", help="network file (default: the shipped models/completion/<usn|va>.pt)")
+    co.add_argument("--out", help="output folder (default: runs/complete_<cloud name>)")
+    co.add_argument("--no-sample-meshes", action="store_true", help="mesh only the mean shape")
+    co.add_argument("--no-plot", action="store_true", help="skip uncertainty.png")
+    co.set_defaults(func=_cmd_complete)
+
+    gr = sub.add_parser("grasp", help="complete a cloud and plan robust Barrett grasps over the sampled shapes")
+    gr.add_argument("--cloud", required=True)
+    gr.add_argument("--samples", type=int, default=20)
+    gr.add_argument("--candidates", type=int, default=600)
+    gr.add_argument("--metric", choices=["epsilon", "volume"], default="epsilon")
+    gr.add_argument("--method", choices=["usn", "sn", "va"], default="usn")
+    gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform")
+    gr.add_argument("--mu", type=float, default=1.0, help="friction coefficient (GraspIt's rubber: 1.0)")
+    gr.add_argument("--seed", type=int, default=0)
+    gr.add_argument("--top", type=int, help="keep only the best N grasps")
+    gr.add_argument("--checkpoint")
+    gr.add_argument("--out", default="grasps.json")
+    gr.set_defaults(func=_cmd_grasp)
+
+    qu = sub.add_parser("quality", help="score given grasps on a mesh (e.g. the ground truth) with the same closure")
+    qu.add_argument("--mesh", required=True)
+    qu.add_argument("--grasps", required=True)
+    qu.add_argument("--mu", type=float, default=1.0)
+    qu.add_argument("--out", help="write the scores as JSON")
+    qu.add_argument("--show", type=int, default=10)
+    qu.set_defaults(func=_cmd_quality)
+
+    tr = sub.add_parser("train", help="train a completion network (resumes when --out holds a run)")
+    tr.add_argument("--data", required=True, help="dataset folder from `usn-drake data make`")
+    tr.add_argument("--model", choices=["usn", "va"], default="usn")
+    tr.add_argument("--out", help="run folder (default: runs/train_<model>)")
+    tr.add_argument("--epochs", type=int, default=5)
+    tr.add_argument("--batch-size", type=int, default=32)
+    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--width", type=float, help="USN width multiplier (1.0 = the paper's 35.5 M parameters)")
+    tr.add_argument("--va-filters", type=int, help="VA convolution filters")
+    tr.add_argument("--va-hidden", help="VA dense widths, comma-separated, e.g. 1000,128")
+    tr.add_argument("--val-examples", type=int, default=256, help="examples per validation split per epoch")
+    tr.add_argument("--max-steps", type=int, help="cap on steps per epoch (quick runs)")
+    tr.add_argument("--threads", type=int, help="torch CPU threads")
+    tr.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
+    tr.add_argument("--export", help="after training, write best.pt in half precision to this file")
+    tr.set_defaults(func=_cmd_train)
+
+    ev = sub.add_parser("evaluate", help="completion Jaccard table (VA, SN, USN) on a dataset's three splits")
+    ev.add_argument("--data", required=True)
+    ev.add_argument("--usn", help="USN checkpoint (default: shipped)")
+    ev.add_argument("--va", help="VA checkpoint (default: shipped)")
+    ev.add_argument("--no-va", action="store_true")
+    ev.add_argument("--samples", type=int, default=10, help="MC-dropout samples for USN's mean")
+    ev.add_argument("--limit", type=int, default=512, help="examples per split (0: all)")
+    ev.add_argument("--out", help="write the result as JSON")
+    ev.set_defaults(func=_cmd_evaluate)
+
     bench = sub.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
-    bench.add_argument("what", choices=["station", "data", "meshing"])
+    bench.add_argument("what", choices=["station", "data", "meshing", "completion"])
     bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"))
     bench.add_argument("--repeats", type=int, default=5)
     bench.add_argument("--out", help="also write the JSON here")
@@ -167,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ScenarioError, UserError, DatasetError, CloudError) as exc:
+    except (ScenarioError, UserError, DatasetError, CloudError, CheckpointError, GraspFileError) as exc:
         print(f"usn-drake: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -121,3 +121,56 @@ def bench_meshing(repeats: int = 5) -> dict:
     worst = max(per_case.values())
     return {"benchmark": "meshing", "ms_per_grid": per_case, "worst_ms": worst, "target_ms": 50.0,
             "meets_target": worst < 50.0, "machine": machine_info()}
+
+
+def bench_completion(samples: int = 20, repeats: int = 3, checkpoint: Path | None = None) -> dict:
+    """The shipped USN: N samples plus N + 1 meshes for a real station cloud (target 1 s on 2 cores);
+    the paper configuration's N-sample forward pass; training throughput of the shipped width."""
+    import numpy as np
+    import torch
+
+    from usn_drake.completion.networks import PAPER_USN, USN, set_mc_dropout
+    from usn_drake.completion.sampler import ShapeCompleter, completion_meshes
+    from usn_drake.data import catalog
+    from usn_drake.data.views import look_at, render_partial_view
+
+    mesh = catalog.load_object("006_mustard_bottle").copy()
+    mesh.apply_translation([0.55, 0.0, 0.0])
+    X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.08])
+    view = render_partial_view(mesh, X_WC)
+    completer = ShapeCompleter.from_checkpoint("usn", checkpoint)
+    runs = []
+    for i in range(repeats + 1):
+        t = time.perf_counter()
+        completion = completer.complete(view.points_W, X_WC[:3, :3], n_samples=samples, seed=i)
+        completion_meshes(completion, view.points_W)
+        total = time.perf_counter() - t
+        if i:  # the first call warms up oneDNN kernels
+            runs.append({"total_s": round(total, 3), **{k: round(v, 3) for k, v in completion.timings.items()}})
+    best = min(r["total_s"] for r in runs)
+
+    paper = set_mc_dropout(USN(PAPER_USN), True)
+    x = torch.zeros(samples, 1, 40, 40, 40)
+    with torch.no_grad():
+        paper(x)
+        t = time.perf_counter()
+        paper(x)
+        paper_forward = time.perf_counter() - t
+
+    model = completer.model
+    model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    xb = (torch.rand(32, 1, 40, 40, 40) > 0.9).float()
+    times = []
+    for _ in range(3):
+        t = time.perf_counter()
+        loss = torch.nn.functional.binary_cross_entropy(model(xb).clamp(1e-6, 1 - 1e-6), xb)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        times.append(time.perf_counter() - t)
+    return {"benchmark": "completion", "samples": samples, "meshes": samples + 1,
+            "best_total_s": best, "target_s": 1.0, "meets_target": best <= 1.0, "runs": runs,
+            "paper_config_forward_s": round(paper_forward, 3),
+            "training_examples_per_s": round(32 / min(times), 1), "torch_threads": torch.get_num_threads(),
+            "machine": machine_info()}

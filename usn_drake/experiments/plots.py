@@ -97,3 +97,28 @@ def save_grid_pair_figure(path: Path, inputs: np.ndarray, targets: np.ndarray, t
     data = _figure_bytes(fig)
     plt.close(fig)
     return write_atomically(path, data)
+
+
+def save_uncertainty_figure(path: Path, input_grid: np.ndarray, mean: np.ndarray, variance: np.ndarray,
+                            title: str) -> Path:
+    """Input, mean shape and per-voxel variance, as projections along the camera's view axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    panels = [(input_grid.max(axis=2), "observed voxels (max over depth)", "Greys", None),
+              (mean.max(axis=2), "mean occupancy (max over depth)", "viridis", (0, 1)),
+              (variance.max(axis=2), "variance across samples (max over depth)", "magma", None)]
+    for ax, (img, name, cmap, lim) in zip(axes, panels):
+        im = ax.imshow(img.T, cmap=cmap, origin="upper", vmin=None if lim is None else lim[0],
+                       vmax=None if lim is None else lim[1])
+        ax.set_title(name, fontsize=10)
+        ax.set_xlabel("x (right)")
+        ax.set_ylabel("y (down)")
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.suptitle(title)
+    data = _figure_bytes(fig)
+    plt.close(fig)
+    return write_atomically(path, data)

@@ -1,0 +1,134 @@
+"""Completion networks, MC-dropout sampler, checkpoints and training (small widths: fast)."""
+
+import numpy as np
+import pytest
+import torch
+
+from usn_drake.completion.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from usn_drake.completion.networks import (PAPER_USN, USN, VA, USNConfig, VAConfig, count_parameters,
+                                           set_mc_dropout)
+from usn_drake.completion.sampler import ShapeCompleter, completion_meshes
+
+SMALL = USNConfig(width=0.125)
+
+
+def _input(seed=0):
+    g = np.zeros((40, 40, 40), dtype=bool)
+    g[12:28, 12:28, 10:14] = np.random.default_rng(seed).random((16, 16, 4)) > 0.3
+    return g
+
+
+def test_paper_configuration_size():
+    n = count_parameters(USN(PAPER_USN))
+    assert abs(n - 35.5e6) / 35.5e6 < 0.01
+
+
+@pytest.mark.parametrize("net", [USN(SMALL), VA(VAConfig(filters=4, hidden=(16,)))], ids=["usn", "va"])
+def test_output_shapes_and_range(net):
+    y = net.eval()(torch.rand(3, 1, 40, 40, 40))
+    assert y.shape == (3, 1, 40, 40, 40)
+    assert float(y.min()) >= 0 and float(y.max()) <= 1
+
+
+def test_dropout_varies_samples_only_in_mc_mode():
+    completer = ShapeCompleter(USN(SMALL), "usn")
+    s = completer.sample_grid(_input(), 6, seed=1)
+    assert s.shape == (6, 40, 40, 40)
+    assert np.std(s, axis=0).max() > 1e-3  # each sample has its own masks
+    np.testing.assert_array_equal(s, completer.sample_grid(_input(), 6, seed=1))  # same seed, same samples
+    assert not np.array_equal(s, completer.sample_grid(_input(), 6, seed=2))
+    sn = ShapeCompleter(completer.model, "sn")
+    a, b = sn.sample_grid(_input(), 6, seed=1), sn.sample_grid(_input(), 6, seed=9)
+    assert a.shape == (1, 40, 40, 40)  # deterministic: one sample
+    np.testing.assert_array_equal(a, b)
+
+
+def test_batchnorm_statistics_never_change_at_test_time():
+    net = USN(SMALL)
+    net.train()
+    net(torch.rand(4, 1, 40, 40, 40))  # give the running stats non-default values
+    before = {k: v.clone() for k, v in net.state_dict().items() if "running" in k}
+    completer = ShapeCompleter(net, "usn")
+    completer.sample_grid(_input(), 8, seed=0)
+    after = {k: v for k, v in net.state_dict().items() if "running" in k}
+    for k in before:
+        assert torch.equal(before[k], after[k]), k
+    assert not net.enc1[2].training  # BatchNorm in eval mode, dropout on
+    assert all(m.training for m in net.modules() if isinstance(m, torch.nn.Dropout))
+
+
+def test_one_batched_pass_matches_per_sample_masks():
+    net = set_mc_dropout(USN(SMALL), True)
+    x = torch.from_numpy(_input().astype(np.float32))[None, None].repeat(4, 1, 1, 1, 1)
+    torch.manual_seed(0)
+    y = net(x)
+    assert not torch.allclose(y[0], y[1])
+
+
+def test_checkpoint_round_trip_half_precision(tmp_path):
+    net = USN(SMALL)
+    path = save_checkpoint(tmp_path / "usn.pt", net, meta={"note": "test"}, half=True)
+    loaded, meta = load_checkpoint(path, expect_kind="usn")
+    assert meta["note"] == "test"
+    for (k, a), b in zip(net.state_dict().items(), loaded.state_dict().values()):
+        assert b.dtype == a.dtype, k
+        assert torch.allclose(a.double(), b.double(), atol=1e-2, rtol=1e-2), k
+
+
+def test_bad_checkpoints_are_named(tmp_path):
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "missing.pt")
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"\x00garbage" * 10)
+    with pytest.raises(CheckpointError, match="corrupt.pt: not a readable checkpoint"):
+        load_checkpoint(corrupt)
+    va_path = save_checkpoint(tmp_path / "va.pt", VA(VAConfig(filters=4, hidden=(8,))))
+    with pytest.raises(CheckpointError, match="holds a 'va' network"):
+        load_checkpoint(va_path, expect_kind="usn")
+    torch.save({"format": "usn_drake.completion", "version": 1, "kind": "usn", "config": {"width": 0.25},
+                "state_dict": USN(SMALL).state_dict(), "meta": {}}, tmp_path / "mismatch.pt")
+    with pytest.raises(CheckpointError, match="weights do not match"):
+        load_checkpoint(tmp_path / "mismatch.pt")
+    torch.save({"hello": 1}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not a usn_drake completion checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+
+
+def test_completion_of_a_cloud_gives_meshes_in_its_frame():
+    import trimesh
+
+    from usn_drake.data.views import look_at, render_partial_view
+
+    mesh = trimesh.creation.box(extents=[0.06, 0.06, 0.12])
+    mesh.apply_translation([0.5, 0.1, 0.06])
+    X_WC = look_at([0.5, -0.5, 0.4], [0.5, 0.1, 0.06])
+    view = render_partial_view(mesh, X_WC)
+    completion = ShapeCompleter(USN(SMALL), "usn").complete(view.points_W, X_WC[:3, :3], n_samples=3, seed=0)
+    assert completion.samples.shape == (3, 40, 40, 40)
+    assert completion.variance.shape == (40, 40, 40)
+    mean_mesh, samples = completion_meshes(completion, view.points_W)
+    assert len(samples) == 3
+    # Observed points are trusted: the mean mesh covers them, in the world frame.
+    lo, hi = mean_mesh.bounds
+    assert np.all(view.points_W.min(0) >= lo - 0.01) and np.all(view.points_W.max(0) <= hi + 0.01)
+
+
+def test_short_training_run_lowers_the_loss(tmp_path):
+    from usn_drake.completion.training import TrainConfig, train
+    from usn_drake.data.dataset import DatasetSpec, build_dataset
+
+    spec = DatasetSpec(procedural_per_family=2, procedural_holdout_per_family=1, use_ycb=False, views_train=3,
+                       views_holdout_view=1, views_holdout_model=1, shard_size=64)
+    build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
+    config = TrainConfig(data=str(tmp_path / "ds"), out=str(tmp_path / "run"), model="usn",
+                         network={"width": 0.125}, epochs=3, batch_size=8, lr=2e-3, val_examples=16, threads=2)
+    result = train(config, progress=False)
+    log = result["log"]
+    assert len(log) == 3
+    assert log[-1]["train_bce"] < log[0]["train_bce"]
+    assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 4
+    # Resume: asking for one more epoch continues from the checkpoint.
+    more = train(TrainConfig(**{**config.__dict__, "epochs": 4}), progress=False)
+    assert [r["epoch"] for r in more["log"]] == [1, 2, 3, 4]
+    model, _ = load_checkpoint(tmp_path / "run" / "best.pt", expect_kind="usn")
+    assert isinstance(model, USN)

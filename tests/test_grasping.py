@@ -1,0 +1,143 @@
+"""Barrett closure, signed distances, grasp quality and robust ranking, with known answers."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from usn_drake.grasping.candidates import palm_pose, uniform_candidates
+from usn_drake.grasping.closure import LINKS, close_hand, palm_points
+from usn_drake.grasping.hand_model import default_hand, finger_link_poses
+from usn_drake.grasping.planner import Scores, rank_candidates, score_closures, torch_threads
+from usn_drake.grasping.quality import grasp_quality
+from usn_drake.grasping.sdf import sdf_from_mesh, sdf_from_probability_grids
+from usn_drake.robots import barrett as bh
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    mesh = trimesh.creation.cylinder(radius=0.035, height=0.15, sections=96)
+    mesh.apply_translation([0.5, 0.0, 0.075])
+    return mesh, sdf_from_mesh(mesh)
+
+
+def test_kinematics_come_from_the_model_file():
+    hand = default_hand()
+    assert hand.joints["bh_finger2_spread"].mimic_of == "bh_finger1_spread"
+    spread, prox, dist = 0.4, np.array([0.2, 0.7, 1.3]), np.array([0.9, 0.5, 0.1])
+    expected = bh.fingertip_positions(spread, prox, dist)
+    for f in (1, 2, 3):
+        X = finger_link_poses(hand, f, spread, prox[f - 1], dist[f - 1])
+        np.testing.assert_allclose(X[f"bh_finger{f}_tip"][:3, 3], expected[f - 1], atol=1e-9)
+
+
+def test_signed_distance_of_a_sphere():
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    sdf = sdf_from_mesh(sphere, voxel_size=0.002)
+    rng = np.random.default_rng(0)
+    dirs = rng.normal(size=(500, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    pts = dirs * rng.uniform(0.02, 0.08, (500, 1))
+    d, n = sdf.query(pts[None])
+    true = np.linalg.norm(pts, axis=1) - 0.05
+    assert np.abs(d[0].numpy() - true).max() < 0.003  # within about a voxel
+    assert np.median((n[0].numpy() * dirs).sum(1)) > 0.99  # outward normals
+    assert float(sdf.query(np.array([[[0.5, 0.0, 0.0]]]))[0]) == pytest.approx(0.45, abs=0.005)
+
+
+def test_two_opposed_frictionless_contacts_have_zero_epsilon():
+    pts = np.array([[0.03, 0, 0], [-0.03, 0, 0]])
+    normals = np.array([[1.0, 0, 0], [-1.0, 0, 0]])
+    q = grasp_quality(pts, normals, np.zeros(3), 0.03, mu=0.0)
+    assert q.epsilon == 0.0
+
+
+def test_symmetric_three_finger_grasp_on_a_cylinder():
+    angles = np.deg2rad([90, 210, 330])
+    normals = np.stack([np.cos(angles), np.sin(angles), np.zeros(3)], axis=1)
+    pts = 0.035 * normals
+    q = grasp_quality(pts, normals, np.zeros(3), 0.075, mu=1.0)
+    assert q.epsilon > 0 and q.volume > 0
+
+
+def test_quality_is_invariant_to_rigid_motion_and_grows_with_friction():
+    rng = np.random.default_rng(2)
+    normals = rng.normal(size=(4, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    pts = 0.04 * normals
+    q = grasp_quality(pts, normals, np.zeros(3), 0.04, mu=1.0)
+    R = trimesh.transformations.random_rotation_matrix(rng.random(3))[:3, :3]
+    t = np.array([0.3, -0.2, 0.7])
+    q2 = grasp_quality(pts @ R.T + t, normals @ R.T, t, 0.04, mu=1.0)
+    assert q2.epsilon == pytest.approx(q.epsilon, rel=1e-6, abs=1e-9)
+    assert q2.volume == pytest.approx(q.volume, rel=1e-6)
+    volumes = [grasp_quality(pts, normals, np.zeros(3), 0.04, mu=mu).volume for mu in (0.3, 0.6, 1.0)]
+    assert volumes[0] < volumes[1] < volumes[2]
+
+
+def test_closure_stops_where_the_surface_is(cylinder):
+    mesh, sdf = cylinder
+    X = palm_pose(np.array([0.3, 0.0, 0.075]), np.array([1.0, 0.0, 0.0]), np.pi / 2)
+    with torch_threads(1):
+        r = close_hand(X[None], np.array([0.0]), sdf)
+    assert r.touched[0, 0]
+    # The first part to touch: exact ray casts from every hand point along the approach.
+    X_start = X.copy()
+    X_start[:3, 3] -= 0.2 * X[:3, 2]
+    palm = palm_points(default_hand()) @ X_start[:3, :3].T + X_start[:3, 3]
+    hits, ray, _ = mesh.ray.intersects_location(palm, np.tile(X[:3, 2], (len(palm), 1)))
+    exact = np.min(np.linalg.norm(hits - palm[ray], axis=1))
+    travel = np.linalg.norm(r.X_WP[0, 0, :3, 3] - X_start[:3, 3])
+    # Fingertips lead the palm, so the hand may stop earlier, never later than the palm's hit.
+    assert travel <= exact + sdf.frame.voxel_size / 2
+    # With the fingers swept back the palm touches first: closure within half a voxel of the ray hit.
+    assert travel >= exact - 0.05
+
+
+def test_closed_fingers_wrap_without_penetrating(cylinder):
+    mesh, sdf = cylinder
+    X = palm_pose(np.array([0.3, 0.0, 0.075]), np.array([1.0, 0.0, 0.0]), np.pi / 2)
+    with torch_threads(1):
+        r = close_hand(X[None], np.array([0.0]), sdf)
+    ic = r.in_contact[0, 0]
+    for f in range(3):  # every finger touches with its proximal or distal link
+        assert ic[1 + 2 * f] or ic[2 + 2 * f], LINKS[1 + 2 * f]
+    pts = r.contact_points[0, 0][ic]
+    radial = np.linalg.norm(pts[:, :2] - [0.5, 0.0], axis=1)
+    assert np.all(np.abs(radial - 0.035) < 0.003)  # contacts on the surface, no penetration beyond 3 mm
+    scores = score_closures(r, sdf)
+    assert scores.epsilon[0, 0] > 0.05
+
+
+def test_every_candidate_points_at_the_object(cylinder):
+    mesh, _ = cylinder
+    c = uniform_candidates(mesh.bounds, min_height=0.02)
+    assert len(c) == 600
+    centre = mesh.bounds.mean(axis=0)
+    to_centre = centre - c.X_WP[:, :3, 3]
+    to_centre /= np.linalg.norm(to_centre, axis=1, keepdims=True)
+    cos = np.einsum("ij,ij->i", c.X_WP[:, :3, 2], to_centre)
+    lifted = c.X_WP[:, 2, 3] > 0.02 + 1e-9
+    assert np.all(cos[lifted] > 0.999)
+    assert np.all(cos > 0.9)
+    assert np.all(c.X_WP[:, 2, 3] >= 0.02 - 1e-9)
+
+
+def test_ranking_is_by_mean_with_deterministic_ties():
+    scores = Scores(epsilon=np.array([[0.1, 0.3], [0.2, 0.2], [0.4, 0.0], [0.05, 0.05]]), volume=np.ones((4, 2)))
+    assert list(rank_candidates(scores, "epsilon")) == [0, 1, 2, 3]
+    assert list(rank_candidates(scores, "volume")) == [0, 1, 2, 3]
+    with pytest.raises(ValueError, match="unknown metric"):
+        rank_candidates(scores, "beauty")
+
+
+def test_probability_grid_shapes(cylinder):
+    from usn_drake.geometry.grids import varley_fit, solid_voxelize
+
+    mesh, _ = cylinder
+    frame = varley_fit(mesh.vertices, np.eye(3))
+    grid = solid_voxelize(mesh, frame).astype(np.float32)
+    batch = sdf_from_probability_grids(np.stack([grid, grid]), frame)
+    assert len(batch) == 2
+    d, _ = batch.query(np.array([[[0.5, 0.0, 0.075]], [[0.5, 0.0, 0.2]]]))
+    assert float(d[0, 0]) < -0.02 and float(d[1, 0]) > 0.0
+    assert batch.stats[0].max_radius == pytest.approx(np.hypot(0.035, 0.075), rel=0.1)

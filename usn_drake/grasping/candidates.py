@@ -1,0 +1,90 @@
+"""Grasp candidates: palm poses on an ellipsoid around the shape, facing its centre.
+
+As in the authors' code: approach points on an ellipsoid of 1.5x the half
+bounding box, the palm's +z towards the centre, and regular grids of
+directions, rolls about the approach, and spreads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Candidates:
+    X_WP: np.ndarray      # C x 4 x 4 palm poses on the ellipsoid (+z = approach, towards the centre)
+    spread: np.ndarray    # C
+
+    def __len__(self) -> int:
+        return len(self.spread)
+
+
+def palm_pose(position: np.ndarray, approach: np.ndarray, roll: float) -> np.ndarray:
+    """Palm frame at ``position`` with +z along ``approach`` and x turned by ``roll`` about it."""
+    z = np.asarray(approach, float) / np.linalg.norm(approach)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.95 else np.array([1.0, 0.0, 0.0])  # any fixed reference
+    x0 = np.cross(ref, z)
+    x0 /= np.linalg.norm(x0)
+    y0 = np.cross(z, x0)
+    x = np.cos(roll) * x0 + np.sin(roll) * y0
+    X = np.eye(4)
+    X[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    X[:3, 3] = position
+    return X
+
+
+def _up_basis(up) -> np.ndarray:
+    """Columns e1, e2, up: a right-handed basis whose third axis is ``up``."""
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    e1 = np.cross([0.0, 1.0, 0.0] if abs(up[1]) < 0.9 else [1.0, 0.0, 0.0], up)
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(up, e1), up], axis=1)
+
+
+def _direction(az: float, el: float, basis: np.ndarray) -> np.ndarray:
+    return basis @ np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
+
+def _lift(p: np.ndarray, up: np.ndarray, min_height: float | None) -> np.ndarray:
+    if min_height is not None and p @ up < min_height:
+        p = p + (min_height - p @ up) * up
+    return p
+
+
+def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(0.0, 20.0, 40.0, 60.0, 80.0),
+                       rolls: int = 4, spreads=(0.0, np.pi / 3, np.pi / 2), scale: float = 1.5,
+                       min_height: float | None = None, up=(0.0, 0.0, 1.0)) -> Candidates:
+    """Regular grid of candidates: directions x rolls x spreads (600 by default).
+
+    ``bounds`` (2x3) is the shape's world bounding box; elevations are above the
+    horizon (z up), so no candidate comes from under the table. Approach points
+    lower than ``min_height`` are lifted to it (keeps the palm above the table).
+    """
+    lo, hi = np.asarray(bounds, float)
+    centre, half = (lo + hi) / 2, (hi - lo) / 2 * scale
+    poses, spread = [], []
+    for el in np.deg2rad(np.asarray(elevations_deg, float)):
+        for az in np.linspace(0, 2 * np.pi, n_azimuth, endpoint=False):
+            d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+            p = centre + half * d
+            if min_height is not None:
+                p[2] = max(p[2], min_height)
+            for roll in np.linspace(0, np.pi, rolls, endpoint=False):
+                X = palm_pose(p, centre - p, roll)
+                for s in spreads:
+                    poses.append(X)
+                    spread.append(s)
+    return Candidates(np.stack(poses), np.asarray(spread, float))
+
+
+def candidates_from_params(centre: np.ndarray, half: np.ndarray, params: np.ndarray,
+                           min_height: float | None = None, up=(0.0, 0.0, 1.0)) -> Candidates:
+    """Candidates from (azimuth, elevation, roll, spread) rows: the annealing planner's state."""
+    basis = _up_basis(up)
+    poses = []
+    for az, el, roll, _ in params:
+        p = _lift(centre + half * _direction(az, el, basis), basis[:, 2], min_height)
+        poses.append(palm_pose(p, centre - p, roll))
+    return Candidates(np.stack(poses), np.asarray(params[:, 3], float))

@@ -1,0 +1,158 @@
+"""Robust grasp planning over sampled shapes: the paper's Algorithm 1, without GraspIt.
+
+Candidates are generated around the mean shape and closed on it (that gives
+each grasp's palm pose, joints and contacts); every candidate is then closed
+on every sampled shape from the same start and scored there. Grasps are ranked
+by the mean of epsilon (or volume) over the samples; the per-sample values are
+kept. Ties break by candidate index, so the ranking is deterministic.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from usn_drake.grasping.candidates import Candidates, candidates_from_params, uniform_candidates
+from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
+from usn_drake.grasping.quality import grasp_quality
+from usn_drake.grasping.sdf import SignedDistanceBatch
+
+METRICS = ("epsilon", "volume")
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Small tensor ops are far slower with several intra-op threads here; closure runs on one."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+@dataclass
+class Scores:
+    epsilon: np.ndarray   # C x S
+    volume: np.ndarray    # C x S
+
+
+def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0) -> Scores:
+    """epsilon and volume for every (candidate, shape) of a closure result."""
+    C, S = result.touched.shape
+    eps, vol = np.zeros((C, S)), np.zeros((C, S))
+    for s in range(S):
+        centroid, radius = sdf.stats[s].centroid, sdf.stats[s].max_radius
+        for c in range(C):
+            mask = result.in_contact[c, s]
+            if mask.sum() < 2:
+                continue
+            q = grasp_quality(result.contact_points[c, s][mask], result.contact_normals[c, s][mask],
+                              centroid, radius, mu)
+            eps[c, s], vol[c, s] = q.epsilon, q.volume
+    return Scores(eps, vol)
+
+
+@dataclass
+class PlanResult:
+    grasps: list[dict]
+    timings: dict = field(default_factory=dict)
+    candidates: int = 0
+
+
+def _grasp_record(rank: int, c: int, mean_closure: ClosureResult, scores: Scores) -> dict:
+    mask = mean_closure.in_contact[c, 0]
+    contacts = [{"link": LINKS[i], "point": mean_closure.contact_points[c, 0, i].tolist(),
+                 "normal": mean_closure.contact_normals[c, 0, i].tolist()} for i in np.flatnonzero(mask)]
+    return {
+        "rank": rank, "candidate": int(c),
+        "X_WP": mean_closure.X_WP[c, 0].tolist(),
+        "spread": float(mean_closure.joints[c, 0, 0]),
+        "joints": mean_closure.joints[c, 0].tolist(),
+        "joint_names": ["spread", "f1_proximal", "f1_distal", "f2_proximal", "f2_distal", "f3_proximal", "f3_distal"],
+        "contacts": contacts,
+        "epsilon": scores.epsilon[c].tolist(), "volume": scores.volume[c].tolist(),
+        "mean_epsilon": float(scores.epsilon[c].mean()), "mean_volume": float(scores.volume[c].mean()),
+    }
+
+
+def rank_candidates(scores: Scores, metric: str) -> np.ndarray:
+    """Candidate indices, best mean first; ties by index."""
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
+    mean = getattr(scores, metric).mean(axis=1)
+    return np.lexsort((np.arange(len(mean)), -mean))
+
+
+def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, candidates: Candidates,
+                metric: str = "epsilon", mu: float = 1.0, top: int | None = None) -> PlanResult:
+    """Algorithm 1: close every candidate on the mean and on each sample; rank by the mean over samples."""
+    timings = {}
+    with torch_threads(1):
+        t = time.perf_counter()
+        mean_closure = close_hand(candidates.X_WP, candidates.spread, mean_sdf)
+        sample_closure = close_hand(candidates.X_WP, candidates.spread, sample_sdf)
+        timings["closure"] = time.perf_counter() - t
+    t = time.perf_counter()
+    scores = score_closures(sample_closure, sample_sdf, mu)
+    timings["quality"] = time.perf_counter() - t
+    order = rank_candidates(scores, metric)
+    # A grasp that does not reach the mean shape is no grasp at all.
+    order = [c for c in order if mean_closure.touched[c, 0]]
+    if top is not None:
+        order = order[:top]
+    grasps = [_grasp_record(r, c, mean_closure, scores) for r, c in enumerate(order)]
+    return PlanResult(grasps, timings, len(candidates))
+
+
+def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains: int = 32, steps: int = 25,
+                      metric: str = "epsilon", mu: float = 1.0, seed: int = 0, scale: float = 1.5,
+                      min_height: float | None = None, temperature: float = 0.05, up=(0.0, 0.0, 1.0)) -> Candidates:
+    """Simulated annealing over (azimuth, elevation, roll, spread) on the mean shape.
+
+    ``chains`` parallel chains with Metropolis acceptance and a geometric
+    cooling schedule; returns each chain's best state as a candidate (fewer,
+    better candidates than the uniform grid, for the robust evaluation)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(bounds, float)
+    centre, half = (lo + hi) / 2, (hi - lo) / 2 * scale
+    limits = np.array([[0, 2 * np.pi], [0, np.deg2rad(85)], [0, np.pi], [0, np.pi / 2]])
+    state = rng.uniform(limits[:, 0], limits[:, 1], size=(chains, 4))
+
+    def energy(params: np.ndarray) -> np.ndarray:
+        cands = candidates_from_params(centre, half, params, min_height, up)
+        with torch_threads(1):
+            closure = close_hand(cands.X_WP, cands.spread, mean_sdf)
+        return getattr(score_closures(closure, mean_sdf, mu), metric)[:, 0]
+
+    value = energy(state)
+    best, best_value = state.copy(), value.copy()
+    step_size = np.array([0.6, 0.3, 0.5, 0.4])
+    for k in range(steps):
+        temp = temperature * (0.85 ** k) * max(float(value.max()), 1e-3)
+        proposal = state + rng.normal(0, 1, state.shape) * step_size * (0.9 ** k)
+        proposal[:, 0] %= 2 * np.pi
+        proposal[:, 1:] = np.clip(proposal[:, 1:], limits[1:, 0], limits[1:, 1])
+        new = energy(proposal)
+        accept = (new >= value) | (rng.random(chains) < np.exp((new - value) / max(temp, 1e-9)))
+        state[accept], value[accept] = proposal[accept], new[accept]
+        better = value > best_value
+        best[better], best_value[better] = state[better], value[better]
+    return candidates_from_params(centre, half, best, min_height, up)
+
+
+def default_candidates(bounds: np.ndarray, count: int = 600, min_height: float | None = None,
+                       up=(0.0, 0.0, 1.0)) -> Candidates:
+    """The uniform grid (600 = 50 directions x 4 rolls x 3 spreads), or about ``count`` candidates."""
+    if count == 600:
+        return uniform_candidates(bounds, min_height=min_height, up=up)
+    n_dir = max(1, int(round(count / 12)))
+    n_el = max(1, int(round(np.sqrt(n_dir / 2))))
+    n_az = max(1, int(round(n_dir / n_el)))
+    elevations = np.linspace(0, 80, n_el) if n_el > 1 else [30.0]
+    c = uniform_candidates(bounds, n_azimuth=n_az, elevations_deg=elevations, min_height=min_height, up=up)
+    return Candidates(c.X_WP[:count], c.spread[:count])

@@ -1,0 +1,79 @@
+"""Grasp quality from contacts: friction cones -> wrenches -> L1 grasp wrench space -> epsilon, volume.
+
+GraspIt's conventions, as the paper used them: point contacts with Coulomb
+friction (mu = 1.0 by default) linearised as an 8-edge cone, unit normal
+force; torques divided by the object's largest centroid-to-surface distance;
+the L1 grasp wrench space is the convex hull (qhull) of all cone-edge
+wrenches. epsilon is the radius of the largest origin-centred ball inside it
+(0 when the origin is not strictly inside: no force closure); v is its volume.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+CONE_EDGES = 8
+
+
+@dataclass(frozen=True)
+class Quality:
+    epsilon: float
+    volume: float
+
+
+def friction_cone(normal_out: np.ndarray, mu: float, edges: int = CONE_EDGES,
+                  reference: np.ndarray | tuple | None = None) -> np.ndarray:
+    """Unit-normal-force cone edges (edges x 3) pushing into the object (against its outward normal).
+
+    The first edge leans towards ``reference`` (projected on the tangent plane);
+    passing a vector that moves with the object (the lever arm) keeps the
+    discretised cone, and so epsilon and volume, invariant to rigid motions."""
+    n = -np.asarray(normal_out, dtype=float)
+    n /= np.linalg.norm(n)
+    t1 = None
+    references = [] if reference is None else (reference if isinstance(reference, tuple) else (reference,))
+    for ref in references:  # the first one not parallel to the normal
+        ref = np.asarray(ref, float)
+        tangent = ref - (ref @ n) * n
+        if np.linalg.norm(tangent) > 1e-6 * max(np.linalg.norm(ref), 1e-12):
+            t1 = tangent / np.linalg.norm(tangent)
+            break
+    if t1 is None:
+        helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        t1 = np.cross(n, helper)
+        t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    angles = 2 * np.pi * np.arange(edges) / edges
+    return n + mu * (np.cos(angles)[:, None] * t1 + np.sin(angles)[:, None] * t2)
+
+
+def contact_wrenches(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndarray, max_radius: float,
+                     mu: float = 1.0, edges: int = CONE_EDGES) -> np.ndarray:
+    """All cone-edge wrenches (K*edges x 6): force and torque / max_radius."""
+    rows = []
+    points = np.asarray(points, float)
+    for i, (p, n) in enumerate(zip(points, np.asarray(normals_out, float))):
+        # References that move with the object: the lever arm, else the way to the next contact.
+        f = friction_cone(n, mu, edges, reference=(p - centroid, points[(i + 1) % len(points)] - p))
+        tau = np.cross(p - centroid, f) / max_radius
+        rows.append(np.hstack([f, tau]))
+    return np.vstack(rows) if rows else np.zeros((0, 6))
+
+
+def grasp_quality(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndarray, max_radius: float,
+                  mu: float = 1.0) -> Quality:
+    """epsilon and volume of the L1 grasp wrench space of the given contacts."""
+    w = contact_wrenches(points, normals_out, centroid, max_radius, mu)
+    if len(w) < 7:
+        return Quality(0.0, 0.0)
+    try:
+        hull = ConvexHull(w)
+    except QhullError:  # the wrenches span fewer than 6 dimensions: no volume, no closure
+        return Quality(0.0, 0.0)
+    # Facets: normal . x + offset <= 0 inside; the origin's distance to a facet is -offset.
+    distances = -hull.equations[:, -1]
+    epsilon = float(distances.min()) if np.all(distances > 1e-12) else 0.0
+    return Quality(epsilon, float(hull.volume))

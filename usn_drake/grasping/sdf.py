@@ -1,0 +1,154 @@
+"""Signed-distance grids for fast shape queries: distance and outward normal at any point.
+
+Built from a probability grid (a sampled shape) or a mesh, as Euclidean
+distance transforms (scipy) of the solid on a fine voxel grid, with the
+half-voxel correction that puts the zero level between inside and outside
+voxel centres. Queries interpolate trilinearly with torch's ``grid_sample``,
+batched over many shapes that share one grid frame; outside the grid the
+distance is extended by the distance to the grid's box, so a query far away
+is still a safe (lower-bound) distance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import trimesh
+from scipy import ndimage
+
+from usn_drake.geometry.grids import GridFrame, solid_voxelize
+from usn_drake.geometry.meshing import upsample2_linear
+
+
+def signed_distance_from_occupancy(occupied: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Signed distance (metres, negative inside) at voxel centres of a boolean grid."""
+    if not occupied.any():
+        return np.full(occupied.shape, 1.0, dtype=np.float32)
+    outside = ndimage.distance_transform_edt(~occupied)   # to the nearest inside centre
+    inside = ndimage.distance_transform_edt(occupied)     # to the nearest outside centre
+    sdf = np.where(occupied, -(inside - 0.5), outside - 0.5) * voxel_size
+    return sdf.astype(np.float32)
+
+
+@dataclass
+class ShapeStats:
+    centroid: np.ndarray    # world
+    max_radius: float       # largest centroid-to-surface distance (GraspIt's torque scale)
+
+
+class SignedDistanceBatch:
+    """S shapes on one grid frame; ``query`` takes S x P points and returns distances and normals."""
+
+    def __init__(self, sdf: np.ndarray, frame: GridFrame, stats: list[ShapeStats]):
+        sdf = np.asarray(sdf, dtype=np.float32)
+        if sdf.ndim == 3:
+            sdf = sdf[None]
+        self.frame = frame
+        self.stats = stats
+        self.n = sdf.shape[-1]
+        grad = np.stack(np.gradient(sdf, frame.voxel_size, axis=(1, 2, 3)), axis=1)  # S x 3 x n^3 (grid axes)
+        # One tensor: channel 0 distance, 1..3 gradient in grid axes. Layout for grid_sample: (S, C, D, H, W)
+        # with D the grid's i axis; grid_sample's (x, y, z) coordinates index (W, H, D) = (k, j, i).
+        self.volume = torch.from_numpy(np.concatenate([sdf[:, None], grad], axis=1))
+        self.box_lo = frame.origin_W
+        self.R = frame.R_WG
+
+    def __len__(self) -> int:
+        return self.volume.shape[0]
+
+    def select(self, shape_index) -> "SignedDistanceBatch":
+        """The shapes ``shape_index`` (in that order) as a batch of their own."""
+        index = np.asarray(shape_index)
+        if np.array_equal(index, np.arange(len(self))):
+            return self
+        out = object.__new__(SignedDistanceBatch)
+        out.__dict__.update(self.__dict__)
+        out.volume = self.volume[torch.as_tensor(index)]
+        out.stats = [self.stats[i] for i in index]
+        return out
+
+    def query(self, points_W: np.ndarray | torch.Tensor, shape_index: np.ndarray | None = None
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Distances (S x P) and unit outward normals (S x P x 3, world) at points (S x P x 3).
+
+        With ``shape_index`` (length S'), row s of the points is queried on shape
+        ``shape_index[s]`` instead of shape s (a copy per call: prefer ``select``)."""
+        p = torch.as_tensor(points_W, dtype=torch.float32)
+        R = torch.as_tensor(self.R, dtype=torch.float32)
+        g = (p - torch.as_tensor(self.box_lo, dtype=torch.float32)) @ R / self.frame.voxel_size  # index coords
+        n = self.n
+        # Voxel centres sit at index + 0.5; grid_sample (align_corners=True) maps -1..1 to centres 0..n-1.
+        u = (g - 0.5) / (n - 1) * 2 - 1
+        clamped = u.clamp(-1, 1)
+        outside = ((u - clamped) * (n - 1) / 2 * self.frame.voxel_size).norm(dim=-1)
+        vol = self.volume if shape_index is None else self.volume[torch.as_tensor(shape_index)]
+        grid = clamped.flip(-1)[:, :, None, None, :]  # (S, P, 1, 1, 3) in (k, j, i) order
+        sampled = torch.nn.functional.grid_sample(vol, grid, mode="bilinear", padding_mode="border",
+                                                  align_corners=True)[:, :, :, 0, 0]  # S x 4 x P
+        dist = sampled[:, 0] + outside
+        normal = sampled[:, 1:].transpose(1, 2) @ R.T  # grid axes -> world
+        normal = normal / normal.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        return dist, normal
+
+
+def occupied_bounds(batch: SignedDistanceBatch, shape: int = 0) -> np.ndarray:
+    """World axis-aligned bounding box (2x3) of one shape's inside region."""
+    sdf = batch.volume[shape, 0].numpy()
+    idx = np.argwhere(sdf < 0)
+    if len(idx) == 0:
+        raise ValueError("the shape is empty: nothing to grasp")
+    corners = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], dtype=float)
+    lo, hi = idx.min(0).astype(float), idx.max(0) + 1.0
+    pts = batch.frame.to_world(lo + corners * (hi - lo))
+    return np.array([pts.min(0), pts.max(0)])
+
+
+def _stats_from_occupancy(occupied: np.ndarray, frame: GridFrame) -> ShapeStats:
+    idx = np.argwhere(occupied)
+    if len(idx) == 0:
+        return ShapeStats(frame.to_world(np.full((1, 3), frame.size / 2))[0], 1e-3)
+    centres = frame.to_world(idx + 0.5)
+    centroid = centres.mean(axis=0)
+    surface = occupied & ~ndimage.binary_erosion(occupied)
+    surf = frame.to_world(np.argwhere(surface) + 0.5)
+    return ShapeStats(centroid, float(np.linalg.norm(surf - centroid, axis=1).max() + frame.voxel_size / 2))
+
+
+def sdf_from_probability_grids(grids: np.ndarray, frame: GridFrame, level: float = 0.5,
+                               upsample: bool = True, observed_points_W: np.ndarray | None = None
+                               ) -> SignedDistanceBatch:
+    """One SDF per sampled probability grid (N x n^3), on a 2x finer copy of their shared frame.
+
+    Observed points are trusted: the fine voxels holding them are occupied in every shape."""
+    grids = np.asarray(grids, dtype=np.float32)
+    if grids.ndim == 3:
+        grids = grids[None]
+    fine = GridFrame(frame.origin_W, frame.R_WG, frame.voxel_size / 2, frame.size * 2) if upsample else frame
+    seen = np.zeros((fine.size,) * 3, dtype=bool)
+    if observed_points_W is not None and len(observed_points_W):
+        from usn_drake.geometry.grids import occupancy_from_points
+
+        seen, _ = occupancy_from_points(observed_points_W, fine)
+    sdfs, stats = [], []
+    for g in grids:
+        occ = ((upsample2_linear(g) if upsample else g) >= level) | seen
+        sdfs.append(signed_distance_from_occupancy(occ, fine.voxel_size))
+        stats.append(_stats_from_occupancy(occ, fine))
+    return SignedDistanceBatch(np.stack(sdfs), fine, stats)
+
+
+def sdf_from_mesh(mesh: trimesh.Trimesh, voxel_size: float = 0.0015, margin: float = 0.03) -> SignedDistanceBatch:
+    """SDF of a watertight mesh on a world-aligned grid (cubic, covering the mesh plus ``margin``)."""
+    if len(mesh.faces) == 0:
+        raise ValueError("empty mesh")
+    lo, hi = mesh.bounds
+    size = int(np.ceil((np.max(hi - lo) + 2 * margin) / voxel_size))
+    centre = (lo + hi) / 2
+    frame = GridFrame(centre - voxel_size * size / 2, np.eye(3), voxel_size, size)
+    occ = solid_voxelize(mesh, frame)
+    stats = ShapeStats(np.asarray(mesh.center_mass if mesh.is_watertight else mesh.centroid),
+                       float(np.linalg.norm(mesh.vertices - (mesh.center_mass if mesh.is_watertight
+                                                              else mesh.centroid), axis=1).max()))
+    return SignedDistanceBatch(signed_distance_from_occupancy(occ, voxel_size), frame, [stats])
