@@ -41,7 +41,8 @@ def test_signed_distance_of_a_sphere():
     true = np.linalg.norm(pts, axis=1) - 0.05
     assert np.abs(d[0].numpy() - true).max() < 0.003  # within about a voxel
     assert np.median((n[0].numpy() * dirs).sum(1)) > 0.99  # outward normals
-    assert float(sdf.query(np.array([[[0.5, 0.0, 0.0]]]))[0]) == pytest.approx(0.45, abs=0.005)
+    far = float(sdf.query(np.array([[[0.5, 0.0, 0.0]]]))[0])
+    assert 0.4 < far <= 0.45  # outside the grid: a safe lower bound of the true 0.45
 
 
 def test_two_opposed_frictionless_contacts_have_zero_epsilon():
@@ -75,22 +76,33 @@ def test_quality_is_invariant_to_rigid_motion_and_grows_with_friction():
 
 
 def test_closure_stops_where_the_surface_is(cylinder):
+    """The approach stops within half a voxel of the exact ray-mesh hit (trimesh)."""
+    import torch
+
+    from usn_drake.grasping.closure import CONTACT_TOL, approach_travel
+
     mesh, sdf = cylinder
+    rng = np.random.default_rng(4)
+    for trial in range(5):
+        # On the curved side, away from the caps' edges (where any sampled distance field is least exact).
+        X = palm_pose(np.array([0.25, rng.uniform(-0.02, 0.02), rng.uniform(0.07, 0.08)]),
+                      np.array([1.0, rng.uniform(-0.2, 0.2), 0.0]), rng.uniform(0, np.pi))
+        palm = palm_points(default_hand()) @ X[:3, :3].T + X[:3, 3]
+        a = X[:3, 2]
+        hits, ray, _ = mesh.ray.intersects_location(palm, np.tile(a, (len(palm), 1)))
+        exact = np.min(np.linalg.norm(hits - palm[ray], axis=1))
+        travel, touched = approach_travel(torch.tensor(palm, dtype=torch.float32)[None, None],
+                                          torch.zeros(len(palm)), torch.tensor(a, dtype=torch.float32)[None], sdf)
+        assert bool(touched[0, 0])
+        # It stops once within the contact tolerance of the surface, give or take half a voxel.
+        gap = exact - float(travel[0, 0])
+        assert -sdf.frame.voxel_size / 2 <= gap <= CONTACT_TOL + sdf.frame.voxel_size / 2, (trial, gap)
+    # The whole hand: fingertips lead the palm, so it never travels further than the palm alone.
     X = palm_pose(np.array([0.3, 0.0, 0.075]), np.array([1.0, 0.0, 0.0]), np.pi / 2)
     with torch_threads(1):
         r = close_hand(X[None], np.array([0.0]), sdf)
     assert r.touched[0, 0]
-    # The first part to touch: exact ray casts from every hand point along the approach.
-    X_start = X.copy()
-    X_start[:3, 3] -= 0.2 * X[:3, 2]
-    palm = palm_points(default_hand()) @ X_start[:3, :3].T + X_start[:3, 3]
-    hits, ray, _ = mesh.ray.intersects_location(palm, np.tile(X[:3, 2], (len(palm), 1)))
-    exact = np.min(np.linalg.norm(hits - palm[ray], axis=1))
-    travel = np.linalg.norm(r.X_WP[0, 0, :3, 3] - X_start[:3, 3])
-    # Fingertips lead the palm, so the hand may stop earlier, never later than the palm's hit.
-    assert travel <= exact + sdf.frame.voxel_size / 2
-    # With the fingers swept back the palm touches first: closure within half a voxel of the ray hit.
-    assert travel >= exact - 0.05
+    assert r.X_WP[0, 0, 0, 3] <= 0.465 + 1e-3
 
 
 def test_closed_fingers_wrap_without_penetrating(cylinder):

@@ -197,6 +197,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_meshing(repeats=args.repeats)
     elif args.what == "completion":
         result = bench.bench_completion(repeats=args.repeats)
+    elif args.what == "grasping":
+        result = bench.bench_grasping()
     else:  # argparse restricts the choices
         raise UserError(f"unknown benchmark {args.what!r}")
     text = json.dumps(result, indent=2)
@@ -310,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_evaluate)
 
     bench = sub.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
-    bench.add_argument("what", choices=["station", "data", "meshing", "completion"])
+    bench.add_argument("what", choices=["station", "data", "meshing", "completion", "grasping"])
     bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"))
     bench.add_argument("--repeats", type=int, default=5)
     bench.add_argument("--out", help="also write the JSON here")

@@ -54,7 +54,9 @@ class ShapeCompleter:
         self.method = method
         self.checkpoint = checkpoint
         self.mc = method == "usn"
-        set_mc_dropout(model, self.mc)
+        # channels-last 3D lets oneDNN use its fast CPU convolution kernels.
+        self.model = model.to(memory_format=torch.channels_last_3d)
+        set_mc_dropout(self.model, self.mc)
 
     @classmethod
     def from_checkpoint(cls, method: str = "usn", path: str | Path | None = None) -> "ShapeCompleter":
@@ -74,7 +76,7 @@ class ShapeCompleter:
         set_mc_dropout(self.model, self.mc)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            out = self.model(x.expand(n, *x.shape[1:]).contiguous())
+            out = self.model(x.expand(n, *x.shape[1:]).contiguous(memory_format=torch.channels_last_3d))
         return out[:, 0].numpy()
 
     def complete(self, points_W: np.ndarray, R_WC: np.ndarray, n_samples: int = 20, seed: int = 0) -> Completion:

@@ -174,3 +174,38 @@ def bench_completion(samples: int = 20, repeats: int = 3, checkpoint: Path | Non
             "paper_config_forward_s": round(paper_forward, 3),
             "training_examples_per_s": round(32 / min(times), 1), "torch_threads": torch.get_num_threads(),
             "machine": machine_info()}
+
+
+def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | None = None) -> dict:
+    """Closure and quality of ``candidates`` x ``samples`` (target 2 s on 2 cores): Algorithm 1
+    on USN samples of the station's mustard-bottle view."""
+    from usn_drake.completion.sampler import ShapeCompleter
+    from usn_drake.data import catalog
+    from usn_drake.data.views import look_at, render_partial_view
+    from usn_drake.grasping.closure import close_hand
+    from usn_drake.grasping.planner import default_candidates, score_closures, torch_threads
+    from usn_drake.grasping.sdf import occupied_bounds, sdf_from_probability_grids
+
+    mesh = catalog.load_object("006_mustard_bottle").copy()
+    mesh.apply_translation([0.55, 0.0, 0.0])
+    X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.08])
+    view = render_partial_view(mesh, X_WC)
+    completion = ShapeCompleter.from_checkpoint("usn", checkpoint).complete(view.points_W, X_WC[:3, :3], samples)
+    t = time.perf_counter()
+    sdf = sdf_from_probability_grids(completion.samples, completion.frame, observed_points_W=view.points_W)
+    t_sdf = time.perf_counter() - t
+    cands = default_candidates(occupied_bounds(sdf), candidates, min_height=0.03)
+    with torch_threads(1):
+        t = time.perf_counter()
+        closure = close_hand(cands.X_WP, cands.spread, sdf)
+        t_close = time.perf_counter() - t
+    t = time.perf_counter()
+    score_closures(closure, sdf)
+    t_quality = time.perf_counter() - t
+    pairs = len(cands) * samples
+    total = t_close + t_quality
+    return {"benchmark": "grasping", "candidates": len(cands), "samples": samples, "pairs": pairs,
+            "signed_distance_s": round(t_sdf, 3), "closure_s": round(t_close, 3), "quality_s": round(t_quality, 3),
+            "closure_and_quality_s": round(total, 3), "pairs_per_s": round(pairs / total, 1), "target_s": 2.0,
+            "meets_target": total <= 2.0, "reached_fraction": float(closure.touched.mean()),
+            "machine": machine_info()}

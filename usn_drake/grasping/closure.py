@@ -122,7 +122,7 @@ def _query(batch: SignedDistanceBatch, shape_ids: np.ndarray, pts_W: torch.Tenso
 
 def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatch,
                shape_ids: np.ndarray | None = None, hand: BarrettHandModel | None = None,
-               max_travel: float = 0.6, iterations: int = 48) -> ClosureResult:
+               max_travel: float = 0.6, iterations: int = 64) -> ClosureResult:
     """Close the hand for C candidates on S shapes.
 
     ``X_WP_aim`` (C x 4 x 4): palm poses on the approach line (+z = approach);
@@ -152,19 +152,7 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
         radii += [torch.full((p1.shape[-2],), geoms[f].prox_r), torch.full((p2.shape[-2],), geoms[f].dist_r)]
     hand_P = torch.cat(pts, dim=-2)          # C x S x M x 3
     radius = torch.cat(radii)
-    travel = torch.zeros(C, S)
-    active = torch.ones(C, S, dtype=torch.bool)
-    touched = torch.zeros(C, S, dtype=torch.bool)
-    base_W = _to_world(X, hand_P)
-    for _ in range(iterations):
-        d = (_query(sdf, shape_ids, base_W + (travel[..., None, None] * a[:, None, None, :])) - radius).amin(-1)
-        hit = active & (d <= CONTACT_TOL)
-        touched |= hit
-        active &= ~hit
-        travel = torch.where(active, travel + d.clamp_min(CONTACT_TOL / 2), travel)
-        active &= travel < max_travel
-        if not active.any():
-            break
+    travel, touched = approach_travel(_to_world(X, hand_P), radius, a, sdf, max_travel, iterations)
     X[:, :, :3, 3] += travel[..., None] * a[:, None, :]
 
     joints = np.zeros((C, S, 7))
@@ -190,6 +178,32 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
                          normals.numpy().astype(float), in_contact.numpy())
 
 
+def approach_travel(points_W: torch.Tensor, radius: torch.Tensor, approach: torch.Tensor,
+                    sdf: SignedDistanceBatch, max_travel: float = 0.6, iterations: int = 64
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """How far rigid point sets (C x S x M x 3, with sphere radii M) can move along the
+    approach (C x 3) before touching: sphere tracing, each step the smallest distance
+    to the surface, so no step can pass through it. Returns (travel, touched), C x S."""
+    C, S = points_W.shape[:2]
+    margin = sdf.frame.voxel_size / 2
+    travel = torch.zeros(C, S)
+    active = torch.ones(C, S, dtype=torch.bool)
+    touched = torch.zeros(C, S, dtype=torch.bool)
+    for _ in range(iterations):
+        moved = points_W + travel[..., None, None] * approach[:, None, None, :]
+        d = (_query(sdf, None, moved) - radius).amin(-1)
+        hit = active & (d <= CONTACT_TOL)
+        touched |= hit
+        active &= ~hit
+        # Step a little less than the distance: far from the surface the grid's
+        # distances are only good to about a voxel.
+        travel = torch.where(active, travel + (d - margin).clamp_min(CONTACT_TOL / 2), travel)
+        active &= travel < max_travel
+        if not active.any():
+            break
+    return travel, touched
+
+
 def _link_contact(sdf, shape_ids, spheres_W: torch.Tensor, radius: float):
     """The closest sphere of a link: contact point on the surface, outward normal, and whether it touches."""
     C, S, K = spheres_W.shape[:3]
@@ -213,6 +227,7 @@ def _close_finger(g: FingerGeometry, X: torch.Tensor, sdf, shape_ids, touched: t
     theta = torch.zeros(C, S)
     phi = torch.full((C, S), float(DISTAL_COUPLING_OFFSET))
     reach_prox = float(g.prox_s[-1])
+    margin = sdf.frame.voxel_size / 2
     reach_all = g.prox_len + float(g.dist_s[-1])
     # Phase 1: proximal and distal move together (distal at the coupling ratio).
     moving = touched.clone()
@@ -224,7 +239,8 @@ def _close_finger(g: FingerGeometry, X: torch.Tensor, sdf, shape_ids, touched: t
         hit1, hit2 = moving & (d1 <= CONTACT_TOL), moving & (d2 <= CONTACT_TOL)
         prox_stalled |= hit1 & ~hit2
         moving &= ~(hit1 | hit2)
-        step = torch.minimum(d1 / reach_prox, d2 / (reach_all * (1 + DISTAL_COUPLING_RATIO))).clamp_min(2e-3)
+        step = torch.minimum((d1 - margin) / reach_prox,
+                             (d2 - margin) / (reach_all * (1 + DISTAL_COUPLING_RATIO))).clamp_min(2e-3)
         new_theta = (theta + step).clamp(max=hi)
         theta = torch.where(moving, new_theta, theta)
         phi = torch.where(moving, DISTAL_COUPLING_RATIO * theta + DISTAL_COUPLING_OFFSET, phi)
@@ -238,7 +254,8 @@ def _close_finger(g: FingerGeometry, X: torch.Tensor, sdf, shape_ids, touched: t
         _, p2 = finger_points(g, theta, phi)
         d2 = (_query(sdf, shape_ids, _to_world(X, p2)) - g.dist_r).amin(-1)
         moving &= d2 > CONTACT_TOL
-        phi = torch.where(moving, (phi + (d2 / float(g.dist_s[-1])).clamp_min(2e-3)).clamp(max=phi_hi), phi)
+        phi = torch.where(moving, (phi + ((d2 - margin) / float(g.dist_s[-1])).clamp_min(2e-3)).clamp(max=phi_hi),
+                          phi)
         moving &= phi < phi_hi
         if not moving.any():
             break

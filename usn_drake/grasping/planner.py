@@ -10,7 +10,9 @@ kept. Ties break by candidate index, so the ranking is deterministic.
 from __future__ import annotations
 
 import contextlib
+import os
 import time
+from multiprocessing import get_context
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,20 +43,34 @@ class Scores:
     volume: np.ndarray    # C x S
 
 
-def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0) -> Scores:
-    """epsilon and volume for every (candidate, shape) of a closure result."""
+def _score_shape(args) -> tuple[np.ndarray, np.ndarray]:
+    points, normals, in_contact, centroid, radius, mu = args
+    C = len(in_contact)
+    eps, vol = np.zeros(C), np.zeros(C)
+    for c in range(C):
+        mask = in_contact[c]
+        if mask.sum() < 2:
+            continue
+        q = grasp_quality(points[c][mask], normals[c][mask], centroid, radius, mu)
+        eps[c], vol[c] = q.epsilon, q.volume
+    return eps, vol
+
+
+def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0,
+                   workers: int | None = None) -> Scores:
+    """epsilon and volume for every (candidate, shape) of a closure result.
+
+    One qhull per pair is the cost; shapes are spread over the cores."""
     C, S = result.touched.shape
-    eps, vol = np.zeros((C, S)), np.zeros((C, S))
-    for s in range(S):
-        centroid, radius = sdf.stats[s].centroid, sdf.stats[s].max_radius
-        for c in range(C):
-            mask = result.in_contact[c, s]
-            if mask.sum() < 2:
-                continue
-            q = grasp_quality(result.contact_points[c, s][mask], result.contact_normals[c, s][mask],
-                              centroid, radius, mu)
-            eps[c, s], vol[c, s] = q.epsilon, q.volume
-    return Scores(eps, vol)
+    jobs = [(result.contact_points[:, s], result.contact_normals[:, s], result.in_contact[:, s],
+             sdf.stats[s].centroid, sdf.stats[s].max_radius, mu) for s in range(S)]
+    workers = workers if workers is not None else min(S, len(os.sched_getaffinity(0)))
+    if workers > 1 and C * S >= 400 and os.name == "posix":
+        with get_context("fork").Pool(workers) as pool:
+            parts = pool.map(_score_shape, jobs)
+    else:
+        parts = [_score_shape(j) for j in jobs]
+    return Scores(np.stack([p[0] for p in parts], axis=1), np.stack([p[1] for p in parts], axis=1))
 
 
 @dataclass

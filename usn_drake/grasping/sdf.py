@@ -87,7 +87,11 @@ class SignedDistanceBatch:
         grid = clamped.flip(-1)[:, :, None, None, :]  # (S, P, 1, 1, 3) in (k, j, i) order
         sampled = torch.nn.functional.grid_sample(vol, grid, mode="bilinear", padding_mode="border",
                                                   align_corners=True)[:, :, :, 0, 0]  # S x 4 x P
-        dist = sampled[:, 0] + outside
+        # Outside the grid: a lower bound on the true distance (sphere tracing must
+        # never overshoot): at least the way to the box, and at least what is
+        # left of the distance at the nearest box point.
+        inner = sampled[:, 0]
+        dist = torch.where(outside > 0, torch.maximum(outside, inner - outside), inner)
         normal = sampled[:, 1:].transpose(1, 2) @ R.T  # grid axes -> world
         normal = normal / normal.norm(dim=-1, keepdim=True).clamp_min(1e-9)
         return dist, normal
@@ -148,7 +152,29 @@ def sdf_from_mesh(mesh: trimesh.Trimesh, voxel_size: float = 0.0015, margin: flo
     centre = (lo + hi) / 2
     frame = GridFrame(centre - voxel_size * size / 2, np.eye(3), voxel_size, size)
     occ = solid_voxelize(mesh, frame)
+    sdf = signed_distance_from_occupancy(occ, voxel_size)
+    _refine_near_surface(sdf, occ, frame, mesh)
     stats = ShapeStats(np.asarray(mesh.center_mass if mesh.is_watertight else mesh.centroid),
                        float(np.linalg.norm(mesh.vertices - (mesh.center_mass if mesh.is_watertight
                                                               else mesh.centroid), axis=1).max()))
-    return SignedDistanceBatch(signed_distance_from_occupancy(occ, voxel_size), frame, [stats])
+    return SignedDistanceBatch(sdf, frame, [stats])
+
+
+def _refine_near_surface(sdf: np.ndarray, occupied: np.ndarray, frame: GridFrame, mesh: trimesh.Trimesh,
+                         band_voxels: float = 3.0) -> None:
+    """Exact-to-sampling distances in a band around the surface, in place.
+
+    The distance transform puts the surface only within half a voxel; near the
+    surface, distances to a dense, even sample of the mesh (KD-tree) are far
+    closer to the truth, and the sign comes from the exact voxelization."""
+    from scipy.spatial import cKDTree
+
+    band = np.abs(sdf) < band_voxels * frame.voxel_size
+    if not band.any():
+        return
+    spacing = frame.voxel_size / 5
+    count = int(min(max(mesh.area / spacing ** 2, 1000), 400_000))
+    samples, _ = trimesh.sample.sample_surface(mesh, count, seed=0)
+    idx = np.argwhere(band)
+    dist, _ = cKDTree(samples).query(frame.to_world(idx + 0.5), workers=-1)
+    sdf[band] = np.where(occupied[band], -dist, dist).astype(np.float32)
