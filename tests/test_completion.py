@@ -25,7 +25,8 @@ def test_paper_configuration_size():
 
 @pytest.mark.parametrize("net", [USN(SMALL), VA(VAConfig(filters=4, hidden=(16,)))], ids=["usn", "va"])
 def test_output_shapes_and_range(net):
-    y = net.eval()(torch.rand(3, 1, 40, 40, 40))
+    with torch.no_grad():
+        y = net.eval()(torch.rand(3, 1, 40, 40, 40))
     assert y.shape == (3, 1, 40, 40, 40)
     assert float(y.min()) >= 0 and float(y.max()) <= 1
 

@@ -64,12 +64,14 @@ def bce_clamped(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def evaluate_split(model, data: SplitData, device: torch.device, limit: int | None = None,
-                   samples: int = 0, batch_size: int = 32, seed: int = 0) -> dict:
-    """Mean Jaccard (grids, threshold 0.5) and BCE on up to ``limit`` examples.
+                   samples: int = 0, batch_size: int = 32, seed: int = 0, indices: np.ndarray | None = None) -> dict:
+    """Mean Jaccard (grids, threshold 0.5) and BCE on up to ``limit`` examples (evenly spaced,
+    or of ``indices``).
 
     ``samples = 0``: deterministic (SN, or VA); ``samples = N``: MC-dropout mean of N."""
-    n = len(data) if limit is None else min(limit, len(data))
-    index = np.linspace(0, len(data) - 1, n).astype(int) if n < len(data) else np.arange(n)
+    pool = np.arange(len(data)) if indices is None else np.asarray(indices)
+    n = len(pool) if limit is None else min(limit, len(pool))
+    index = pool[np.linspace(0, len(pool) - 1, n).astype(int)] if n < len(pool) else pool
     set_mc_dropout(model, samples > 0)
     gen = torch.Generator(device="cpu").manual_seed(seed)
     jaccards, losses = [], []

@@ -111,6 +111,19 @@ def _to_world(X: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
     return (flat @ R.transpose(-1, -2) + t[:, :, None, :]).reshape(shape)
 
 
+def _query_active(batch: SignedDistanceBatch, pts_W: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+    """Distances for points (C, S, K, 3) of the active (candidate, shape) pairs; +inf elsewhere."""
+    C, S, K = pts_W.shape[:3]
+    out = torch.full((C, S, K), float("inf"))
+    idx = active.nonzero()
+    if len(idx) == 0:
+        return out
+    pts = pts_W[idx[:, 0], idx[:, 1]].reshape(-1, 3)
+    shape_ids = idx[:, 1].repeat_interleave(K)
+    out[idx[:, 0], idx[:, 1]] = batch.distance(pts, shape_ids).view(-1, K)
+    return out
+
+
 def _query(batch: SignedDistanceBatch, shape_ids: np.ndarray, pts_W: torch.Tensor) -> torch.Tensor:
     """Distances for points (C, S, ..., 3) where column s uses shape shape_ids[s]."""
     C, S = pts_W.shape[:2]
@@ -191,7 +204,7 @@ def approach_travel(points_W: torch.Tensor, radius: torch.Tensor, approach: torc
     touched = torch.zeros(C, S, dtype=torch.bool)
     for _ in range(iterations):
         moved = points_W + travel[..., None, None] * approach[:, None, None, :]
-        d = (_query(sdf, None, moved) - radius).amin(-1)
+        d = (_query_active(sdf, moved, active) - radius).amin(-1)
         hit = active & (d <= CONTACT_TOL)
         touched |= hit
         active &= ~hit
@@ -234,8 +247,8 @@ def _close_finger(g: FingerGeometry, X: torch.Tensor, sdf, shape_ids, touched: t
     prox_stalled = torch.zeros(C, S, dtype=torch.bool)
     for _ in range(iterations):
         p1, p2 = finger_points(g, theta, phi)
-        d1 = (_query(sdf, shape_ids, _to_world(X, p1)) - g.prox_r).amin(-1)
-        d2 = (_query(sdf, shape_ids, _to_world(X, p2)) - g.dist_r).amin(-1)
+        d1 = (_query_active(sdf, _to_world(X, p1), moving) - g.prox_r).amin(-1)
+        d2 = (_query_active(sdf, _to_world(X, p2), moving) - g.dist_r).amin(-1)
         hit1, hit2 = moving & (d1 <= CONTACT_TOL), moving & (d2 <= CONTACT_TOL)
         prox_stalled |= hit1 & ~hit2
         moving &= ~(hit1 | hit2)
@@ -252,7 +265,7 @@ def _close_finger(g: FingerGeometry, X: torch.Tensor, sdf, shape_ids, touched: t
     moving = prox_stalled.clone()
     for _ in range(iterations):
         _, p2 = finger_points(g, theta, phi)
-        d2 = (_query(sdf, shape_ids, _to_world(X, p2)) - g.dist_r).amin(-1)
+        d2 = (_query_active(sdf, _to_world(X, p2), moving) - g.dist_r).amin(-1)
         moving &= d2 > CONTACT_TOL
         phi = torch.where(moving, (phi + ((d2 - margin) / float(g.dist_s[-1])).clamp_min(2e-3)).clamp(max=phi_hi),
                           phi)

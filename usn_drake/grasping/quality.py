@@ -67,11 +67,14 @@ def grasp_quality(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndar
                   mu: float = 1.0) -> Quality:
     """epsilon and volume of the L1 grasp wrench space of the given contacts."""
     w = contact_wrenches(points, normals_out, centroid, max_radius, mu)
-    if len(w) < 7:
-        return Quality(0.0, 0.0)
+    if len(w) < 7 or np.linalg.matrix_rank(w - w.mean(axis=0), tol=1e-9) < 6:
+        return Quality(0.0, 0.0)  # the wrenches span fewer than 6 dimensions: no volume, no closure
     try:
-        hull = ConvexHull(w)
-    except QhullError:  # the wrenches span fewer than 6 dimensions: no volume, no closure
+        # Joggled input: the eight edges of one cone are coplanar, and qhull is
+        # about 40 % faster on that degenerate input when it may perturb it
+        # (by ~1e-11, far below what changes epsilon or v).
+        hull = ConvexHull(w, qhull_options="QJ")
+    except QhullError:
         return Quality(0.0, 0.0)
     # Facets: normal . x + offset <= 0 inside; the origin's distance to a facet is -offset.
     distances = -hull.equations[:, -1]

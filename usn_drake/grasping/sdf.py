@@ -66,8 +66,30 @@ class SignedDistanceBatch:
         out = object.__new__(SignedDistanceBatch)
         out.__dict__.update(self.__dict__)
         out.volume = self.volume[torch.as_tensor(index)]
+        out._flat = None
         out.stats = [self.stats[i] for i in index]
         return out
+
+    def distance(self, points_W: torch.Tensor, shape_ids: torch.Tensor) -> torch.Tensor:
+        """Distances at P points (P x 3), point p on shape ``shape_ids[p]``: any mix of shapes.
+
+        The shapes' distance grids are stacked along one axis of a single
+        volume, so one ``grid_sample`` call serves a ragged set of queries (only
+        the still-moving hand parts, during closure)."""
+        n, S = self.n, len(self)
+        if getattr(self, "_flat", None) is None:
+            self._flat = self.volume[:, 0].reshape(1, 1, S * n, n, n).contiguous()
+        p = torch.as_tensor(points_W, dtype=torch.float32)
+        R = torch.as_tensor(self.R, dtype=torch.float32)
+        u = (p - torch.as_tensor(self.box_lo, dtype=torch.float32)) @ R / self.frame.voxel_size - 0.5
+        clamped = u.clamp(0, n - 1)
+        outside = ((u - clamped) * self.frame.voxel_size).norm(dim=-1)
+        i = clamped[:, 0] + shape_ids.to(torch.float32) * n
+        grid = torch.stack([clamped[:, 2] / (n - 1) * 2 - 1, clamped[:, 1] / (n - 1) * 2 - 1,
+                            i / (S * n - 1) * 2 - 1], dim=-1)
+        inner = torch.nn.functional.grid_sample(self._flat, grid.view(1, -1, 1, 1, 3), mode="bilinear",
+                                                padding_mode="border", align_corners=True).view(-1)
+        return torch.where(outside > 0, torch.maximum(outside, inner - outside), inner)
 
     def query(self, points_W: np.ndarray | torch.Tensor, shape_index: np.ndarray | None = None
               ) -> tuple[torch.Tensor, torch.Tensor]:

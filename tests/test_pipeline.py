@@ -1,0 +1,99 @@
+"""End to end on the shipped checkpoints: cloud file -> completion -> grasps -> re-scored on the truth."""
+
+import json
+
+import numpy as np
+import pytest
+
+from usn_drake.completion.sampler import DEFAULT_CHECKPOINTS
+from usn_drake.geometry.cloud_io import read_cloud
+from usn_drake.geometry.grids import CloudError
+
+
+@pytest.fixture(scope="module")
+def station_cloud(tmp_path_factory):
+    """A real view of the mustard bottle, as the station's camera sees it."""
+    from usn_drake.data import catalog
+    from usn_drake.data.views import look_at, render_partial_view
+
+    mesh = catalog.load_object("006_mustard_bottle").copy()
+    mesh.apply_translation([0.55, 0.0, 0.0])
+    X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.08])
+    view = render_partial_view(mesh, X_WC)
+    folder = tmp_path_factory.mktemp("cloud")
+    np.savez(folder / "cloud.npz", points=view.points_W, X_WC=X_WC)
+    np.save(folder / "cloud_camera.npy", view.points_C)
+    mesh.export(folder / "truth.obj")
+    return folder, view, mesh
+
+
+def test_cloud_files(tmp_path, station_cloud):
+    folder, view, _ = station_cloud
+    c = read_cloud(folder / "cloud.npz")
+    assert c.frame == "world" and len(c.points) == len(view.points_W)
+    c = read_cloud(folder / "cloud_camera.npy")
+    assert c.frame == "camera" and np.allclose(c.X_WC, np.eye(4))
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, pts=np.zeros((3, 3)))
+    with pytest.raises(CloudError, match="needs a 'points' array"):
+        read_cloud(bad)
+    np.save(tmp_path / "flat.npy", np.zeros((5, 2)))
+    with pytest.raises(CloudError, match="Nx3"):
+        read_cloud(tmp_path / "flat.npy")
+    np.save(tmp_path / "nan.npy", np.full((5, 3), np.nan))
+    with pytest.raises(CloudError, match="no finite points"):
+        read_cloud(tmp_path / "nan.npy")
+    (tmp_path / "x.xyz").write_text("1 2 3")
+    with pytest.raises(CloudError, match="unknown cloud format"):
+        read_cloud(tmp_path / "x.xyz")
+
+
+def test_shipped_checkpoints_load():
+    from usn_drake.completion.checkpoints import load_checkpoint
+
+    for kind, path in (("usn", DEFAULT_CHECKPOINTS["usn"]), ("va", DEFAULT_CHECKPOINTS["va"])):
+        assert path.stat().st_size <= 25 * 2 ** 20
+        model, meta = load_checkpoint(path, expect_kind=kind)
+        assert meta.get("holdout_model_jaccard", 0) > 0.5
+
+
+@pytest.mark.slow
+def test_complete_cli_on_a_station_view(tmp_path, station_cloud):
+    from usn_drake.cli import main
+    from usn_drake.geometry.jaccard import jaccard_meshes
+    import trimesh
+
+    folder, view, truth = station_cloud
+    out = tmp_path / "c"
+    assert main(["complete", "--cloud", str(folder / "cloud.npz"), "--samples", "8", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["samples"] == 8 and set(summary["timings"]) >= {"forward", "meshing", "total"}
+    mean = trimesh.load(out / "mean.obj")
+    assert mean.is_watertight
+    assert jaccard_meshes(mean, truth, 40) > 0.5  # a real completion, in the cloud's (world) frame
+    grids = np.load(out / "grids.npz")
+    assert grids["samples"].shape == (8, 40, 40, 40) and grids["variance"].max() > 0
+    assert len(list(out.glob("sample_*.obj"))) == 8
+
+
+@pytest.mark.slow
+def test_grasp_and_quality_cli(tmp_path, station_cloud):
+    from usn_drake.cli import main
+
+    folder, _, _ = station_cloud
+    grasps = tmp_path / "grasps.json"
+    assert main(["grasp", "--cloud", str(folder / "cloud.npz"), "--samples", "4", "--candidates", "60",
+                 "--out", str(grasps)]) == 0
+    doc = json.loads(grasps.read_text())
+    g = doc["grasps"]
+    assert g and set(doc["timings"]) >= {"completion", "closure", "quality", "total"}
+    means = [x["mean_epsilon"] for x in g]
+    assert means == sorted(means, reverse=True)
+    for x in g[:3]:
+        assert len(x["epsilon"]) == 4 and np.isclose(np.mean(x["epsilon"]), x["mean_epsilon"])
+        assert np.asarray(x["X_WP"]).shape == (4, 4) and len(x["joints"]) == 7
+    assert g[0]["mean_epsilon"] > 0
+    scored = tmp_path / "q.json"
+    assert main(["quality", "--mesh", str(folder / "truth.obj"), "--grasps", str(grasps), "--out", str(scored)]) == 0
+    results = json.loads(scored.read_text())["results"]
+    assert len(results) == len(g) and any(r["epsilon"] > 0 for r in results[:10])
