@@ -153,3 +153,15 @@ def test_probability_grid_shapes(cylinder):
     d, _ = batch.query(np.array([[[0.5, 0.0, 0.075]], [[0.5, 0.0, 0.2]]]))
     assert float(d[0, 0]) < -0.02 and float(d[1, 0]) > 0.0
     assert batch.stats[0].max_radius == pytest.approx(np.hypot(0.035, 0.075), rel=0.1)
+
+
+def test_annealing_finds_force_closure_grasps(cylinder):
+    from usn_drake.grasping.planner import anneal_candidates
+
+    mesh, sdf = cylinder
+    c = anneal_candidates(sdf, mesh.bounds, chains=6, steps=6, seed=1, min_height=0.02)
+    assert len(c) == 6
+    with torch_threads(1):
+        r = close_hand(c.X_WP, c.spread, sdf)
+    eps = score_closures(r, sdf).epsilon[:, 0]
+    assert r.touched.all() and eps.max() > 0.05

@@ -97,3 +97,16 @@ def test_grasp_and_quality_cli(tmp_path, station_cloud):
     assert main(["quality", "--mesh", str(folder / "truth.obj"), "--grasps", str(grasps), "--out", str(scored)]) == 0
     results = json.loads(scored.read_text())["results"]
     assert len(results) == len(g) and any(r["epsilon"] > 0 for r in results[:10])
+
+
+def test_cli_names_a_bad_checkpoint(tmp_path, station_cloud, capsys):
+    from usn_drake.cli import main
+
+    folder, _, _ = station_cloud
+    bad = tmp_path / "broken.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main(["complete", "--cloud", str(folder / "cloud.npz"), "--checkpoint", str(bad),
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "broken.pt" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
