@@ -19,6 +19,24 @@ class UserError(Exception):
     """A mistake in the command line or an input file: reported without a traceback."""
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer of at least 1 (argparse then names the option at fault)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    value = int(text) if text.lstrip("-").isdigit() else None
+    if value is None or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from usn_drake.station.run import run_scenario
     from usn_drake.station.scenario import load_scenario
@@ -113,6 +131,8 @@ def _cmd_complete(args: argparse.Namespace) -> int:
 def _cmd_grasp(args: argparse.Namespace) -> int:
     from usn_drake.grasping.run import plan_from_cloud
 
+    if args.mu < 0:
+        raise UserError(f"--mu must be >= 0, got {args.mu}")
     out = Path(args.out)
     doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples, candidates=args.candidates,
                           metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
@@ -145,6 +165,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from usn_drake.completion.training import TrainConfig, train
 
     network = {}
+    if args.lr <= 0:
+        raise UserError(f"--lr must be > 0, got {args.lr}")
+    if args.width is not None and args.width <= 0:
+        raise UserError(f"--width must be > 0, got {args.width}")
     if args.width is not None:
         if args.model != "usn":
             raise UserError("--width applies to --model usn")
@@ -231,28 +255,28 @@ def build_parser() -> argparse.ArgumentParser:
     data = sub.add_parser("data", help="shape-completion datasets").add_subparsers(dest="data_command", required=True)
     make = data.add_parser("make", help="render partial views and voxel grids into compressed shards (resumable)")
     make.add_argument("--out", required=True, help="dataset folder (rerun the same command to resume)")
-    make.add_argument("--procedural", type=int, default=40, help="training models per procedural family")
-    make.add_argument("--procedural-holdout", type=int, default=4, help="holdout models per procedural family")
+    make.add_argument("--procedural", type=positive_int, default=40, help="training models per procedural family")
+    make.add_argument("--procedural-holdout", type=non_negative_int, default=4, help="holdout models per procedural family")
     make.add_argument("--no-ycb", action="store_true", help="procedural objects only")
-    make.add_argument("--views", type=int, default=16, help="views per training model (train split)")
-    make.add_argument("--views-holdout-view", type=int, default=2, help="new views per training model")
-    make.add_argument("--views-holdout-model", type=int, default=8, help="views per holdout model")
+    make.add_argument("--views", type=positive_int, default=16, help="views per training model (train split)")
+    make.add_argument("--views-holdout-view", type=non_negative_int, default=2, help="new views per training model")
+    make.add_argument("--views-holdout-model", type=non_negative_int, default=8, help="views per holdout model")
     make.add_argument("--no-noise", action="store_true", help="perfect depth (no sensor noise model)")
     make.add_argument("--splits", help="comma-separated subset of train,holdout_view,holdout_model")
     make.add_argument("--seed", type=int, default=0)
-    make.add_argument("--shard-size", type=int, default=256)
-    make.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    make.add_argument("--shard-size", type=positive_int, default=256)
+    make.add_argument("--workers", type=positive_int, default=None, help="processes (default: all cores)")
     make.set_defaults(func=_cmd_data_make)
     show = data.add_parser("show", help="save a PNG of one example: partial input and ground truth")
     show.add_argument("--data", required=True)
     show.add_argument("--split", default="train")
-    show.add_argument("--index", type=int, default=0)
+    show.add_argument("--index", type=non_negative_int, default=0)
     show.add_argument("--out", help="PNG path (default: <split>-<index>.png)")
     show.set_defaults(func=_cmd_data_show)
 
     co = sub.add_parser("complete", help="complete one partial cloud: sampled shapes, mean, uncertainty, meshes")
     co.add_argument("--cloud", required=True, help=".npy (camera frame), .npz (points + X_WC) or .ply")
-    co.add_argument("--samples", type=int, default=20)
+    co.add_argument("--samples", type=positive_int, default=20)
     co.add_argument("--method", choices=["usn", "sn", "va"], default="usn")
     co.add_argument("--seed", type=int, default=0)
     co.add_argument("--checkpoint", help="network file (default: the shipped models/completion/<usn|va>.pt)")
@@ -263,14 +287,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     gr = sub.add_parser("grasp", help="complete a cloud and plan robust Barrett grasps over the sampled shapes")
     gr.add_argument("--cloud", required=True)
-    gr.add_argument("--samples", type=int, default=20)
-    gr.add_argument("--candidates", type=int, default=600)
+    gr.add_argument("--samples", type=positive_int, default=20)
+    gr.add_argument("--candidates", type=positive_int, default=600)
     gr.add_argument("--metric", choices=["epsilon", "volume"], default="epsilon")
     gr.add_argument("--method", choices=["usn", "sn", "va"], default="usn")
     gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform")
     gr.add_argument("--mu", type=float, default=1.0, help="friction coefficient (GraspIt's rubber: 1.0)")
     gr.add_argument("--seed", type=int, default=0)
-    gr.add_argument("--top", type=int, help="keep only the best N grasps")
+    gr.add_argument("--top", type=positive_int, help="keep only the best N grasps")
     gr.add_argument("--checkpoint")
     gr.add_argument("--out", default="grasps.json")
     gr.set_defaults(func=_cmd_grasp)
@@ -280,23 +304,23 @@ def build_parser() -> argparse.ArgumentParser:
     qu.add_argument("--grasps", required=True)
     qu.add_argument("--mu", type=float, default=1.0)
     qu.add_argument("--out", help="write the scores as JSON")
-    qu.add_argument("--show", type=int, default=10)
+    qu.add_argument("--show", type=positive_int, default=10)
     qu.set_defaults(func=_cmd_quality)
 
     tr = sub.add_parser("train", help="train a completion network (resumes when --out holds a run)")
     tr.add_argument("--data", required=True, help="dataset folder from `usn-drake data make`")
     tr.add_argument("--model", choices=["usn", "va"], default="usn")
     tr.add_argument("--out", help="run folder (default: runs/train_<model>)")
-    tr.add_argument("--epochs", type=int, default=5)
-    tr.add_argument("--batch-size", type=int, default=32)
+    tr.add_argument("--epochs", type=positive_int, default=5)
+    tr.add_argument("--batch-size", type=positive_int, default=32)
     tr.add_argument("--lr", type=float, default=1e-3)
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--width", type=float, help="USN width multiplier (1.0 = the paper's 35.5 M parameters)")
-    tr.add_argument("--va-filters", type=int, help="VA convolution filters")
+    tr.add_argument("--va-filters", type=positive_int, help="VA convolution filters")
     tr.add_argument("--va-hidden", help="VA dense widths, comma-separated, e.g. 1000,128")
-    tr.add_argument("--val-examples", type=int, default=256, help="examples per validation split per epoch")
-    tr.add_argument("--max-steps", type=int, help="cap on steps per epoch (quick runs)")
-    tr.add_argument("--threads", type=int, help="torch CPU threads")
+    tr.add_argument("--val-examples", type=positive_int, default=256, help="examples per validation split per epoch")
+    tr.add_argument("--max-steps", type=positive_int, help="cap on steps per epoch (quick runs)")
+    tr.add_argument("--threads", type=positive_int, help="torch CPU threads")
     tr.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     tr.add_argument("--export", help="after training, write best.pt in half precision to this file")
     tr.set_defaults(func=_cmd_train)
@@ -306,15 +330,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--usn", help="USN checkpoint (default: shipped)")
     ev.add_argument("--va", help="VA checkpoint (default: shipped)")
     ev.add_argument("--no-va", action="store_true")
-    ev.add_argument("--samples", type=int, default=10, help="MC-dropout samples for USN's mean")
-    ev.add_argument("--limit", type=int, default=512, help="examples per split (0: all)")
+    ev.add_argument("--samples", type=positive_int, default=10, help="MC-dropout samples for USN's mean")
+    ev.add_argument("--limit", type=non_negative_int, default=512, help="examples per split (0: all)")
     ev.add_argument("--out", help="write the result as JSON")
     ev.set_defaults(func=_cmd_evaluate)
 
     bench = sub.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
     bench.add_argument("what", choices=["station", "data", "meshing", "completion", "grasping"])
     bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"))
-    bench.add_argument("--repeats", type=int, default=5)
+    bench.add_argument("--repeats", type=positive_int, default=5)
     bench.add_argument("--out", help="also write the JSON here")
     bench.set_defaults(func=_cmd_bench)
     return parser
