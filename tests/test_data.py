@@ -8,7 +8,6 @@ import pytest
 from usn_drake.data import catalog, procedural
 from usn_drake.data.dataset import DatasetError, DatasetSpec, build_dataset, jobs_for, load_split, make_example
 from usn_drake.data.views import CameraIntrinsics, DepthNoise, look_at, render_partial_view
-from usn_drake.geometry.grids import varley_fit
 
 
 @pytest.mark.parametrize("family", list(procedural.FAMILIES))

@@ -126,7 +126,6 @@ def bench_meshing(repeats: int = 5) -> dict:
 def bench_completion(samples: int = 20, repeats: int = 3, checkpoint: Path | None = None) -> dict:
     """The shipped USN: N samples plus N + 1 meshes for a real station cloud (target 1 s on 2 cores);
     the paper configuration's N-sample forward pass; training throughput of the shipped width."""
-    import numpy as np
     import torch
 
     from usn_drake.completion.networks import PAPER_USN, USN, set_mc_dropout

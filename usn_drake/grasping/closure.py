@@ -50,7 +50,7 @@ class FingerGeometry:
 def finger_geometry(hand: BarrettHandModel, finger: int, spread: np.ndarray, spheres: int = 5) -> FingerGeometry:
     f = f"bh_finger{finger}"
     X = finger_link_poses(hand, finger, spread, np.zeros_like(spread), np.zeros_like(spread))
-    prox, dist = X[f"{f}_proximal"], X[f"{f}_distal"]
+    prox = X[f"{f}_proximal"]
     prox_len = float(np.linalg.norm(hand.X_P0[f"{f}_distal"][:3, 3] - hand.X_P0[f"{f}_proximal"][:3, 3]))
     dist_len = float(np.linalg.norm(hand.X_P0[f"{f}_tip"][:3, 3] - hand.X_P0[f"{f}_distal"][:3, 3]))
     boxes = {b.link: b for b in hand.boxes}
@@ -124,15 +124,6 @@ def _query_active(batch: SignedDistanceBatch, pts_W: torch.Tensor, active: torch
     return out
 
 
-def _query(batch: SignedDistanceBatch, shape_ids: np.ndarray, pts_W: torch.Tensor) -> torch.Tensor:
-    """Distances for points (C, S, ..., 3) where column s uses shape shape_ids[s]."""
-    C, S = pts_W.shape[:2]
-    rest = pts_W.shape[2:-1]
-    per_shape = pts_W.transpose(0, 1).reshape(S, -1, 3)
-    d, _ = batch.query(per_shape, shape_index=shape_ids)
-    return d.reshape(S, C, *rest).transpose(0, 1)
-
-
 def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatch,
                shape_ids: np.ndarray | None = None, hand: BarrettHandModel | None = None,
                max_travel: float = 0.6, iterations: int = 64) -> ClosureResult:
@@ -144,7 +135,6 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     hand = hand or default_hand()
     if shape_ids is not None:
         sdf = sdf.select(shape_ids)
-    shape_ids = None
     C, S = len(X_WP_aim), len(sdf)
     X0 = torch.as_tensor(np.asarray(X_WP_aim, dtype=np.float32))
     a = X0[:, :3, 2]
@@ -175,17 +165,17 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     in_contact = torch.zeros(C, S, 7, dtype=torch.bool)
     for f in FINGERS:
         g = geoms[f]
-        theta, phi = _close_finger(g, X, sdf, shape_ids, touched)
+        theta, phi = _close_finger(g, X, sdf, touched)
         joints[..., 2 * f - 1] = theta.numpy()
         joints[..., 2 * f] = phi.numpy()
         p1, p2 = finger_points(g, theta, phi)
         for k, (pp, r) in enumerate(((p1, g.prox_r), (p2, g.dist_r))):
             world = _to_world(X, pp)
-            c, n, hit = _link_contact(sdf, shape_ids, world, r)
+            c, n, hit = _link_contact(sdf, world, r)
             slot = 1 + 2 * (f - 1) + k
             points[:, :, slot], normals[:, :, slot], in_contact[:, :, slot] = c, n, hit & touched
     palm_W = _to_world(X, palm.expand(C, S, -1, -1))
-    c, n, hit = _link_contact(sdf, shape_ids, palm_W, 0.0)
+    c, n, hit = _link_contact(sdf, palm_W, 0.0)
     points[:, :, 0], normals[:, :, 0], in_contact[:, :, 0] = c, n, hit & touched
     return ClosureResult(X.numpy().astype(float), joints, touched.numpy(), points.numpy().astype(float),
                          normals.numpy().astype(float), in_contact.numpy())
@@ -217,11 +207,11 @@ def approach_travel(points_W: torch.Tensor, radius: torch.Tensor, approach: torc
     return travel, touched
 
 
-def _link_contact(sdf, shape_ids, spheres_W: torch.Tensor, radius: float):
+def _link_contact(sdf: SignedDistanceBatch, spheres_W: torch.Tensor, radius: float):
     """The closest sphere of a link: contact point on the surface, outward normal, and whether it touches."""
     C, S, K = spheres_W.shape[:3]
     flat = spheres_W.transpose(0, 1).reshape(S, -1, 3)
-    d, n = sdf.query(flat, shape_index=shape_ids)
+    d, n = sdf.query(flat)
     d = d.reshape(S, C, K).transpose(0, 1) - radius
     n = n.reshape(S, C, K, 3).transpose(0, 1)
     best = d.argmin(-1)
@@ -233,7 +223,8 @@ def _link_contact(sdf, shape_ids, spheres_W: torch.Tensor, radius: float):
     return point, normal, dmin <= 2 * CONTACT_TOL
 
 
-def _close_finger(g: FingerGeometry, X: torch.Tensor, sdf, shape_ids, touched: torch.Tensor, iterations: int = 40):
+def _close_finger(g: FingerGeometry, X: torch.Tensor, sdf: SignedDistanceBatch, touched: torch.Tensor,
+                  iterations: int = 40):
     """Flex one finger on every (candidate, shape): coupled until a link touches, then breakaway."""
     C, S = X.shape[:2]
     hi = g.prox_max

@@ -33,7 +33,6 @@ from pydrake.visualization import ApplyVisualizationConfig
 from usn_drake.data.object_model import ObjectModel, ObjectModelOptions, build_object_model
 from usn_drake.data.ycb import load_ycb
 from usn_drake.geometry.clouds import transform_points
-from usn_drake.robots import barrett as bh
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
 from usn_drake.systems.drivers import BarrettMotorsToDesiredState, GravityCompensation
 from usn_drake.systems.perception import ObjectCloudSegmenter
@@ -200,14 +199,6 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
     diagram.set_name("usn_drake_station")
     return Station(diagram=diagram, plant=plant, scenario=scenario, object_model=model, object_mesh=mesh,
                    X_WO=X_WO, X_WC=X_WC, meshcat=meshcat)
-
-
-def object_box_in_world(station: Station, grow: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Corners of the object's box (object frame) and the pose that puts it in the world.
-
-    Returns (X_WO as 4x4, [lo, hi] in the object frame grown by ``grow``)."""
-    lo, hi = station.object_mesh.bounds
-    return station.X_WO.GetAsMatrix4(), np.array([lo - grow, hi + grow])
 
 
 def points_in_object_frame(station: Station, points_W: np.ndarray) -> np.ndarray:
