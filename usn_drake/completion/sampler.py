@@ -8,7 +8,9 @@ samples. ``sn`` (dropout off) and ``va`` are deterministic: one sample.
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -97,9 +99,12 @@ def completion_meshes(completion: Completion, observed_points_W: np.ndarray | No
 
     Observed points are merged in and trusted, as in the paper's pipeline."""
     t = time.perf_counter()
-    mean = grid_to_mesh(completion.mean, completion.frame, observed_points_W)
-    samples = []
+    grids = [completion.mean]
     if per_sample and len(completion.samples) > 1:
-        samples = [grid_to_mesh(s, completion.frame, observed_points_W) for s in completion.samples]
+        grids += list(completion.samples)
+    # Marching cubes and the sparse smoothing release the GIL for part of their
+    # work: two threads mesh 21 grids about a quarter faster than one.
+    with ThreadPoolExecutor(max_workers=min(len(grids), len(os.sched_getaffinity(0)))) as pool:
+        meshes = list(pool.map(lambda g: grid_to_mesh(g, completion.frame, observed_points_W), grids))
     completion.timings["meshing"] = time.perf_counter() - t
-    return mean, samples
+    return meshes[0], meshes[1:]
