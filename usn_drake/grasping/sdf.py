@@ -70,6 +70,22 @@ class SignedDistanceBatch:
         out.stats = [self.stats[i] for i in index]
         return out
 
+    def _centre_coords(self, points_W) -> tuple[torch.Tensor, torch.Tensor]:
+        """Voxel-centre coordinates (0..n-1 inside the grid), clamped to the grid, and
+        each point's distance to the grid's box (0 inside)."""
+        p = torch.as_tensor(points_W, dtype=torch.float32)
+        R = torch.as_tensor(self.R, dtype=torch.float32)
+        u = (p - torch.as_tensor(self.box_lo, dtype=torch.float32)) @ R / self.frame.voxel_size - 0.5
+        clamped = u.clamp(0, self.n - 1)
+        return clamped, ((u - clamped) * self.frame.voxel_size).norm(dim=-1)
+
+    @staticmethod
+    def _lower_bound(inner: torch.Tensor, outside: torch.Tensor) -> torch.Tensor:
+        """Outside the grid, a lower bound on the true distance (sphere tracing must never
+        overshoot): at least the way to the box, and at least what is left of the
+        distance at the nearest box point."""
+        return torch.where(outside > 0, torch.maximum(outside, inner - outside), inner)
+
     def distance(self, points_W: torch.Tensor, shape_ids: torch.Tensor) -> torch.Tensor:
         """Distances at P points (P x 3), point p on shape ``shape_ids[p]``: any mix of shapes.
 
@@ -79,17 +95,13 @@ class SignedDistanceBatch:
         n, S = self.n, len(self)
         if getattr(self, "_flat", None) is None:
             self._flat = self.volume[:, 0].reshape(1, 1, S * n, n, n).contiguous()
-        p = torch.as_tensor(points_W, dtype=torch.float32)
-        R = torch.as_tensor(self.R, dtype=torch.float32)
-        u = (p - torch.as_tensor(self.box_lo, dtype=torch.float32)) @ R / self.frame.voxel_size - 0.5
-        clamped = u.clamp(0, n - 1)
-        outside = ((u - clamped) * self.frame.voxel_size).norm(dim=-1)
+        clamped, outside = self._centre_coords(points_W)
         i = clamped[:, 0] + shape_ids.to(torch.float32) * n
         grid = torch.stack([clamped[:, 2] / (n - 1) * 2 - 1, clamped[:, 1] / (n - 1) * 2 - 1,
                             i / (S * n - 1) * 2 - 1], dim=-1)
         inner = torch.nn.functional.grid_sample(self._flat, grid.view(1, -1, 1, 1, 3), mode="bilinear",
                                                 padding_mode="border", align_corners=True).view(-1)
-        return torch.where(outside > 0, torch.maximum(outside, inner - outside), inner)
+        return self._lower_bound(inner, outside)
 
     def query(self, points_W: np.ndarray | torch.Tensor, shape_index: np.ndarray | None = None
               ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -97,24 +109,15 @@ class SignedDistanceBatch:
 
         With ``shape_index`` (length S'), row s of the points is queried on shape
         ``shape_index[s]`` instead of shape s (a copy per call: prefer ``select``)."""
-        p = torch.as_tensor(points_W, dtype=torch.float32)
-        R = torch.as_tensor(self.R, dtype=torch.float32)
-        g = (p - torch.as_tensor(self.box_lo, dtype=torch.float32)) @ R / self.frame.voxel_size  # index coords
-        n = self.n
-        # Voxel centres sit at index + 0.5; grid_sample (align_corners=True) maps -1..1 to centres 0..n-1.
-        u = (g - 0.5) / (n - 1) * 2 - 1
-        clamped = u.clamp(-1, 1)
-        outside = ((u - clamped) * (n - 1) / 2 * self.frame.voxel_size).norm(dim=-1)
+        clamped, outside = self._centre_coords(points_W)
+        # grid_sample (align_corners=True) maps -1..1 onto voxel centres 0..n-1.
+        clamped = clamped / (self.n - 1) * 2 - 1
         vol = self.volume if shape_index is None else self.volume[torch.as_tensor(shape_index)]
         grid = clamped.flip(-1)[:, :, None, None, :]  # (S, P, 1, 1, 3) in (k, j, i) order
         sampled = torch.nn.functional.grid_sample(vol, grid, mode="bilinear", padding_mode="border",
                                                   align_corners=True)[:, :, :, 0, 0]  # S x 4 x P
-        # Outside the grid: a lower bound on the true distance (sphere tracing must
-        # never overshoot): at least the way to the box, and at least what is
-        # left of the distance at the nearest box point.
-        inner = sampled[:, 0]
-        dist = torch.where(outside > 0, torch.maximum(outside, inner - outside), inner)
-        normal = sampled[:, 1:].transpose(1, 2) @ R.T  # grid axes -> world
+        dist = self._lower_bound(sampled[:, 0], outside)
+        normal = sampled[:, 1:].transpose(1, 2) @ torch.as_tensor(self.R, dtype=torch.float32).T  # grid -> world
         normal = normal / normal.norm(dim=-1, keepdim=True).clamp_min(1e-9)
         return dist, normal
 
