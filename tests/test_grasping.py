@@ -7,7 +7,7 @@ import trimesh
 from usn_drake.grasping.candidates import palm_pose, uniform_candidates
 from usn_drake.grasping.closure import LINKS, close_hand, palm_points
 from usn_drake.grasping.hand_model import default_hand, finger_link_poses
-from usn_drake.grasping.planner import Scores, rank_candidates, score_closures, torch_threads
+from usn_drake.grasping.planner import Scores, rank_candidates, score_closures
 from usn_drake.grasping.quality import grasp_quality
 from usn_drake.grasping.sdf import sdf_from_mesh, sdf_from_probability_grids
 from usn_drake.robots import barrett as bh
@@ -77,8 +77,6 @@ def test_quality_is_invariant_to_rigid_motion_and_grows_with_friction():
 
 def test_closure_stops_where_the_surface_is(cylinder):
     """The approach stops within half a voxel of the exact ray-mesh hit (trimesh)."""
-    import torch
-
     from usn_drake.grasping.closure import CONTACT_TOL, approach_travel
 
     mesh, sdf = cylinder
@@ -91,16 +89,14 @@ def test_closure_stops_where_the_surface_is(cylinder):
         a = X[:3, 2]
         hits, ray, _ = mesh.ray.intersects_location(palm, np.tile(a, (len(palm), 1)))
         exact = np.min(np.linalg.norm(hits - palm[ray], axis=1))
-        travel, touched = approach_travel(torch.tensor(palm, dtype=torch.float32)[None, None],
-                                          torch.zeros(len(palm)), torch.tensor(a, dtype=torch.float32)[None], sdf)
+        travel, touched = approach_travel(palm_points(default_hand())[None], np.zeros(len(palm)), X[None], sdf)
         assert bool(touched[0, 0])
         # It stops once within the contact tolerance of the surface, give or take half a voxel.
         gap = exact - float(travel[0, 0])
         assert -sdf.frame.voxel_size / 2 <= gap <= CONTACT_TOL + sdf.frame.voxel_size / 2, (trial, gap)
     # The whole hand: fingertips lead the palm, so it never travels further than the palm alone.
     X = palm_pose(np.array([0.3, 0.0, 0.075]), np.array([1.0, 0.0, 0.0]), np.pi / 2)
-    with torch_threads(1):
-        r = close_hand(X[None], np.array([0.0]), sdf)
+    r = close_hand(X[None], np.array([0.0]), sdf)
     assert r.touched[0, 0]
     assert r.X_WP[0, 0, 0, 3] <= 0.465 + 1e-3
 
@@ -108,8 +104,7 @@ def test_closure_stops_where_the_surface_is(cylinder):
 def test_closed_fingers_wrap_without_penetrating(cylinder):
     mesh, sdf = cylinder
     X = palm_pose(np.array([0.3, 0.0, 0.075]), np.array([1.0, 0.0, 0.0]), np.pi / 2)
-    with torch_threads(1):
-        r = close_hand(X[None], np.array([0.0]), sdf)
+    r = close_hand(X[None], np.array([0.0]), sdf)
     ic = r.in_contact[0, 0]
     for f in range(3):  # every finger touches with its proximal or distal link
         assert ic[1 + 2 * f] or ic[2 + 2 * f], LINKS[1 + 2 * f]
@@ -161,7 +156,91 @@ def test_annealing_finds_force_closure_grasps(cylinder):
     mesh, sdf = cylinder
     c = anneal_candidates(sdf, mesh.bounds, chains=6, steps=6, seed=1, min_height=0.02)
     assert len(c) == 6
-    with torch_threads(1):
-        r = close_hand(c.X_WP, c.spread, sdf)
+    r = close_hand(c.X_WP, c.spread, sdf)
     eps = score_closures(r, sdf).epsilon[:, 0]
     assert r.touched.all() and eps.max() > 0.05
+
+
+def _random_grasps(n: int, seed: int):
+    """Contacts on a sphere of radius 4 cm: 2-7 per grasp, some all on one side (no closure)."""
+    rng = np.random.default_rng(seed)
+    grasps = []
+    for i in range(n):
+        k = rng.integers(2, 8)
+        normals = rng.normal(size=(k, 3))
+        if i % 5 == 0:
+            normals[:, 2] = np.abs(normals[:, 2]) + 0.5  # a hemisphere: often no force closure
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        grasps.append((0.04 * normals + [0.5, 0.1, 0.2], normals))
+    return grasps
+
+
+def _kernel_epsilon(grasps, mu=1.0, centroid=(0.5, 0.1, 0.2), radius=0.05):
+    from usn_drake.grasping import epsilon as E
+
+    L = 7
+    P = len(grasps)
+    pts, nrm, mask = np.zeros((P, L, 3)), np.ones((P, L, 3)), np.zeros((P, L), bool)
+    for i, (p, n) in enumerate(grasps):
+        pts[i, :len(p)], nrm[i, :len(p)], mask[i, :len(p)] = p, n, True
+    return E.epsilon_batch(pts, nrm, mask, np.tile(centroid, (P, 1)), np.full(P, radius), mu, 8)
+
+
+def test_fast_epsilon_matches_qhull():
+    """The expanding-polytope kernel gives qhull's epsilon (to the joggle, ~1e-7) and the same verdict."""
+    from usn_drake.grasping import epsilon as E
+
+    grasps = _random_grasps(300, seed=5)
+    eps, status = _kernel_epsilon(grasps)
+    ref = np.array([grasp_quality(p, n, np.array([0.5, 0.1, 0.2]), 0.05).epsilon for p, n in grasps])
+    decided = status != E.FAILED
+    assert decided.mean() > 0.97  # qhull is only the fallback
+    assert np.all(status[[len(p) == 2 for p, _ in grasps]] == E.DEGENERATE)  # two octagons span 5 dimensions
+    assert (ref > 0).sum() > 50 and (ref == 0).sum() > 20  # both kinds are exercised
+    np.testing.assert_allclose(eps[decided], ref[decided], atol=2e-6)
+    assert np.all((eps[decided] > 0) == (ref[decided] > 2e-6))
+
+
+def test_fast_wrenches_are_the_reference_wrenches():
+    from usn_drake.grasping import epsilon as E
+    from usn_drake.grasping.quality import contact_wrenches
+
+    for p, n in _random_grasps(20, seed=6):
+        np.testing.assert_allclose(E.cone_wrenches(p, n, np.array([0.5, 0.1, 0.2]), 0.05, 0.7, 8),
+                                   contact_wrenches(p, n, np.array([0.5, 0.1, 0.2]), 0.05, 0.7), atol=1e-12)
+
+
+def test_fast_epsilon_known_answers():
+    """Opposed frictionless contacts: no closure; symmetric three fingers: closure, unchanged by rigid motion."""
+    from usn_drake.grasping import epsilon as E
+
+    opposed = (np.array([[0.03, 0, 0], [-0.03, 0, 0]]), np.array([[1.0, 0, 0], [-1.0, 0, 0]]))
+    eps, status = _kernel_epsilon([opposed], mu=0.0, centroid=(0, 0, 0), radius=0.03)
+    assert eps[0] == 0.0  # (decided by the kernel or handed to qhull as degenerate: never positive)
+    angles = np.deg2rad([90, 210, 330])
+    normals = np.stack([np.cos(angles), np.sin(angles), np.zeros(3)], axis=1)
+    eps, status = _kernel_epsilon([(0.035 * normals, normals)], centroid=(0, 0, 0), radius=0.075)
+    assert status[0] == E.OK and eps[0] > 0
+    R = trimesh.transformations.random_rotation_matrix(np.random.default_rng(3).random(3))[:3, :3]
+    t = np.array([0.3, -0.2, 0.7])
+    moved, _ = _kernel_epsilon([(0.035 * normals @ R.T + t, normals @ R.T)], centroid=t, radius=0.075)
+    assert moved[0] == pytest.approx(eps[0], abs=1e-6)
+
+
+def test_score_closures_volumes_only_where_asked(cylinder):
+    mesh, sdf = cylinder
+    c = uniform_candidates(mesh.bounds, n_azimuth=3, elevations_deg=(0.0, 40.0), min_height=0.02)
+    r = close_hand(c.X_WP, c.spread, sdf)
+    wanted = np.zeros(len(c), bool)
+    wanted[:4] = True
+    s = score_closures(r, sdf, volume=wanted)
+    assert np.all(np.isfinite(s.volume[:4])) and np.all(np.isnan(s.volume[4:]))
+    full = score_closures(r, sdf, volume=True)
+    np.testing.assert_array_equal(full.epsilon, s.epsilon)
+    np.testing.assert_allclose(full.volume[:4], s.volume[:4])
+    for i in np.flatnonzero(r.in_contact[:, 0].sum(1) >= 2)[:6]:  # the same as scoring each grasp with qhull
+        m = r.in_contact[i, 0]
+        q = grasp_quality(r.contact_points[i, 0][m], r.contact_normals[i, 0][m], sdf.stats[0].centroid,
+                          sdf.stats[0].max_radius)
+        assert full.epsilon[i, 0] == pytest.approx(q.epsilon, abs=2e-6)
+        assert full.volume[i, 0] == pytest.approx(q.volume, rel=1e-9)

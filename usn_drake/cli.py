@@ -136,10 +136,11 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     out = Path(args.out)
     doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples, candidates=args.candidates,
                           metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
-                          checkpoint=Path(args.checkpoint) if args.checkpoint else None, top=args.top)
+                          checkpoint=Path(args.checkpoint) if args.checkpoint else None,
+                          top=None if args.keep_all else args.top)
     t = doc["timings"]
-    print(f"{len(doc['grasps'])} grasps reaching the mean shape (of {doc['candidates']} candidates, "
-          f"{doc['samples']} samples); wrote {out}")
+    print(f"kept the best {len(doc['grasps'])} of {doc['reached']} grasps reaching the mean shape "
+          f"({doc['candidates']} candidates, {doc['samples']} samples); wrote {out}")
     for g in doc["grasps"][:5]:
         print(f"  #{g['rank']}: mean epsilon {g['mean_epsilon']:.4f}, mean volume {g['mean_volume']:.4f}, "
               f"spread {g['spread']:.2f}, {len(g['contacts'])} contacts")
@@ -294,7 +295,10 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform")
     gr.add_argument("--mu", type=float, default=1.0, help="friction coefficient (GraspIt's rubber: 1.0)")
     gr.add_argument("--seed", type=int, default=0)
-    gr.add_argument("--top", type=positive_int, help="keep only the best N grasps")
+    gr.add_argument("--top", type=positive_int, default=20,
+                    help="keep the best N grasps, with their wrench-space volumes (default 20)")
+    gr.add_argument("--keep-all", action="store_true",
+                    help="keep every grasp that reaches the mean shape (a qhull volume per pair: slower)")
     gr.add_argument("--checkpoint")
     gr.add_argument("--out", default="grasps.json")
     gr.set_defaults(func=_cmd_grasp)

@@ -175,14 +175,23 @@ def bench_completion(samples: int = 20, repeats: int = 3, checkpoint: Path | Non
             "machine": machine_info()}
 
 
-def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | None = None) -> dict:
-    """Closure and quality of ``candidates`` x ``samples`` (target 2 s on 2 cores): Algorithm 1
-    on USN samples of the station's mustard-bottle view."""
+def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | None = None,
+                   reference_pairs: int = 300) -> dict:
+    """Closure and epsilon of ``candidates`` x ``samples`` (target 2 s on 2 cores): Algorithm 1
+    on USN samples of the station's mustard-bottle view.
+
+    Also measured in the same run: qhull on a random subset of the pairs (the
+    reference for epsilon's error, and the cost per pair of the old all-qhull
+    path), and the volumes of the 20 kept grasps."""
+    import numpy as np
+
     from usn_drake.completion.sampler import ShapeCompleter
     from usn_drake.data import catalog
     from usn_drake.data.views import look_at, render_partial_view
     from usn_drake.grasping.closure import close_hand
-    from usn_drake.grasping.planner import default_candidates, score_closures, torch_threads
+    from usn_drake.grasping.planner import (DEFAULT_TOP, default_candidates, rank_candidates, score_closures,
+                                            wrench_volumes)
+    from usn_drake.grasping.quality import grasp_quality
     from usn_drake.grasping.sdf import occupied_bounds, sdf_from_probability_grids
 
     mesh = catalog.load_object("006_mustard_bottle").copy()
@@ -194,17 +203,40 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
     sdf = sdf_from_probability_grids(completion.samples, completion.frame, observed_points_W=view.points_W)
     t_sdf = time.perf_counter() - t
     cands = default_candidates(occupied_bounds(sdf), candidates, min_height=0.03)
-    with torch_threads(1):
-        t = time.perf_counter()
-        closure = close_hand(cands.X_WP, cands.spread, sdf)
-        t_close = time.perf_counter() - t
+    t = time.perf_counter()  # the first call compiles (or loads from numba's cache)
+    score_closures(close_hand(cands.X_WP[:2], cands.spread[:2], sdf), sdf, volume=False)
+    t_first = time.perf_counter() - t
     t = time.perf_counter()
-    score_closures(closure, sdf)
-    t_quality = time.perf_counter() - t
+    closure = close_hand(cands.X_WP, cands.spread, sdf)
+    t_close = time.perf_counter() - t
+    t = time.perf_counter()
+    scores = score_closures(closure, sdf, volume=False)
+    t_eps = time.perf_counter() - t
+    kept = np.zeros(len(cands), bool)
+    kept[rank_candidates(scores, "epsilon")[:DEFAULT_TOP]] = True
+    t = time.perf_counter()
+    wrench_volumes(closure, sdf, kept)
+    t_vol = time.perf_counter() - t
+
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(cands) * samples, size=min(reference_pairs, len(cands) * samples), replace=False)
+    errors, t = [], time.perf_counter()
+    for c, s in zip(*np.unravel_index(pick, (len(cands), samples))):
+        mask = closure.in_contact[c, s]
+        ref = grasp_quality(closure.contact_points[c, s][mask], closure.contact_normals[c, s][mask],
+                            sdf.stats[s].centroid, sdf.stats[s].max_radius).epsilon if mask.sum() >= 2 else 0.0
+        errors.append(abs(ref - scores.epsilon[c, s]))
+    qhull_per_pair = (time.perf_counter() - t) / len(pick)
     pairs = len(cands) * samples
-    total = t_close + t_quality
+    total = t_close + t_eps
     return {"benchmark": "grasping", "candidates": len(cands), "samples": samples, "pairs": pairs,
-            "signed_distance_s": round(t_sdf, 3), "closure_s": round(t_close, 3), "quality_s": round(t_quality, 3),
+            "signed_distance_s": round(t_sdf, 3), "first_call_s": round(t_first, 3),
+            "closure_s": round(t_close, 3), "epsilon_s": round(t_eps, 3),
             "closure_and_quality_s": round(total, 3), "pairs_per_s": round(pairs / total, 1), "target_s": 2.0,
             "meets_target": total <= 2.0, "reached_fraction": float(closure.touched.mean()),
+            f"volumes_of_top_{DEFAULT_TOP}_s": round(t_vol, 3),
+            "qhull_reference": {"pairs": len(pick), "epsilon_max_abs_error": float(max(errors)),
+                                "s_per_pair_one_core": round(qhull_per_pair, 5),
+                                "all_pairs_on_2_cores_s": round(qhull_per_pair * pairs / 2, 2),
+                                "epsilon_speedup": round(qhull_per_pair * pairs / 2 / t_eps, 1)},
             "machine": machine_info()}

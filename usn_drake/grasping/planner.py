@@ -9,68 +9,87 @@ kept. Ties break by candidate index, so the ranking is deterministic.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import time
 from multiprocessing import get_context
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
+from usn_drake.grasping import epsilon as epsilon_kernel
 from usn_drake.grasping.candidates import Candidates, candidates_from_params, uniform_candidates
 from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
-from usn_drake.grasping.quality import grasp_quality
+from usn_drake.grasping.quality import CONE_EDGES, grasp_quality
 from usn_drake.grasping.sdf import SignedDistanceBatch
 
 METRICS = ("epsilon", "volume")
-
-
-@contextlib.contextmanager
-def torch_threads(n: int):
-    """Small tensor ops are far slower with several intra-op threads here; closure runs on one."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
+DEFAULT_TOP = 20  # grasps kept (and given volumes) by default
 
 
 @dataclass
 class Scores:
     epsilon: np.ndarray   # C x S
-    volume: np.ndarray    # C x S
+    volume: np.ndarray    # C x S (NaN where not computed)
 
 
-def _score_shape(args) -> tuple[np.ndarray, np.ndarray]:
-    points, normals, in_contact, centroid, radius, mu = args
-    C = len(in_contact)
-    eps, vol = np.zeros(C), np.zeros(C)
-    for c in range(C):
-        mask = in_contact[c]
-        if mask.sum() < 2:
-            continue
-        q = grasp_quality(points[c][mask], normals[c][mask], centroid, radius, mu)
-        eps[c], vol[c] = q.epsilon, q.volume
-    return eps, vol
+def _volumes(args) -> np.ndarray:
+    points, normals, in_contact, centroids, radii, mu = args
+    out = np.zeros(len(in_contact))
+    for i, mask in enumerate(in_contact):
+        if mask.sum() >= 2:
+            out[i] = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu).volume
+    return out
+
+
+def _pair_arrays(result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndarray):
+    c, s = pairs[:, 0], pairs[:, 1]
+    centroids = np.array([st.centroid for st in sdf.stats], float)[s]
+    radii = np.array([st.max_radius for st in sdf.stats], float)[s]
+    return result.contact_points[c, s], result.contact_normals[c, s], result.in_contact[c, s], centroids, radii
 
 
 def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0,
-                   workers: int | None = None) -> Scores:
-    """epsilon and volume for every (candidate, shape) of a closure result.
+                   volume: bool | np.ndarray = True, workers: int | None = None) -> Scores:
+    """epsilon for every (candidate, shape) pair of a closure result, and volume for the
+    candidates asked (all, none, or a boolean mask over candidates).
 
-    One qhull per pair is the cost; shapes are spread over the cores."""
+    epsilon comes from the compiled expanding-polytope kernel (``epsilon``), with
+    qhull for the rare pairs it hands back; volume needs the whole hull, one qhull
+    per pair (~2-5 ms), so those are spread over the cores."""
     C, S = result.touched.shape
-    jobs = [(result.contact_points[:, s], result.contact_normals[:, s], result.in_contact[:, s],
-             sdf.stats[s].centroid, sdf.stats[s].max_radius, mu) for s in range(S)]
-    workers = workers if workers is not None else min(S, len(os.sched_getaffinity(0)))
-    if workers > 1 and C * S >= 400 and os.name == "posix":
+    pairs = np.argwhere(np.ones((C, S), bool))
+    points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
+    eps, status = epsilon_kernel.epsilon_batch(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact,
+                                               centroids, radii, float(mu), CONE_EDGES)
+    # Wrenches spanning < 6 dimensions have epsilon 0; qhull decides what the kernel hands back.
+    for i in np.flatnonzero(status == epsilon_kernel.FAILED):
+        mask = in_contact[i]
+        eps[i] = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu).epsilon \
+            if mask.sum() >= 2 else 0.0
+    wanted = np.ones(C, bool) if volume is True else np.zeros(C, bool) if volume is False else np.asarray(volume)
+    return Scores(eps.reshape(C, S), wrench_volumes(result, sdf, wanted, mu, workers))
+
+
+def wrench_volumes(result: ClosureResult, sdf: SignedDistanceBatch, candidates: np.ndarray, mu: float = 1.0,
+                   workers: int | None = None) -> np.ndarray:
+    """Volume of the grasp wrench space (qhull) for every shape of the candidates in the
+    boolean mask ``candidates``; NaN for the others. C x S."""
+    C, S = result.touched.shape
+    vol = np.full((C, S), np.nan)
+    pairs = np.argwhere(np.asarray(candidates, bool)[:, None] & np.ones((1, S), bool))
+    if len(pairs) == 0:
+        return vol
+    points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
+    workers = workers if workers is not None else len(os.sched_getaffinity(0))
+    chunks = np.array_split(np.arange(len(pairs)), max(1, min(workers * 4, len(pairs) // 50)))
+    jobs = [(points[i], normals[i], in_contact[i], centroids[i], radii[i], mu) for i in chunks]
+    if workers > 1 and len(pairs) >= 200 and os.name == "posix":
         with get_context("fork").Pool(workers) as pool:
-            parts = pool.map(_score_shape, jobs)
+            parts = pool.map(_volumes, jobs)
     else:
-        parts = [_score_shape(j) for j in jobs]
-    return Scores(np.stack([p[0] for p in parts], axis=1), np.stack([p[1] for p in parts], axis=1))
+        parts = [_volumes(j) for j in jobs]
+    vol[pairs[:, 0], pairs[:, 1]] = np.concatenate(parts)
+    return vol
 
 
 @dataclass
@@ -78,6 +97,7 @@ class PlanResult:
     grasps: list[dict]
     timings: dict = field(default_factory=dict)
     candidates: int = 0
+    reached: int = 0      # candidates whose approach reached the mean shape
 
 
 def _grasp_record(rank: int, c: int, mean_closure: ClosureResult, scores: Scores) -> dict:
@@ -105,24 +125,36 @@ def rank_candidates(scores: Scores, metric: str) -> np.ndarray:
 
 
 def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, candidates: Candidates,
-                metric: str = "epsilon", mu: float = 1.0, top: int | None = None) -> PlanResult:
-    """Algorithm 1: close every candidate on the mean and on each sample; rank by the mean over samples."""
+                metric: str = "epsilon", mu: float = 1.0, top: int | None = DEFAULT_TOP) -> PlanResult:
+    """Algorithm 1: close every candidate on the mean and on each sample; rank by the mean over samples.
+
+    Ranking by epsilon scores every pair with the fast exact kernel and computes
+    volumes (qhull) only for the ``top`` grasps kept; ranking by volume needs
+    every pair's hull and is about 20x slower. ``top=None`` keeps every grasp."""
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
     timings = {}
-    with torch_threads(1):
-        t = time.perf_counter()
-        mean_closure = close_hand(candidates.X_WP, candidates.spread, mean_sdf)
-        sample_closure = close_hand(candidates.X_WP, candidates.spread, sample_sdf)
-        timings["closure"] = time.perf_counter() - t
     t = time.perf_counter()
-    scores = score_closures(sample_closure, sample_sdf, mu)
+    mean_closure = close_hand(candidates.X_WP, candidates.spread, mean_sdf)
+    sample_closure = close_hand(candidates.X_WP, candidates.spread, sample_sdf)
+    timings["closure"] = time.perf_counter() - t
+    t = time.perf_counter()
+    scores = score_closures(sample_closure, sample_sdf, mu, volume=metric == "volume")
     timings["quality"] = time.perf_counter() - t
     order = rank_candidates(scores, metric)
     # A grasp that does not reach the mean shape is no grasp at all.
     order = [c for c in order if mean_closure.touched[c, 0]]
+    reached = len(order)
     if top is not None:
         order = order[:top]
+    if metric != "volume":
+        t = time.perf_counter()
+        kept = np.zeros(len(candidates), bool)
+        kept[order] = True
+        scores.volume = wrench_volumes(sample_closure, sample_sdf, kept, mu)
+        timings["volume_of_kept"] = time.perf_counter() - t
     grasps = [_grasp_record(r, c, mean_closure, scores) for r, c in enumerate(order)]
-    return PlanResult(grasps, timings, len(candidates))
+    return PlanResult(grasps, timings, len(candidates), reached)
 
 
 def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains: int = 32, steps: int = 25,
@@ -141,9 +173,8 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
 
     def energy(params: np.ndarray) -> np.ndarray:
         cands = candidates_from_params(centre, half, params, min_height, up)
-        with torch_threads(1):
-            closure = close_hand(cands.X_WP, cands.spread, mean_sdf)
-        return getattr(score_closures(closure, mean_sdf, mu), metric)[:, 0]
+        closure = close_hand(cands.X_WP, cands.spread, mean_sdf)
+        return getattr(score_closures(closure, mean_sdf, mu, volume=metric == "volume"), metric)[:, 0]
 
     value = energy(state)
     best, best_value = state.copy(), value.copy()

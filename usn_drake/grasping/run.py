@@ -12,8 +12,7 @@ import trimesh
 from usn_drake.fileio import write_json
 from usn_drake.grasping.candidates import Candidates
 from usn_drake.grasping.closure import START_BACK, close_hand
-from usn_drake.grasping.planner import (anneal_candidates, default_candidates, plan_grasps, score_closures,
-                                        torch_threads)
+from usn_drake.grasping.planner import DEFAULT_TOP, anneal_candidates, default_candidates, plan_grasps, score_closures
 from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
 
 
@@ -23,7 +22,7 @@ class GraspFileError(ValueError):
 
 def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: int = 600, metric: str = "epsilon",
                     method: str = "usn", planner: str = "uniform", seed: int = 0, mu: float = 1.0,
-                    checkpoint: Path | None = None, top: int | None = None) -> dict:
+                    checkpoint: Path | None = None, top: int | None = DEFAULT_TOP) -> dict:
     from usn_drake.completion.sampler import ShapeCompleter
     from usn_drake.geometry.cloud_io import read_cloud
 
@@ -62,7 +61,8 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
         g["X_WP_start"] = start.tolist()
     doc = {"grasps": result.grasps, "timings": {k: round(v, 4) for k, v in timings.items()},
            "cloud": str(cloud_path), "frame": cloud.frame, "method": method, "samples": int(len(completion.samples)),
-           "metric": metric, "mu": mu, "planner": planner, "candidates": len(cands), "seed": seed,
+           "metric": metric, "mu": mu, "planner": planner, "candidates": len(cands), "reached": result.reached,
+           "seed": seed,
            "pairs_scored_per_s": round(len(cands) * len(completion.samples) /
                                        max(timings["closure"] + timings["quality"], 1e-9), 1)}
     write_json(out, doc)
@@ -100,8 +100,7 @@ def score_on_mesh(mesh_path: Path, grasps_path: Path, mu: float = 1.0, out: Path
     sdf = sdf_from_mesh(mesh)
     # Aim at the planned contact pose: the closure starts 20 cm behind it.
     cands = Candidates(np.array([g["X_WP"] for g in grasps], float), np.array([g["spread"] for g in grasps]))
-    with torch_threads(1):
-        closure = close_hand(cands.X_WP, cands.spread, sdf)
+    closure = close_hand(cands.X_WP, cands.spread, sdf)
     scores = score_closures(closure, sdf, mu)
     rows = [{"rank": g.get("rank", i), "epsilon": float(scores.epsilon[i, 0]), "volume": float(scores.volume[i, 0]),
              "planned_mean_epsilon": g.get("mean_epsilon"), "planned_mean_volume": g.get("mean_volume"),

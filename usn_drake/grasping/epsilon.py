@@ -1,0 +1,481 @@
+"""Exact epsilon for many grasps at once, without building whole wrench hulls.
+
+epsilon is the distance from the origin to the boundary of the grasp wrench
+space P = conv(W). A full 6-D hull of 24-56 cone-edge wrenches has about a
+thousand facets (qhull: ~4 ms), but only the facets near the origin matter.
+So, as the expanding-polytope method of collision detection (and Zheng's
+grasp-quality algorithm) does, this grows an inner polytope Q = conv(subset of
+W) towards the origin, adding at each step the wrench that lies furthest
+beyond the facet in question:
+
+* while the origin is outside Q: the facet it lies beyond most. If no wrench
+  lies beyond that plane, the plane separates the origin from P: no force
+  closure, epsilon = 0.
+* once the origin is inside Q: the nearest facet. If no wrench lies beyond
+  it, that facet's plane supports P, so its distance is epsilon exactly
+  (Q inside P gives the lower bound, the supporting plane the upper one).
+
+Each answer carries that certificate; Q is checked to be a closed convex
+surface before it is trusted. Anything unusual (near-degenerate facets, too
+many facets) is reported so the caller can fall back to qhull. Wrenches are
+joggled by 1e-7 of their scale (as qhull's QJ does, more coarsely) so the
+eight coplanar edges of one friction cone never make degenerate facets.
+
+Compiled with numba; pairs are spread over the cores.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+OK, NO_CLOSURE, DEGENERATE, FAILED = 0, 1, 2, 3
+JOGGLE = 1e-7
+ZERO = 10 * JOGGLE  # epsilon below this (relative to the wrench scale) is no force closure
+CONVERGED = JOGGLE  # stop once the nearest facet is within this of supporting the whole space
+MAX_FACETS = 16384
+_BASE = 128  # vertex-index base for ridge keys: at most 127 wrenches
+_TABLE = 4096  # hash table slots for matching the new facets' ridges (power of two)
+
+
+@numba.njit(cache=True, inline="always")
+def _dot(a, b) -> float:
+    s = 0.0
+    for j in range(a.shape[0]):
+        s += a[j] * b[j]
+    return s
+
+
+# Row helpers index 2-D arrays directly: a row view per product would cost an atomic
+# reference count each, which is most of the time of these tiny 6-D products.
+@numba.njit(cache=True, inline="always")
+def _rowdot(A, i, B, j) -> float:
+    s = 0.0
+    for c in range(6):
+        s += A[i, c] * B[j, c]
+    return s
+
+
+@numba.njit(cache=True, inline="always")
+def _rowvec(A, i, v) -> float:
+    s = 0.0
+    for c in range(6):
+        s += A[i, c] * v[c]
+    return s
+
+
+@numba.njit(cache=True, inline="always")
+def _orthogonalise(v, B, k):
+    """v minus its projection on the orthonormal rows B[:k] (twice, for stability); returns |v|."""
+    for _ in range(2):
+        for j in range(k):
+            d = _rowvec(B, j, v)
+            for c in range(v.shape[0]):
+                v[c] -= d * B[j, c]
+    return np.sqrt(_dot(v, v))
+
+
+@numba.njit(cache=True)
+def cone_wrenches(points, normals, centroid, max_radius, mu, edges):
+    """Cone-edge wrenches (K*edges x 6) exactly as ``quality.contact_wrenches`` builds them."""
+    K = points.shape[0]
+    W = np.empty((K * edges, 6))
+    n, lever, ref, t1, t2 = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for i in range(K):
+        norm_n = np.sqrt(_dot(normals[i], normals[i]))
+        for c in range(3):
+            n[c] = -normals[i, c] / norm_n
+            lever[c] = points[i, c] - centroid[c]
+        found = False
+        for r in range(2):
+            for c in range(3):
+                ref[c] = lever[c] if r == 0 else points[(i + 1) % K, c] - points[i, c]
+            along = _dot(ref, n)
+            for c in range(3):
+                t1[c] = ref[c] - along * n[c]
+            tn = np.sqrt(_dot(t1, t1))
+            if tn > 1e-6 * max(np.sqrt(_dot(ref, ref)), 1e-12):
+                for c in range(3):
+                    t1[c] /= tn
+                found = True
+                break
+        if not found:  # n x helper
+            if abs(n[0]) < 0.9:
+                t1[0], t1[1], t1[2] = 0.0, n[2], -n[1]
+            else:
+                t1[0], t1[1], t1[2] = -n[2], 0.0, n[0]
+            tn = np.sqrt(_dot(t1, t1))
+            for c in range(3):
+                t1[c] /= tn
+        t2[0] = n[1] * t1[2] - n[2] * t1[1]
+        t2[1] = n[2] * t1[0] - n[0] * t1[2]
+        t2[2] = n[0] * t1[1] - n[1] * t1[0]
+        for e in range(edges):
+            a = 2 * np.pi * e / edges
+            ca, sa = np.cos(a), np.sin(a)
+            row = W[i * edges + e]
+            for c in range(3):
+                row[c] = n[c] + mu * (ca * t1[c] + sa * t2[c])
+            row[3] = (lever[1] * row[2] - lever[2] * row[1]) / max_radius
+            row[4] = (lever[2] * row[0] - lever[0] * row[2]) / max_radius
+            row[5] = (lever[0] * row[1] - lever[1] * row[0]) / max_radius
+    return W
+
+
+@numba.njit(cache=True)
+def _plane(W, verts, interior, tiny, B, v, normal):
+    """Unit outward normal (into ``normal``) and offset of the hyperplane through 6 wrenches;
+    ok=False when they are affinely dependent."""
+    q0 = W[verts[0]]
+    for k in range(5):
+        q = W[verts[k + 1]]
+        for c in range(6):
+            v[c] = q[c] - q0[c]
+        nv = _orthogonalise(v, B, k)
+        if nv < tiny:
+            return 0.0, False
+        for c in range(6):
+            B[k, c] = v[c] / nv
+    best = -1.0
+    for axis in range(6):  # the coordinate axis least in the span gives the best-conditioned normal
+        for c in range(6):
+            v[c] = 0.0
+        v[axis] = 1.0
+        nr = _orthogonalise(v, B, 5)
+        if nr > best:
+            best = nr
+            for c in range(6):
+                normal[c] = v[c] / nr
+    b = _dot(normal, q0)
+    if _dot(normal, interior) > b:
+        for c in range(6):
+            normal[c] = -normal[c]
+        b = -b
+    return b, True
+
+
+def _regular_simplex_directions() -> np.ndarray:
+    """The 7 unit vertex directions of a regular simplex centred on the origin of R^6."""
+    centred = np.eye(7) - 1.0 / 7
+    basis = np.linalg.svd(centred)[2][:6]     # an orthonormal basis of the plane sum(x) = 0
+    d = centred @ basis.T
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+_SIMPLEX_DIRECTIONS = _regular_simplex_directions()
+
+
+@numba.njit(cache=True)
+def _initial_simplex(W, tiny):
+    """Seven affinely independent wrenches: the support points in the directions of a regular
+    simplex (a start that holds the origin whenever the wrench space is round enough), or,
+    when those repeat or are flat, the greedily farthest-apart ones. -1s if W spans < 6 dimensions."""
+    N = W.shape[0]
+    chosen = np.full(7, -1, np.int64)
+    for d in range(7):
+        best, arg = -np.inf, 0
+        for i in range(N):
+            s = _rowdot(_SIMPLEX_DIRECTIONS, d, W, i)
+            if s > best:
+                best, arg = s, i
+        chosen[d] = arg
+    if _affinely_independent(W, chosen, tiny):
+        return chosen
+    return _farthest_apart(W, tiny)
+
+
+@numba.njit(cache=True)
+def _affinely_independent(W, chosen, tiny):
+    B = np.empty((6, 6))
+    v = np.empty(6)
+    for k in range(1, 7):
+        for c in range(6):
+            v[c] = W[chosen[k], c] - W[chosen[0], c]
+        d = _orthogonalise(v, B, k - 1)
+        if d < tiny:
+            return False
+        for c in range(6):
+            B[k - 1, c] = v[c] / d
+    return True
+
+
+@numba.njit(cache=True)
+def _farthest_apart(W, tiny):
+    N = W.shape[0]
+    chosen = np.full(7, -1, np.int64)
+    centre = np.zeros(6)
+    for i in range(N):
+        for c in range(6):
+            centre[c] += W[i, c] / N
+    v = np.empty(6)
+    best, arg = -1.0, 0
+    for i in range(N):
+        for c in range(6):
+            v[c] = W[i, c] - centre[c]
+        d = _dot(v, v)
+        if d > best:
+            best, arg = d, i
+    chosen[0] = arg
+    B = np.empty((6, 6))
+    q0 = W[arg]
+    for k in range(1, 7):
+        best, arg = -1.0, -1
+        for i in range(N):
+            for c in range(6):
+                v[c] = W[i, c] - q0[c]
+            d = _orthogonalise(v, B, k - 1)
+            if d > best:
+                best, arg = d, i
+        if best < tiny:
+            return np.full(7, -1, np.int64)
+        chosen[k] = arg
+        for c in range(6):
+            v[c] = W[arg, c] - q0[c]
+        d = _orthogonalise(v, B, k - 1)
+        for c in range(6):
+            B[k - 1, c] = v[c] / d
+    return chosen
+
+
+@numba.njit(cache=True)
+def epsilon_of_wrenches(W):
+    """(epsilon, status) of conv(W), W being N x 6 already joggled."""
+    work = _workspace()
+    return _epsilon(W, *work)
+
+
+@numba.njit(cache=True)
+def _workspace():
+    return (np.empty((MAX_FACETS, 6), np.int64), np.empty((MAX_FACETS, 6), np.int64), np.empty((MAX_FACETS, 6)),
+            np.empty(MAX_FACETS), np.zeros(MAX_FACETS, np.bool_), np.zeros(MAX_FACETS, np.int64),
+            np.empty(MAX_FACETS, np.int64), np.empty(MAX_FACETS, np.int64), np.empty(_TABLE, np.int64),
+            np.empty(_TABLE, np.int64), np.full(_TABLE, -1, np.int64), np.empty(_TABLE, np.int64),
+            np.empty(_TABLE, np.int64), np.empty(MAX_FACETS))
+
+
+@numba.njit(cache=True)
+def _epsilon(W, fv, nb, fn, fb, alive, stamp, queue, visible, keys, owner, table_key, table_owner, slots, gval):
+    """The expanding inner polytope. Facets: sorted vertex ids ``fv``, neighbour across the ridge
+    opposite each vertex ``nb``, outward unit normal ``fn`` and offset ``fb`` (inside: fn.x <= fb)."""
+    N = W.shape[0]
+    if N < 7 or N >= _BASE:
+        return 0.0, DEGENERATE
+    scale = 0.0
+    for i in range(N):
+        for j in range(6):
+            scale = max(scale, abs(W[i, j]))
+    tiny, tol = 1e-9 * scale, 1e-10 * scale
+    simplex = _initial_simplex(W, 1e-6 * scale)
+    if simplex[0] < 0:
+        return 0.0, DEGENERATE
+    interior = np.zeros(6)
+    for k in range(7):
+        for c in range(6):
+            interior[c] += W[simplex[k], c] / 7
+    B, v, verts = np.empty((5, 6)), np.empty(6), np.empty(6, np.int64)
+    used = np.zeros(N, np.bool_)
+    for a in range(7):  # facet a leaves out simplex vertex a
+        used[simplex[a]] = True
+        m = 0
+        for k in range(7):
+            if k != a:
+                verts[m] = simplex[k]
+                m += 1
+        verts.sort()
+        b, ok = _plane(W, verts, interior, tiny, B, v, fn[a])
+        if not ok:
+            return 0.0, FAILED
+        fv[a], fb[a], alive[a], stamp[a] = verts, b, True, 0
+    for a in range(7):
+        for k in range(6):
+            for a2 in range(7):
+                if simplex[a2] == fv[a, k]:
+                    nb[a, k] = a2
+    nf = 7
+    for it in range(1, N + 2):
+        # The facet to test: the one the origin lies beyond most, else the nearest.
+        target, lowest = -1, np.inf
+        for f in range(nf):
+            if alive[f] and fb[f] < lowest:
+                lowest, target = fb[f], f
+        support, arg = -np.inf, -1
+        for i in range(N):
+            s = _rowdot(fn, target, W, i)
+            if s > support:
+                support, arg = s, i
+        if support <= fb[target] + max(tol, CONVERGED * scale):
+            if not _planes_hold(W, fv, fn, fb, alive, nf, 100 * tol):
+                return 0.0, FAILED
+            if fb[target] <= ZERO * scale:  # on the boundary, to within the joggle
+                return 0.0, NO_CLOSURE
+            return fb[target], OK
+        if used[arg]:
+            return 0.0, FAILED  # a vertex of Q beyond one of its own facets: numerically broken
+        p = W[arg]
+        # The facets the new wrench sees: a connected patch around the target. stamp: +it
+        # seen from the wrench, -it looked at and not seen; gval: how far the wrench is beyond.
+        stamp[target], gval[target] = it, support - fb[target]
+        queue[0], head, tail, nv = target, 0, 1, 0
+        while head < tail:
+            f = queue[head]
+            head += 1
+            visible[nv] = f
+            nv += 1
+            for k in range(6):
+                h = nb[f, k]
+                if stamp[h] == it or stamp[h] == -it:
+                    continue
+                gval[h] = _rowvec(fn, h, p) - fb[h]
+                if gval[h] > tol:
+                    stamp[h] = it
+                    queue[tail] = h
+                    tail += 1
+                else:
+                    stamp[h] = -it
+        # Cone the patch's horizon to the new wrench. A new facet's plane is the member
+        # of the pencil of its two old neighbours' planes that passes through the wrench.
+        nk = 0
+        for a in range(nv):
+            f = visible[a]
+            gf = gval[f]
+            for k in range(6):
+                h = nb[f, k]
+                if stamp[h] == it:
+                    continue
+                if nf >= MAX_FACETS:
+                    return 0.0, FAILED
+                q = nf
+                nf += 1
+                # Vertices: the ridge (f without its k-th vertex) plus the new wrench, sorted.
+                m, placed = 0, False
+                for j in range(6):
+                    if j == k:
+                        continue
+                    if not placed and arg < fv[f, j]:
+                        fv[q, m] = arg
+                        m += 1
+                        placed = True
+                    fv[q, m] = fv[f, j]
+                    m += 1
+                if not placed:
+                    fv[q, 5] = arg
+                gh = gval[h]
+                norm = 0.0
+                for c in range(6):
+                    v[c] = gf * fn[h, c] - gh * fn[f, c]
+                    norm += v[c] * v[c]
+                norm = np.sqrt(norm)
+                if norm > 1e-4 * (abs(gf) + abs(gh)):
+                    bq = (gf * fb[h] - gh * fb[f]) / norm
+                    for c in range(6):
+                        fn[q, c] = v[c] / norm
+                else:  # f and h nearly coplanar: the pencil is ill-conditioned, solve from the vertices
+                    bq, ok = _plane(W, fv[q], interior, tiny, B, v, fn[q])
+                    if not ok:
+                        return 0.0, FAILED
+                if _rowvec(fn, q, interior) > bq:
+                    return 0.0, FAILED
+                fb[q], alive[q], stamp[q] = bq, True, 0
+                for j in range(6):
+                    if fv[q, j] == arg:
+                        nb[q, j] = h  # across the old ridge: the facet that stays
+                    else:  # across the ridge opposite fv[q, j]: another new facet, matched below
+                        key = 0
+                        for jj in range(6):
+                            if jj != j and fv[q, jj] != arg:
+                                key = key * _BASE + fv[q, jj]
+                        if nk >= _TABLE // 2:
+                            return 0.0, FAILED
+                        keys[nk], owner[nk] = key, q * 6 + j
+                        nk += 1
+                for j in range(6):
+                    if nb[h, j] == f:
+                        nb[h, j] = q
+        if not _match_ridges(keys, owner, nk, nb, table_key, table_owner, slots):
+            return 0.0, FAILED  # the horizon is not a closed manifold
+        for a in range(nv):
+            alive[visible[a]] = False
+        used[arg] = True
+    return 0.0, FAILED
+
+
+@numba.njit(cache=True)
+def _match_ridges(keys, owner, nk, nb, table_key, table_owner, slots):
+    """Pair up the new facets across their shared ridges (each key exactly twice) with a hash table."""
+    mask = _TABLE - 1
+    ok = True
+    n_slots = 0
+    for a in range(nk):
+        slot = (keys[a] * 2654435761) & mask
+        while table_key[slot] != -1 and table_key[slot] != keys[a]:
+            slot = (slot + 1) & mask
+        if table_key[slot] == -1:
+            table_key[slot], table_owner[slot] = keys[a], owner[a]
+            slots[n_slots] = slot
+            n_slots += 1
+        elif table_owner[slot] >= 0:
+            o1, o2 = table_owner[slot], owner[a]
+            nb[o1 // 6, o1 % 6] = o2 // 6
+            nb[o2 // 6, o2 % 6] = o1 // 6
+            table_owner[slot] = -1  # matched
+        else:
+            ok = False  # a third facet on one ridge
+    for a in range(n_slots):  # every key matched; leave the table empty for the next call
+        if table_owner[slots[a]] >= 0:
+            ok = False
+        table_key[slots[a]] = -1
+    return ok
+
+
+@numba.njit(cache=True)
+def _planes_hold(W, fv, fn, fb, alive, nf, tol):
+    """Each facet's plane still passes through its own six vertices (planes are derived from
+    their neighbours', so rounding could drift; the horizon matching already checks topology)."""
+    for f in range(nf):
+        if alive[f]:
+            for j in range(6):
+                if abs(_rowdot(fn, f, W, fv[f, j]) - fb[f]) > tol:
+                    return False
+    return True
+
+
+@numba.njit(cache=True)
+def _joggle(W, amount):
+    """Deterministic pseudo-random perturbation (same for every call) of up to ``amount`` per coordinate."""
+    out = W.copy()
+    state = np.uint64(0x9E3779B97F4A7C15)
+    for i in range(W.shape[0]):
+        for j in range(6):
+            state = state * np.uint64(6364136223846793005) + np.uint64(1442695040888963407)
+            u = float(state >> np.uint64(11)) / 9007199254740992.0
+            out[i, j] += amount * (2 * u - 1)
+    return out
+
+
+@numba.njit(parallel=True, cache=True)
+def epsilon_batch(points, normals, in_contact, centroids, radii, mu, edges):
+    """epsilon and status for P grasps: contacts (P x L x 3), masks (P x L), per-grasp centroid and radius."""
+    P, L = in_contact.shape
+    eps = np.zeros(P)
+    status = np.zeros(P, np.int64)
+    chunks = min(P, 64)
+    for chunk in numba.prange(chunks):
+        work = _workspace()
+        for g in range(chunk * P // chunks, (chunk + 1) * P // chunks):
+            K = 0
+            for li in range(L):
+                if in_contact[g, li]:
+                    K += 1
+            if K < 2:
+                status[g] = NO_CLOSURE
+                continue
+            pts = np.empty((K, 3))
+            nrm = np.empty((K, 3))
+            m = 0
+            for li in range(L):
+                if in_contact[g, li]:
+                    pts[m], nrm[m] = points[g, li], normals[g, li]
+                    m += 1
+            W = cone_wrenches(pts, nrm, centroids[g], radii[g], mu, edges)
+            eps[g], status[g] = _epsilon(_joggle(W, JOGGLE * np.max(np.abs(W))), *work)
+    return eps, status
