@@ -39,3 +39,5 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] || ! .venv/bin/python -c 'import
   .venv/bin/python -m pip install -q -e ".[test]"
   echo "$want" > "$stamp"
 fi
+# Compile the numba kernels now (a minute, once; cached beside the sources) rather than on the first grasp.
+.venv/bin/python -m usn_drake.grasping.compile

@@ -11,6 +11,8 @@ is still a safe (lower-bound) distance.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,12 +162,14 @@ def sdf_from_probability_grids(grids: np.ndarray, frame: GridFrame, level: float
         from usn_drake.geometry.grids import occupancy_from_points
 
         seen, _ = occupancy_from_points(observed_points_W, fine)
-    sdfs, stats = [], []
-    for g in grids:
+    def one_shape(g: np.ndarray) -> tuple[np.ndarray, ShapeStats]:
         occ = ((upsample2_linear(g) if upsample else g) >= level) | seen
-        sdfs.append(signed_distance_from_occupancy(occ, fine.voxel_size))
-        stats.append(_stats_from_occupancy(occ, fine))
-    return SignedDistanceBatch(np.stack(sdfs), fine, stats)
+        return signed_distance_from_occupancy(occ, fine.voxel_size), _stats_from_occupancy(occ, fine)
+
+    # scipy's distance transforms release the GIL: threads use every core.
+    with ThreadPoolExecutor(max(1, min(len(grids), len(os.sched_getaffinity(0))))) as pool:
+        sdfs, stats = zip(*pool.map(one_shape, grids))
+    return SignedDistanceBatch(np.stack(sdfs), fine, list(stats))
 
 
 def sdf_from_mesh(mesh: trimesh.Trimesh, voxel_size: float = 0.0015, margin: float = 0.03) -> SignedDistanceBatch:

@@ -1,0 +1,31 @@
+"""Compile the grasping kernels ahead of their first use: ``python -m usn_drake.grasping.compile``.
+
+numba compiles them on first call (about a minute here) and caches the machine
+code next to the sources, so the set-up script runs this once and later runs
+start at once. Run again after editing a kernel, or let the first call do it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import trimesh
+
+
+def warm_up() -> float:
+    """Close and score one grasp on a small sphere, which compiles every kernel; returns seconds."""
+    from usn_drake.grasping.candidates import palm_pose
+    from usn_drake.grasping.closure import close_hand
+    from usn_drake.grasping.planner import score_closures
+    from usn_drake.grasping.sdf import sdf_from_mesh
+
+    t = time.perf_counter()
+    sdf = sdf_from_mesh(trimesh.creation.icosphere(subdivisions=2, radius=0.04), voxel_size=0.004)
+    X = palm_pose(np.array([-0.2, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), 0.0)
+    score_closures(close_hand(X[None], np.array([0.5]), sdf), sdf, volume=False)
+    return time.perf_counter() - t
+
+
+if __name__ == "__main__":
+    print(f"setup: grasp kernels ready ({warm_up():.1f} s; compiled once, then cached)")
