@@ -176,7 +176,7 @@ def _random_grasps(n: int, seed: int):
 
 
 def _kernel_epsilon(grasps, mu=1.0, centroid=(0.5, 0.1, 0.2), radius=0.05):
-    from usn_drake.grasping import epsilon as E
+    from usn_drake.grasping import wrench_space as E
 
     L = 7
     P = len(grasps)
@@ -188,7 +188,7 @@ def _kernel_epsilon(grasps, mu=1.0, centroid=(0.5, 0.1, 0.2), radius=0.05):
 
 def test_fast_epsilon_matches_qhull():
     """The expanding-polytope kernel gives qhull's epsilon (to the joggle, ~1e-7) and the same verdict."""
-    from usn_drake.grasping import epsilon as E
+    from usn_drake.grasping import wrench_space as E
 
     grasps = _random_grasps(300, seed=5)
     eps, status = _kernel_epsilon(grasps)
@@ -202,7 +202,7 @@ def test_fast_epsilon_matches_qhull():
 
 
 def test_fast_wrenches_are_the_reference_wrenches():
-    from usn_drake.grasping import epsilon as E
+    from usn_drake.grasping import wrench_space as E
     from usn_drake.grasping.quality import contact_wrenches
 
     for p, n in _random_grasps(20, seed=6):
@@ -212,7 +212,7 @@ def test_fast_wrenches_are_the_reference_wrenches():
 
 def test_fast_epsilon_known_answers():
     """Opposed frictionless contacts: no closure; symmetric three fingers: closure, unchanged by rigid motion."""
-    from usn_drake.grasping import epsilon as E
+    from usn_drake.grasping import wrench_space as E
 
     opposed = (np.array([[0.03, 0, 0], [-0.03, 0, 0]]), np.array([[1.0, 0, 0], [-1.0, 0, 0]]))
     eps, status = _kernel_epsilon([opposed], mu=0.0, centroid=(0, 0, 0), radius=0.03)
@@ -225,6 +225,21 @@ def test_fast_epsilon_known_answers():
     t = np.array([0.3, -0.2, 0.7])
     moved, _ = _kernel_epsilon([(0.035 * normals @ R.T + t, normals @ R.T)], centroid=t, radius=0.075)
     assert moved[0] == pytest.approx(eps[0], abs=1e-6)
+
+
+def test_fast_volume_matches_qhull():
+    from usn_drake.grasping import wrench_space as E
+
+    grasps = [g for g in _random_grasps(120, seed=8) if len(g[0]) >= 3]
+    L, P = 7, len(grasps)
+    pts, nrm, mask = np.zeros((P, L, 3)), np.ones((P, L, 3)), np.zeros((P, L), bool)
+    for i, (p, n) in enumerate(grasps):
+        pts[i, :len(p)], nrm[i, :len(p)], mask[i, :len(p)] = p, n, True
+    vol, status = E.volume_batch(pts, nrm, mask, np.tile([0.5, 0.1, 0.2], (P, 1)), np.full(P, 0.05), 1.0, 8)
+    ref = np.array([grasp_quality(p, n, np.array([0.5, 0.1, 0.2]), 0.05).volume for p, n in grasps])
+    ok = status == E.OK
+    assert ok.mean() > 0.95
+    np.testing.assert_allclose(vol[ok], ref[ok], rtol=1e-5)
 
 
 def test_score_closures_volumes_only_where_asked(cylinder):
@@ -243,4 +258,4 @@ def test_score_closures_volumes_only_where_asked(cylinder):
         q = grasp_quality(r.contact_points[i, 0][m], r.contact_normals[i, 0][m], sdf.stats[0].centroid,
                           sdf.stats[0].max_radius)
         assert full.epsilon[i, 0] == pytest.approx(q.epsilon, abs=2e-6)
-        assert full.volume[i, 0] == pytest.approx(q.volume, rel=1e-9)
+        assert full.volume[i, 0] == pytest.approx(q.volume, rel=1e-5)

@@ -180,9 +180,9 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
     """Closure and epsilon of ``candidates`` x ``samples`` (target 2 s on 2 cores): Algorithm 1
     on USN samples of the station's mustard-bottle view.
 
-    Also measured in the same run: qhull on a random subset of the pairs (the
-    reference for epsilon's error, and the cost per pair of the old all-qhull
-    path), and the volumes of the 20 kept grasps."""
+    Also measured in the same run: the volumes of the 20 kept grasps and of every
+    pair (what ranking by volume costs), and qhull on a random subset of the pairs
+    (the reference for both errors, and the cost of the old all-qhull path)."""
     import numpy as np
 
     from usn_drake.completion.sampler import ShapeCompleter
@@ -217,15 +217,19 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
     t = time.perf_counter()
     wrench_volumes(closure, sdf, kept)
     t_vol = time.perf_counter() - t
+    t = time.perf_counter()  # what ranking by volume costs: every pair's whole hull
+    all_volumes = wrench_volumes(closure, sdf, np.ones(len(cands), bool))
+    t_vol_all = time.perf_counter() - t
 
     rng = np.random.default_rng(0)
     pick = rng.choice(len(cands) * samples, size=min(reference_pairs, len(cands) * samples), replace=False)
-    errors, t = [], time.perf_counter()
+    errors, volume_errors, t = [], [], time.perf_counter()
     for c, s in zip(*np.unravel_index(pick, (len(cands), samples))):
         mask = closure.in_contact[c, s]
         ref = grasp_quality(closure.contact_points[c, s][mask], closure.contact_normals[c, s][mask],
-                            sdf.stats[s].centroid, sdf.stats[s].max_radius).epsilon if mask.sum() >= 2 else 0.0
-        errors.append(abs(ref - scores.epsilon[c, s]))
+                            sdf.stats[s].centroid, sdf.stats[s].max_radius)
+        errors.append(abs(ref.epsilon - scores.epsilon[c, s]))
+        volume_errors.append(abs(ref.volume - all_volumes[c, s]) / max(ref.volume, 1e-12))
     qhull_per_pair = (time.perf_counter() - t) / len(pick)
     pairs = len(cands) * samples
     total = t_close + t_eps
@@ -234,9 +238,11 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
             "closure_s": round(t_close, 3), "epsilon_s": round(t_eps, 3),
             "closure_and_quality_s": round(total, 3), "pairs_per_s": round(pairs / total, 1), "target_s": 2.0,
             "meets_target": total <= 2.0, "reached_fraction": float(closure.touched.mean()),
-            f"volumes_of_top_{DEFAULT_TOP}_s": round(t_vol, 3),
+            f"volumes_of_top_{DEFAULT_TOP}_s": round(t_vol, 3), "volumes_of_all_pairs_s": round(t_vol_all, 2),
             "qhull_reference": {"pairs": len(pick), "epsilon_max_abs_error": float(max(errors)),
+                                "volume_max_rel_error": float(max(volume_errors)),
                                 "s_per_pair_one_core": round(qhull_per_pair, 5),
                                 "all_pairs_on_2_cores_s": round(qhull_per_pair * pairs / 2, 2),
-                                "epsilon_speedup": round(qhull_per_pair * pairs / 2 / t_eps, 1)},
+                                "epsilon_speedup": round(qhull_per_pair * pairs / 2 / t_eps, 1),
+                                "volume_speedup": round(qhull_per_pair * pairs / 2 / t_vol_all, 1)},
             "machine": machine_info()}

@@ -9,14 +9,12 @@ kept. Ties break by candidate index, so the ranking is deterministic.
 
 from __future__ import annotations
 
-import os
 import time
-from multiprocessing import get_context
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from usn_drake.grasping import epsilon as epsilon_kernel
+from usn_drake.grasping import wrench_space
 from usn_drake.grasping.candidates import Candidates, candidates_from_params, uniform_candidates
 from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
 from usn_drake.grasping.quality import CONE_EDGES, grasp_quality
@@ -32,15 +30,6 @@ class Scores:
     volume: np.ndarray    # C x S (NaN where not computed)
 
 
-def _volumes(args) -> np.ndarray:
-    points, normals, in_contact, centroids, radii, mu = args
-    out = np.zeros(len(in_contact))
-    for i, mask in enumerate(in_contact):
-        if mask.sum() >= 2:
-            out[i] = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu).volume
-    return out
-
-
 def _pair_arrays(result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndarray):
     c, s = pairs[:, 0], pairs[:, 1]
     centroids = np.array([st.centroid for st in sdf.stats], float)[s]
@@ -49,46 +38,46 @@ def _pair_arrays(result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndar
 
 
 def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0,
-                   volume: bool | np.ndarray = True, workers: int | None = None) -> Scores:
+                   volume: bool | np.ndarray = True) -> Scores:
     """epsilon for every (candidate, shape) pair of a closure result, and volume for the
     candidates asked (all, none, or a boolean mask over candidates).
 
-    epsilon comes from the compiled expanding-polytope kernel (``epsilon``), with
-    qhull for the rare pairs it hands back; volume needs the whole hull, one qhull
-    per pair (~2-5 ms), so those are spread over the cores."""
+    epsilon comes from the compiled expanding-polytope kernel (``wrench_space``,
+    ~0.1 ms a pair), with qhull for the rare pairs it hands back; volume needs each
+    pair's whole hull, about 15x dearer (see ``wrench_volumes``)."""
     C, S = result.touched.shape
     pairs = np.argwhere(np.ones((C, S), bool))
     points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
-    eps, status = epsilon_kernel.epsilon_batch(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact,
+    eps, status = wrench_space.epsilon_batch(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact,
                                                centroids, radii, float(mu), CONE_EDGES)
     # Wrenches spanning < 6 dimensions have epsilon 0; qhull decides what the kernel hands back.
-    for i in np.flatnonzero(status == epsilon_kernel.FAILED):
+    for i in np.flatnonzero(status == wrench_space.FAILED):
         mask = in_contact[i]
         eps[i] = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu).epsilon \
             if mask.sum() >= 2 else 0.0
     wanted = np.ones(C, bool) if volume is True else np.zeros(C, bool) if volume is False else np.asarray(volume)
-    return Scores(eps.reshape(C, S), wrench_volumes(result, sdf, wanted, mu, workers))
+    return Scores(eps.reshape(C, S), wrench_volumes(result, sdf, wanted, mu))
 
 
-def wrench_volumes(result: ClosureResult, sdf: SignedDistanceBatch, candidates: np.ndarray, mu: float = 1.0,
-                   workers: int | None = None) -> np.ndarray:
-    """Volume of the grasp wrench space (qhull) for every shape of the candidates in the
-    boolean mask ``candidates``; NaN for the others. C x S."""
+def wrench_volumes(result: ClosureResult, sdf: SignedDistanceBatch, candidates: np.ndarray,
+                   mu: float = 1.0) -> np.ndarray:
+    """Volume of the grasp wrench space for every shape of the candidates in the boolean
+    mask ``candidates``; NaN for the others. C x S.
+
+    The compiled whole-hull kernel (``wrench_space``, ~1.5 ms a pair, all cores)
+    with qhull for the pairs it hands back."""
     C, S = result.touched.shape
     vol = np.full((C, S), np.nan)
     pairs = np.argwhere(np.asarray(candidates, bool)[:, None] & np.ones((1, S), bool))
     if len(pairs) == 0:
         return vol
     points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
-    workers = workers if workers is not None else len(os.sched_getaffinity(0))
-    chunks = np.array_split(np.arange(len(pairs)), max(1, min(workers * 4, len(pairs) // 50)))
-    jobs = [(points[i], normals[i], in_contact[i], centroids[i], radii[i], mu) for i in chunks]
-    if workers > 1 and len(pairs) >= 200 and os.name == "posix":
-        with get_context("fork").Pool(workers) as pool:
-            parts = pool.map(_volumes, jobs)
-    else:
-        parts = [_volumes(j) for j in jobs]
-    vol[pairs[:, 0], pairs[:, 1]] = np.concatenate(parts)
+    v, status = wrench_space.volume_batch(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact,
+                                          centroids, radii, float(mu), CONE_EDGES)
+    for i in np.flatnonzero(status == wrench_space.FAILED):
+        mask = in_contact[i]
+        v[i] = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu).volume
+    vol[pairs[:, 0], pairs[:, 1]] = v
     return vol
 
 
@@ -128,9 +117,9 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
                 metric: str = "epsilon", mu: float = 1.0, top: int | None = DEFAULT_TOP) -> PlanResult:
     """Algorithm 1: close every candidate on the mean and on each sample; rank by the mean over samples.
 
-    Ranking by epsilon scores every pair with the fast exact kernel and computes
-    volumes (qhull) only for the ``top`` grasps kept; ranking by volume needs
-    every pair's hull and is about 20x slower. ``top=None`` keeps every grasp."""
+    Ranking by epsilon scores every pair with the expanding-polytope kernel and
+    computes volumes only for the ``top`` grasps kept; ranking by volume needs
+    every pair's whole hull and is several times slower. ``top=None`` keeps every grasp."""
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
     timings = {}

@@ -1,4 +1,4 @@
-"""Exact epsilon for many grasps at once, without building whole wrench hulls.
+"""The grasp wrench space of many grasps at once, compiled: exact epsilon without whole hulls, and volume.
 
 epsilon is the distance from the origin to the boundary of the grasp wrench
 space P = conv(W). A full 6-D hull of 24-56 cone-edge wrenches has about a
@@ -15,13 +15,21 @@ beyond the facet in question:
   it, that facet's plane supports P, so its distance is epsilon exactly
   (Q inside P gives the lower bound, the supporting plane the upper one).
 
-Each answer carries that certificate; Q is checked to be a closed convex
-surface before it is trusted. Anything unusual (near-degenerate facets, too
-many facets) is reported so the caller can fall back to qhull. Wrenches are
-joggled by 1e-7 of their scale (as qhull's QJ does, more coarsely) so the
-eight coplanar edges of one friction cone never make degenerate facets.
+Each answer carries that certificate; Q's facet planes are checked before it
+is trusted. Anything unusual (near-degenerate facets, too many facets) is
+reported so the caller can fall back to qhull. Wrenches are joggled by 1e-7 of
+their scale (as qhull's QJ does, more coarsely) so the eight coplanar edges of
+one friction cone never make degenerate facets.
 
-Compiled with numba; pairs are spread over the cores.
+The volume does need the whole hull: the same facet machinery runs as
+quickhull (every outside wrench assigned to a facet it lies beyond, the
+farthest added first), then sums the simplices from an interior point to each
+facet. About 3.5x faster than scipy's qhull here, and it agrees to ~1e-6.
+
+Facets are simplices with neighbour links; a new facet's plane is taken from
+the pencil of its two old neighbours' planes (cheap), or solved from its
+vertices when those are nearly coplanar. Compiled with numba; grasps are spread
+over the cores.
 """
 
 from __future__ import annotations
@@ -35,7 +43,7 @@ ZERO = 10 * JOGGLE  # epsilon below this (relative to the wrench scale) is no fo
 CONVERGED = JOGGLE  # stop once the nearest facet is within this of supporting the whole space
 MAX_FACETS = 16384
 _BASE = 128  # vertex-index base for ridge keys: at most 127 wrenches
-_TABLE = 4096  # hash table slots for matching the new facets' ridges (power of two)
+_TABLE = 16384  # hash table slots for matching the new facets' ridges (power of two)
 
 
 @numba.njit(cache=True, inline="always")
@@ -240,12 +248,20 @@ def _farthest_apart(W, tiny):
 @numba.njit(cache=True)
 def epsilon_of_wrenches(W):
     """(epsilon, status) of conv(W), W being N x 6 already joggled."""
-    work = _workspace()
-    return _epsilon(W, *work)
+    return _epsilon(W, _workspace())
+
+
+@numba.njit(cache=True)
+def volume_of_wrenches(W):
+    """(volume, status) of conv(W) from its whole hull, W being N x 6 already joggled."""
+    return _whole_hull(W, _workspace())
 
 
 @numba.njit(cache=True)
 def _workspace():
+    """Facets: sorted vertex ids ``fv``, the neighbour across the ridge opposite each vertex
+    ``nb``, outward unit normal ``fn`` and offset ``fb`` (inside: fn.x <= fb), ``alive``;
+    then scratch for the visible patch and the ridge matching."""
     return (np.empty((MAX_FACETS, 6), np.int64), np.empty((MAX_FACETS, 6), np.int64), np.empty((MAX_FACETS, 6)),
             np.empty(MAX_FACETS), np.zeros(MAX_FACETS, np.bool_), np.zeros(MAX_FACETS, np.int64),
             np.empty(MAX_FACETS, np.int64), np.empty(MAX_FACETS, np.int64), np.empty(_TABLE, np.int64),
@@ -254,9 +270,9 @@ def _workspace():
 
 
 @numba.njit(cache=True)
-def _epsilon(W, fv, nb, fn, fb, alive, stamp, queue, visible, keys, owner, table_key, table_owner, slots, gval):
-    """The expanding inner polytope. Facets: sorted vertex ids ``fv``, neighbour across the ridge
-    opposite each vertex ``nb``, outward unit normal ``fn`` and offset ``fb`` (inside: fn.x <= fb)."""
+def _start(W, work, used, interior):
+    """The first simplex's seven facets; returns (scale, status)."""
+    fv, nb, fn, fb, alive, stamp = work[0], work[1], work[2], work[3], work[4], work[5]
     N = W.shape[0]
     if N < 7 or N >= _BASE:
         return 0.0, DEGENERATE
@@ -264,16 +280,14 @@ def _epsilon(W, fv, nb, fn, fb, alive, stamp, queue, visible, keys, owner, table
     for i in range(N):
         for j in range(6):
             scale = max(scale, abs(W[i, j]))
-    tiny, tol = 1e-9 * scale, 1e-10 * scale
     simplex = _initial_simplex(W, 1e-6 * scale)
     if simplex[0] < 0:
-        return 0.0, DEGENERATE
-    interior = np.zeros(6)
+        return scale, DEGENERATE
+    interior[:] = 0.0
     for k in range(7):
         for c in range(6):
             interior[c] += W[simplex[k], c] / 7
     B, v, verts = np.empty((5, 6)), np.empty(6), np.empty(6, np.int64)
-    used = np.zeros(N, np.bool_)
     for a in range(7):  # facet a leaves out simplex vertex a
         used[simplex[a]] = True
         m = 0
@@ -282,15 +296,123 @@ def _epsilon(W, fv, nb, fn, fb, alive, stamp, queue, visible, keys, owner, table
                 verts[m] = simplex[k]
                 m += 1
         verts.sort()
-        b, ok = _plane(W, verts, interior, tiny, B, v, fn[a])
+        b, ok = _plane(W, verts, interior, 1e-9 * scale, B, v, fn[a])
         if not ok:
-            return 0.0, FAILED
+            return scale, FAILED
         fv[a], fb[a], alive[a], stamp[a] = verts, b, True, 0
     for a in range(7):
         for k in range(6):
             for a2 in range(7):
                 if simplex[a2] == fv[a, k]:
                     nb[a, k] = a2
+    return scale, OK
+
+
+@numba.njit(cache=True)
+def _add_point(W, arg, target, gap, nf, it, work, interior, scale):
+    """Add wrench ``arg`` (``gap`` beyond facet ``target``): drop the facets it sees and cone
+    their horizon to it. Returns (facet count, first new facet, ok)."""
+    fv, nb, fn, fb, alive, stamp, queue, visible, keys, owner, table_key, table_owner, slots, gval = work
+    tiny, tol = 1e-9 * scale, 1e-10 * scale
+    p = W[arg]
+    B, v = np.empty((5, 6)), np.empty(6)
+    # The facets the new wrench sees: a connected patch around the target. stamp: +it
+    # seen from the wrench, -it looked at and not seen; gval: how far the wrench is beyond.
+    stamp[target], gval[target] = it, gap
+    queue[0], head, tail, nv = target, 0, 1, 0
+    while head < tail:
+        f = queue[head]
+        head += 1
+        visible[nv] = f
+        nv += 1
+        for k in range(6):
+            h = nb[f, k]
+            if stamp[h] == it or stamp[h] == -it:
+                continue
+            gval[h] = _rowvec(fn, h, p) - fb[h]
+            if gval[h] > tol:
+                stamp[h] = it
+                queue[tail] = h
+                tail += 1
+            else:
+                stamp[h] = -it
+    # Cone the patch's horizon to the new wrench. A new facet's plane is the member
+    # of the pencil of its two old neighbours' planes that passes through the wrench.
+    first, nk = nf, 0
+    for a in range(nv):
+        f = visible[a]
+        gf = gval[f]
+        for k in range(6):
+            h = nb[f, k]
+            if stamp[h] == it:
+                continue
+            if nf >= MAX_FACETS:
+                return nf, first, False
+            q = nf
+            nf += 1
+            # Vertices: the ridge (f without its k-th vertex) plus the new wrench, sorted.
+            m, placed = 0, False
+            for j in range(6):
+                if j == k:
+                    continue
+                if not placed and arg < fv[f, j]:
+                    fv[q, m] = arg
+                    m += 1
+                    placed = True
+                fv[q, m] = fv[f, j]
+                m += 1
+            if not placed:
+                fv[q, 5] = arg
+            gh = gval[h]
+            norm = 0.0
+            for c in range(6):
+                v[c] = gf * fn[h, c] - gh * fn[f, c]
+                norm += v[c] * v[c]
+            norm = np.sqrt(norm)
+            if norm > 1e-4 * (abs(gf) + abs(gh)):
+                bq = (gf * fb[h] - gh * fb[f]) / norm
+                for c in range(6):
+                    fn[q, c] = v[c] / norm
+            else:  # f and h nearly coplanar: the pencil is ill-conditioned, solve from the vertices
+                bq, ok = _plane(W, fv[q], interior, tiny, B, v, fn[q])
+                if not ok:
+                    return nf, first, False
+            if _rowvec(fn, q, interior) > bq:
+                return nf, first, False
+            fb[q], alive[q], stamp[q] = bq, True, 0
+            for j in range(6):
+                if fv[q, j] == arg:
+                    nb[q, j] = h  # across the old ridge: the facet that stays
+                else:  # across the ridge opposite fv[q, j]: another new facet, matched below
+                    key = 0
+                    for jj in range(6):
+                        if jj != j and fv[q, jj] != arg:
+                            key = key * _BASE + fv[q, jj]
+                    if nk >= _TABLE // 2:
+                        return nf, first, False
+                    keys[nk], owner[nk] = key, q * 6 + j
+                    nk += 1
+            for j in range(6):
+                if nb[h, j] == f:
+                    nb[h, j] = q
+    if not _match_ridges(keys, owner, nk, nb, table_key, table_owner, slots):
+        return nf, first, False  # the horizon is not a closed manifold
+    for a in range(nv):
+        alive[visible[a]] = False
+    return nf, first, True
+
+
+@numba.njit(cache=True)
+def _epsilon(W, work):
+    """The expanding inner polytope, towards the origin only."""
+    fv, fn, fb, alive = work[0], work[2], work[3], work[4]
+    N = W.shape[0]
+    used = np.zeros(N, np.bool_)
+    interior = np.empty(6)
+    scale, status = _start(W, work, used, interior)
+    if status != OK:
+        return 0.0, status
+    tol = 1e-10 * scale
     nf = 7
     for it in range(1, N + 2):
         # The facet to test: the one the origin lies beyond most, else the nearest.
@@ -311,92 +433,93 @@ def _epsilon(W, fv, nb, fn, fb, alive, stamp, queue, visible, keys, owner, table
             return fb[target], OK
         if used[arg]:
             return 0.0, FAILED  # a vertex of Q beyond one of its own facets: numerically broken
-        p = W[arg]
-        # The facets the new wrench sees: a connected patch around the target. stamp: +it
-        # seen from the wrench, -it looked at and not seen; gval: how far the wrench is beyond.
-        stamp[target], gval[target] = it, support - fb[target]
-        queue[0], head, tail, nv = target, 0, 1, 0
-        while head < tail:
-            f = queue[head]
-            head += 1
-            visible[nv] = f
-            nv += 1
-            for k in range(6):
-                h = nb[f, k]
-                if stamp[h] == it or stamp[h] == -it:
-                    continue
-                gval[h] = _rowvec(fn, h, p) - fb[h]
-                if gval[h] > tol:
-                    stamp[h] = it
-                    queue[tail] = h
-                    tail += 1
-                else:
-                    stamp[h] = -it
-        # Cone the patch's horizon to the new wrench. A new facet's plane is the member
-        # of the pencil of its two old neighbours' planes that passes through the wrench.
-        nk = 0
-        for a in range(nv):
-            f = visible[a]
-            gf = gval[f]
-            for k in range(6):
-                h = nb[f, k]
-                if stamp[h] == it:
-                    continue
-                if nf >= MAX_FACETS:
-                    return 0.0, FAILED
-                q = nf
-                nf += 1
-                # Vertices: the ridge (f without its k-th vertex) plus the new wrench, sorted.
-                m, placed = 0, False
-                for j in range(6):
-                    if j == k:
-                        continue
-                    if not placed and arg < fv[f, j]:
-                        fv[q, m] = arg
-                        m += 1
-                        placed = True
-                    fv[q, m] = fv[f, j]
-                    m += 1
-                if not placed:
-                    fv[q, 5] = arg
-                gh = gval[h]
-                norm = 0.0
-                for c in range(6):
-                    v[c] = gf * fn[h, c] - gh * fn[f, c]
-                    norm += v[c] * v[c]
-                norm = np.sqrt(norm)
-                if norm > 1e-4 * (abs(gf) + abs(gh)):
-                    bq = (gf * fb[h] - gh * fb[f]) / norm
-                    for c in range(6):
-                        fn[q, c] = v[c] / norm
-                else:  # f and h nearly coplanar: the pencil is ill-conditioned, solve from the vertices
-                    bq, ok = _plane(W, fv[q], interior, tiny, B, v, fn[q])
-                    if not ok:
-                        return 0.0, FAILED
-                if _rowvec(fn, q, interior) > bq:
-                    return 0.0, FAILED
-                fb[q], alive[q], stamp[q] = bq, True, 0
-                for j in range(6):
-                    if fv[q, j] == arg:
-                        nb[q, j] = h  # across the old ridge: the facet that stays
-                    else:  # across the ridge opposite fv[q, j]: another new facet, matched below
-                        key = 0
-                        for jj in range(6):
-                            if jj != j and fv[q, jj] != arg:
-                                key = key * _BASE + fv[q, jj]
-                        if nk >= _TABLE // 2:
-                            return 0.0, FAILED
-                        keys[nk], owner[nk] = key, q * 6 + j
-                        nk += 1
-                for j in range(6):
-                    if nb[h, j] == f:
-                        nb[h, j] = q
-        if not _match_ridges(keys, owner, nk, nb, table_key, table_owner, slots):
-            return 0.0, FAILED  # the horizon is not a closed manifold
-        for a in range(nv):
-            alive[visible[a]] = False
+        nf, _, ok = _add_point(W, arg, target, support - fb[target], nf, it, work, interior, scale)
+        if not ok:
+            return 0.0, FAILED
         used[arg] = True
     return 0.0, FAILED
+
+
+@numba.njit(cache=True)
+def _whole_hull(W, work):
+    """Quickhull: every wrench outside the hull so far is assigned to one facet it lies
+    beyond; the farthest is added, and the wrenches of the facets it removes are handed
+    to the new facets (or found inside for good). Returns (volume, status): the volume sums
+    the simplices joining an interior point to every facet. (epsilon comes from ``_epsilon``,
+    whose answer is certified; a whole hull's nearest facet is not checked that way.)"""
+    fv, fn, fb, alive, stamp = work[0], work[2], work[3], work[4], work[5]
+    N = W.shape[0]
+    used = np.zeros(N, np.bool_)
+    interior = np.empty(6)
+    scale, status = _start(W, work, used, interior)
+    if status != OK:
+        return 0.0, status
+    tol = 1e-10 * scale
+    nf = 7
+    outside = np.full(N, -1, np.int64)
+    beyond = np.zeros(N)
+    for i in range(N):
+        if not used[i]:
+            _assign(W, i, 0, nf, fn, fb, outside, beyond, tol)
+    for it in range(1, N + 1):
+        arg = -1
+        for i in range(N):
+            if outside[i] >= 0 and (arg < 0 or beyond[i] > beyond[arg]):
+                arg = i
+        if arg < 0:
+            break
+        nf_old = nf
+        nf, first, ok = _add_point(W, arg, outside[arg], beyond[arg], nf, it, work, interior, scale)
+        if not ok:
+            return 0.0, FAILED
+        used[arg], outside[arg] = True, -1
+        for i in range(N):  # the removed facets (stamp +it) hand their wrenches to the new ones
+            if outside[i] >= 0 and stamp[outside[i]] == it:
+                _assign(W, i, first, nf, fn, fb, outside, beyond, tol)
+    if not _planes_hold(W, fv, fn, fb, alive, nf, 100 * tol):
+        return 0.0, FAILED
+    volume = 0.0
+    M = np.empty((6, 6))
+    for f in range(nf):
+        if alive[f]:
+            volume += _simplex_volume(W, fv[f], interior, M)
+    return volume, OK
+
+
+@numba.njit(cache=True)
+def _assign(W, i, lo, hi, fn, fb, outside, beyond, tol):
+    """Hand wrench i to the first facet in [lo, hi) it lies beyond, or mark it inside."""
+    outside[i] = -1
+    for f in range(lo, hi):
+        g = _rowdot(fn, f, W, i) - fb[f]
+        if g > tol:
+            outside[i], beyond[i] = f, g
+            return
+
+
+@numba.njit(cache=True)
+def _simplex_volume(W, verts, apex, M):
+    """|det(v_k - apex)| / 6!: the simplex of one facet and an interior point (Gaussian elimination)."""
+    for r in range(6):
+        for c in range(6):
+            M[r, c] = W[verts[r], c] - apex[c]
+    det = 1.0
+    for col in range(6):
+        piv = col
+        for r in range(col + 1, 6):
+            if abs(M[r, col]) > abs(M[piv, col]):
+                piv = r
+        if M[piv, col] == 0.0:
+            return 0.0
+        if piv != col:
+            for c in range(6):
+                M[col, c], M[piv, c] = M[piv, c], M[col, c]
+        det *= M[col, col]
+        for r in range(col + 1, 6):
+            factor = M[r, col] / M[col, col]
+            for c in range(col, 6):
+                M[r, c] -= factor * M[col, c]
+    return abs(det) / 720.0
 
 
 @numba.njit(cache=True)
@@ -452,30 +575,56 @@ def _joggle(W, amount):
     return out
 
 
+@numba.njit(cache=True)
+def _grasp_wrenches(points, normals, in_contact, centroid, radius, mu, edges):
+    """The joggled cone-edge wrenches of one grasp's contacts (None-like empty array if < 2)."""
+    K = 0
+    for li in range(in_contact.shape[0]):
+        if in_contact[li]:
+            K += 1
+    if K < 2:
+        return np.empty((0, 6))
+    pts, nrm = np.empty((K, 3)), np.empty((K, 3))
+    m = 0
+    for li in range(in_contact.shape[0]):
+        if in_contact[li]:
+            pts[m], nrm[m] = points[li], normals[li]
+            m += 1
+    W = cone_wrenches(pts, nrm, centroid, radius, mu, edges)
+    return _joggle(W, JOGGLE * np.max(np.abs(W)))
+
+
 @numba.njit(parallel=True, cache=True)
 def epsilon_batch(points, normals, in_contact, centroids, radii, mu, edges):
     """epsilon and status for P grasps: contacts (P x L x 3), masks (P x L), per-grasp centroid and radius."""
-    P, L = in_contact.shape
+    P = in_contact.shape[0]
     eps = np.zeros(P)
     status = np.zeros(P, np.int64)
     chunks = min(P, 64)
     for chunk in numba.prange(chunks):
         work = _workspace()
         for g in range(chunk * P // chunks, (chunk + 1) * P // chunks):
-            K = 0
-            for li in range(L):
-                if in_contact[g, li]:
-                    K += 1
-            if K < 2:
+            W = _grasp_wrenches(points[g], normals[g], in_contact[g], centroids[g], radii[g], mu, edges)
+            if W.shape[0] == 0:
                 status[g] = NO_CLOSURE
-                continue
-            pts = np.empty((K, 3))
-            nrm = np.empty((K, 3))
-            m = 0
-            for li in range(L):
-                if in_contact[g, li]:
-                    pts[m], nrm[m] = points[g, li], normals[g, li]
-                    m += 1
-            W = cone_wrenches(pts, nrm, centroids[g], radii[g], mu, edges)
-            eps[g], status[g] = _epsilon(_joggle(W, JOGGLE * np.max(np.abs(W))), *work)
+            else:
+                eps[g], status[g] = _epsilon(W, work)
     return eps, status
+
+
+@numba.njit(parallel=True, cache=True)
+def volume_batch(points, normals, in_contact, centroids, radii, mu, edges):
+    """Volume and status for P grasps, from each one's whole hull (inputs as ``epsilon_batch``)."""
+    P = in_contact.shape[0]
+    vol = np.zeros(P)
+    status = np.zeros(P, np.int64)
+    chunks = min(P, 64)
+    for chunk in numba.prange(chunks):
+        work = _workspace()
+        for g in range(chunk * P // chunks, (chunk + 1) * P // chunks):
+            W = _grasp_wrenches(points[g], normals[g], in_contact[g], centroids[g], radii[g], mu, edges)
+            if W.shape[0] == 0:
+                status[g] = DEGENERATE
+            else:
+                vol[g], status[g] = _whole_hull(W, work)
+    return vol, status
