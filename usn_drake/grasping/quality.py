@@ -6,6 +6,10 @@ force; torques divided by the object's largest centroid-to-surface distance;
 the L1 grasp wrench space is the convex hull (qhull) of all cone-edge
 wrenches. epsilon is the radius of the largest origin-centred ball inside it
 (0 when the origin is not strictly inside: no force closure); v is its volume.
+
+This is the reference, one qhull per grasp (~5 ms): ``quality --mesh`` on a few
+grasps and the fallback for the compiled kernels in ``wrench_space``, which
+score thousands of grasps with the same wrenches and agree with it to ~1e-6.
 """
 
 from __future__ import annotations
