@@ -14,7 +14,7 @@ import trimesh
 
 
 def warm_up() -> float:
-    """Close and score one grasp on a small sphere, which compiles every kernel; returns seconds."""
+    """Close and score (epsilon and volume) one grasp on a small sphere: that compiles every kernel."""
     from usn_drake.grasping.candidates import palm_pose
     from usn_drake.grasping.closure import close_hand
     from usn_drake.grasping.planner import score_closures
@@ -23,7 +23,7 @@ def warm_up() -> float:
     t = time.perf_counter()
     sdf = sdf_from_mesh(trimesh.creation.icosphere(subdivisions=2, radius=0.04), voxel_size=0.004)
     X = palm_pose(np.array([-0.2, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), 0.0)
-    score_closures(close_hand(X[None], np.array([0.5]), sdf), sdf, volume=False)
+    score_closures(close_hand(X[None], np.array([0.5]), sdf), sdf, volume=True)
     return time.perf_counter() - t
 
 

@@ -29,9 +29,20 @@ def signed_distance_from_occupancy(occupied: np.ndarray, voxel_size: float) -> n
     if not occupied.any():
         return np.full(occupied.shape, 1.0, dtype=np.float32)
     outside = ndimage.distance_transform_edt(~occupied)   # to the nearest inside centre
-    inside = ndimage.distance_transform_edt(occupied)     # to the nearest outside centre
+    # To the nearest outside centre: only inside voxels need it, and on the occupied box
+    # grown by one voxel it is exact (that ring of outside voxels is closer than anything beyond).
+    box = _grown_box(occupied)
+    inside = np.zeros(occupied.shape)
+    inside[box] = ndimage.distance_transform_edt(occupied[box])
     sdf = np.where(occupied, -(inside - 0.5), outside - 0.5) * voxel_size
     return sdf.astype(np.float32)
+
+
+def _grown_box(occupied: np.ndarray, grow: int = 1) -> tuple[slice, ...]:
+    """Slices of the occupied voxels' bounding box, grown by ``grow`` and clipped to the grid."""
+    idx = np.argwhere(occupied)
+    lo, hi = np.maximum(idx.min(0) - grow, 0), np.minimum(idx.max(0) + grow + 1, occupied.shape)
+    return tuple(slice(a, b) for a, b in zip(lo, hi))
 
 
 @dataclass
@@ -142,8 +153,9 @@ def _stats_from_occupancy(occupied: np.ndarray, frame: GridFrame) -> ShapeStats:
         return ShapeStats(frame.to_world(np.full((1, 3), frame.size / 2))[0], 1e-3)
     centres = frame.to_world(idx + 0.5)
     centroid = centres.mean(axis=0)
-    surface = occupied & ~ndimage.binary_erosion(occupied)
-    surf = frame.to_world(np.argwhere(surface) + 0.5)
+    box = _grown_box(occupied)
+    surface = occupied[box] & ~ndimage.binary_erosion(occupied[box])
+    surf = frame.to_world(np.argwhere(surface) + [s.start for s in box] + 0.5)
     return ShapeStats(centroid, float(np.linalg.norm(surf - centroid, axis=1).max() + frame.voxel_size / 2))
 
 
