@@ -259,3 +259,21 @@ def test_score_closures_volumes_only_where_asked(cylinder):
                           sdf.stats[0].max_radius)
         assert full.epsilon[i, 0] == pytest.approx(q.epsilon, abs=2e-6)
         assert full.volume[i, 0] == pytest.approx(q.volume, rel=1e-5)
+
+
+def test_plan_keeps_the_top_grasps_with_volumes(cylinder):
+    from usn_drake.grasping.planner import plan_grasps
+
+    mesh, sdf = cylinder
+    c = uniform_candidates(mesh.bounds, n_azimuth=4, elevations_deg=(0.0, 40.0), min_height=0.02)
+    top = plan_grasps(sdf, sdf, c, top=5)
+    assert len(top.grasps) == 5 and top.reached >= 5
+    assert all(np.isfinite(g["mean_volume"]) for g in top.grasps)
+    every = plan_grasps(sdf, sdf, c, top=None)
+    assert len(every.grasps) == every.reached
+    assert [g["candidate"] for g in every.grasps[:5]] == [g["candidate"] for g in top.grasps]
+    by_volume = plan_grasps(sdf, sdf, c, metric="volume", top=3)
+    volumes = [g["mean_volume"] for g in by_volume.grasps]
+    assert volumes == sorted(volumes, reverse=True)
+    with pytest.raises(ValueError, match="unknown metric"):
+        plan_grasps(sdf, sdf, c, metric="beauty")
