@@ -85,3 +85,14 @@ def test_object_model_cache(tmp_path, monkeypatch):
     assert again.sdf_path == model.sdf_path
     with pytest.raises(ValueError, match="not watertight"):
         build_object_model("open", trimesh.Trimesh(mesh.vertices, mesh.faces[:-2]))
+
+
+def test_cli_starts_without_the_heavy_libraries():
+    """`usn-drake objects` and argument errors should not wait seconds for torch or pydrake to load."""
+    import subprocess
+    import sys
+
+    heavy = ("torch", "pydrake", "trimesh", "numba")
+    code = f"import sys, usn_drake.cli; print(sorted(m for m in {heavy!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

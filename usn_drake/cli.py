@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
-from usn_drake.completion.checkpoints import CheckpointError
-from usn_drake.data.dataset import DatasetError
-from usn_drake.geometry.grids import CloudError
-from usn_drake.grasping.run import GraspFileError
+from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError
 from usn_drake.station.yaml_check import ScenarioError
 
 
@@ -359,6 +357,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("usn-drake: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `usn-drake objects | head`: the reader has gone, nothing to report
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -14,14 +14,11 @@ import torch
 from torch import nn
 
 from usn_drake.completion.networks import NETWORKS, build_network, config_dict
+from usn_drake.errors import CheckpointError  # noqa: F401 (re-exported)
 from usn_drake.fileio import write_atomically
 
 FORMAT = "usn_drake.completion"
 VERSION = 1
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that is missing, corrupt, or does not fit what was asked for."""
 
 
 def kind_of(model: nn.Module) -> str:

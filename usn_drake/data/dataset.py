@@ -23,16 +23,13 @@ import numpy as np
 
 from usn_drake.data import catalog
 from usn_drake.data.views import CameraIntrinsics, DepthNoise, render_partial_view, sample_viewpoint
+from usn_drake.errors import DatasetError  # noqa: F401 (re-exported)
 from usn_drake.fileio import write_json, write_with
 from usn_drake.geometry.grids import GRID_SIZE, GridFrame, occupancy_from_points, solid_voxelize, varley_fit
 
 SPLITS = ("train", "holdout_view", "holdout_model")
 FORMAT_VERSION = 1
 MIN_VIEW_POINTS = 40
-
-
-class DatasetError(ValueError):
-    pass
 
 
 @dataclass(frozen=True)

@@ -14,16 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from usn_drake.errors import CloudError  # noqa: F401 (re-exported)
+
 GRID_SIZE = 40
 # Varley's fit: the partial cloud's largest side spans 80 % of the grid, and
 # its box centre sits in voxel (20, 20, 18): 18 along the camera's z leaves room
 # behind the visible surface for the unseen back of the object.
 FILL_FRACTION = 0.8
 CENTRE_VOXEL = (20, 20, 18)
-
-
-class CloudError(ValueError):
-    """A point cloud that cannot be put in a grid (empty, non-finite, degenerate)."""
 
 
 @dataclass(frozen=True)

@@ -9,15 +9,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from usn_drake.errors import GraspFileError  # noqa: F401 (re-exported)
 from usn_drake.fileio import write_json
 from usn_drake.grasping.candidates import Candidates
 from usn_drake.grasping.closure import START_BACK, close_hand
-from usn_drake.grasping.planner import DEFAULT_TOP, anneal_candidates, default_candidates, plan_grasps, score_closures
+from usn_drake.grasping.planner import (DEFAULT_TOP, anneal_candidates, default_candidates, plan_grasps,
+                                        score_closures)
 from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
-
-
-class GraspFileError(ValueError):
-    pass
 
 
 def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: int = 600, metric: str = "epsilon",
