@@ -270,20 +270,22 @@ def _workspace():
 
 
 @numba.njit(cache=True)
-def _start(W, work, used, interior):
-    """The first simplex's seven facets; returns (scale, status)."""
+def _start(W, work):
+    """The first simplex's seven facets; returns (scale, status, which wrenches are used, an
+    interior point)."""
     fv, nb, fn, fb, alive, stamp = work[0], work[1], work[2], work[3], work[4], work[5]
     N = W.shape[0]
+    used = np.zeros(N, np.bool_)
+    interior = np.zeros(6)
     if N < 7 or N >= _BASE:
-        return 0.0, DEGENERATE
+        return 0.0, DEGENERATE, used, interior
     scale = 0.0
     for i in range(N):
         for j in range(6):
             scale = max(scale, abs(W[i, j]))
     simplex = _initial_simplex(W, 1e-6 * scale)
     if simplex[0] < 0:
-        return scale, DEGENERATE
-    interior[:] = 0.0
+        return scale, DEGENERATE, used, interior
     for k in range(7):
         for c in range(6):
             interior[c] += W[simplex[k], c] / 7
@@ -298,14 +300,14 @@ def _start(W, work, used, interior):
         verts.sort()
         b, ok = _plane(W, verts, interior, 1e-9 * scale, B, v, fn[a])
         if not ok:
-            return scale, FAILED
+            return scale, FAILED, used, interior
         fv[a], fb[a], alive[a], stamp[a] = verts, b, True, 0
     for a in range(7):
         for k in range(6):
             for a2 in range(7):
                 if simplex[a2] == fv[a, k]:
                     nb[a, k] = a2
-    return scale, OK
+    return scale, OK, used, interior
 
 
 @numba.njit(cache=True)
@@ -407,13 +409,10 @@ def _epsilon(W, work):
     """The expanding inner polytope, towards the origin only."""
     fv, fn, fb, alive = work[0], work[2], work[3], work[4]
     N = W.shape[0]
-    used = np.zeros(N, np.bool_)
-    interior = np.empty(6)
-    scale, status = _start(W, work, used, interior)
+    scale, status, used, interior = _start(W, work)
     if status != OK:
         return 0.0, status
-    tol = 1e-10 * scale
-    nf = 7
+    tol, nf = 1e-10 * scale, 7
     for it in range(1, N + 2):
         # The facet to test: the one the origin lies beyond most, else the nearest.
         target, lowest = -1, np.inf
@@ -449,13 +448,10 @@ def _whole_hull(W, work):
     whose answer is certified; a whole hull's nearest facet is not checked that way.)"""
     fv, fn, fb, alive, stamp = work[0], work[2], work[3], work[4], work[5]
     N = W.shape[0]
-    used = np.zeros(N, np.bool_)
-    interior = np.empty(6)
-    scale, status = _start(W, work, used, interior)
+    scale, status, used, interior = _start(W, work)
     if status != OK:
         return 0.0, status
-    tol = 1e-10 * scale
-    nf = 7
+    tol, nf = 1e-10 * scale, 7
     outside = np.full(N, -1, np.int64)
     beyond = np.zeros(N)
     for i in range(N):
@@ -595,36 +591,32 @@ def _grasp_wrenches(points, normals, in_contact, centroid, radius, mu, edges):
 
 
 @numba.njit(parallel=True, cache=True)
-def epsilon_batch(points, normals, in_contact, centroids, radii, mu, edges):
-    """epsilon and status for P grasps: contacts (P x L x 3), masks (P x L), per-grasp centroid and radius."""
+def _batch(points, normals, in_contact, centroids, radii, mu, edges, whole):
     P = in_contact.shape[0]
-    eps = np.zeros(P)
+    out = np.zeros(P)
     status = np.zeros(P, np.int64)
     chunks = min(P, 64)
     for chunk in numba.prange(chunks):
         work = _workspace()
         for g in range(chunk * P // chunks, (chunk + 1) * P // chunks):
             W = _grasp_wrenches(points[g], normals[g], in_contact[g], centroids[g], radii[g], mu, edges)
-            if W.shape[0] == 0:
-                status[g] = NO_CLOSURE
+            if W.shape[0] == 0:  # fewer than two contacts
+                status[g] = DEGENERATE if whole else NO_CLOSURE
+            elif whole:
+                out[g], status[g] = _whole_hull(W, work)
             else:
-                eps[g], status[g] = _epsilon(W, work)
-    return eps, status
+                out[g], status[g] = _epsilon(W, work)
+    return out, status
 
 
-@numba.njit(parallel=True, cache=True)
-def volume_batch(points, normals, in_contact, centroids, radii, mu, edges):
+def epsilon_batch(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarray, centroids: np.ndarray,
+                  radii: np.ndarray, mu: float, edges: int) -> tuple[np.ndarray, np.ndarray]:
+    """epsilon and status for P grasps: contacts and outward normals (P x L x 3, finite), their
+    masks (P x L), each grasp's centroid (P x 3) and torque scale (P)."""
+    return _batch(points, normals, in_contact, centroids, radii, float(mu), int(edges), False)
+
+
+def volume_batch(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarray, centroids: np.ndarray,
+                 radii: np.ndarray, mu: float, edges: int) -> tuple[np.ndarray, np.ndarray]:
     """Volume and status for P grasps, from each one's whole hull (inputs as ``epsilon_batch``)."""
-    P = in_contact.shape[0]
-    vol = np.zeros(P)
-    status = np.zeros(P, np.int64)
-    chunks = min(P, 64)
-    for chunk in numba.prange(chunks):
-        work = _workspace()
-        for g in range(chunk * P // chunks, (chunk + 1) * P // chunks):
-            W = _grasp_wrenches(points[g], normals[g], in_contact[g], centroids[g], radii[g], mu, edges)
-            if W.shape[0] == 0:
-                status[g] = DEGENERATE
-            else:
-                vol[g], status[g] = _whole_hull(W, work)
-    return vol, status
+    return _batch(points, normals, in_contact, centroids, radii, float(mu), int(edges), True)
