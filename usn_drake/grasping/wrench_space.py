@@ -289,19 +289,27 @@ def _start(W, work):
     for k in range(7):
         for c in range(6):
             interior[c] += W[simplex[k], c] / 7
-    B, v, verts = np.empty((5, 6)), np.empty(6), np.empty(6, np.int64)
-    for a in range(7):  # facet a leaves out simplex vertex a
+    # Barycentric coordinates: lambda = inv([v_0 .. v_6; 1 .. 1]) [x; 1]; facet a (leaving out
+    # vertex a) is lambda_a = 0, with the simplex on its positive side.
+    M = np.ones((7, 7))
+    for a in range(7):
         used[simplex[a]] = True
+        for c in range(6):
+            M[c, a] = W[simplex[a], c]
+    inv = np.linalg.inv(M)
+    for a in range(7):
+        norm = np.sqrt(_dot(inv[a, :6], inv[a, :6]))
+        if norm < 1e-12:
+            return scale, FAILED, used, interior
         m = 0
         for k in range(7):
             if k != a:
-                verts[m] = simplex[k]
+                fv[a, m] = simplex[k]
                 m += 1
-        verts.sort()
-        b, ok = _plane(W, verts, interior, 1e-9 * scale, B, v, fn[a])
-        if not ok:
-            return scale, FAILED, used, interior
-        fv[a], fb[a], alive[a], stamp[a] = verts, b, True, 0
+        fv[a].sort()
+        for c in range(6):
+            fn[a, c] = -inv[a, c] / norm
+        fb[a], alive[a], stamp[a] = inv[a, 6] / norm, True, 0
     for a in range(7):
         for k in range(6):
             for a2 in range(7):
