@@ -277,3 +277,30 @@ def test_plan_keeps_the_top_grasps_with_volumes(cylinder):
     assert volumes == sorted(volumes, reverse=True)
     with pytest.raises(ValueError, match="unknown metric"):
         plan_grasps(sdf, sdf, c, metric="beauty")
+
+
+def test_approach_over_many_shapes_matches_each_alone(cylinder):
+    """The approach runs first on the union of the shapes (a shortcut): it must stop where
+    the approach on each shape by itself stops, to within the contact tolerance."""
+    from usn_drake.geometry.grids import solid_voxelize, varley_fit
+    from usn_drake.grasping.closure import CONTACT_TOL, approach_travel
+
+    mesh, _ = cylinder
+    frame = varley_fit(mesh.vertices, np.eye(3))
+    shapes = []
+    for radius in (0.025, 0.035, 0.045):
+        m = trimesh.creation.cylinder(radius=radius, height=0.15, sections=64)
+        m.apply_translation([0.5, 0.0, 0.075])
+        shapes.append(solid_voxelize(m, frame).astype(np.float32))
+    batch = sdf_from_probability_grids(np.stack(shapes), frame)
+    c = uniform_candidates(mesh.bounds, n_azimuth=6, elevations_deg=(0.0, 30.0, 60.0), min_height=0.02)
+    start = c.X_WP.copy()
+    start[:, :3, 3] -= 0.2 * start[:, :3, 2]
+    palm = palm_points(default_hand())
+    together, hit = approach_travel(np.broadcast_to(palm, (len(c),) + palm.shape), np.zeros(len(palm)), start, batch)
+    for s in range(3):
+        alone, hit_alone = approach_travel(np.broadcast_to(palm, (len(c),) + palm.shape), np.zeros(len(palm)), start,
+                                           batch.select([s]))
+        np.testing.assert_array_equal(hit[:, s], hit_alone[:, 0])
+        assert np.abs(together[hit[:, s], s] - alone[hit[:, s], 0]).max() <= CONTACT_TOL
+    assert hit.any() and np.all(together[:, 0] >= together[:, 2] - CONTACT_TOL)  # the thinnest is reached last
