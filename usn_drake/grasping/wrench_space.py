@@ -246,18 +246,6 @@ def _farthest_apart(W, tiny):
 
 
 @numba.njit(cache=True)
-def epsilon_of_wrenches(W):
-    """(epsilon, status) of conv(W), W being N x 6 already joggled."""
-    return _epsilon(W, _workspace())
-
-
-@numba.njit(cache=True)
-def volume_of_wrenches(W):
-    """(volume, status) of conv(W) from its whole hull, W being N x 6 already joggled."""
-    return _whole_hull(W, _workspace())
-
-
-@numba.njit(cache=True)
 def _workspace():
     """Facets: sorted vertex ids ``fv``, the neighbour across the ridge opposite each vertex
     ``nb``, outward unit normal ``fn`` and offset ``fb`` (inside: fn.x <= fb), ``alive``;
