@@ -94,11 +94,13 @@ def test_grasp_and_quality_cli(tmp_path, station_cloud):
         assert np.asarray(x["X_WP"]).shape == (4, 4) and len(x["joints"]) == 7
     assert g[0]["mean_epsilon"] > 0
     assert len(g) <= 20 and all(np.all(np.isfinite(x["volume"])) for x in g)  # the kept grasps get volumes
+    assert grasps.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
     by_volume = tmp_path / "by_volume.json"
     assert main(["grasp", "--cloud", str(folder / "cloud.npz"), "--samples", "4", "--candidates", "60",
-                 "--metric", "volume", "--top", "3", "--out", str(by_volume)]) == 0
+                 "--metric", "volume", "--top", "3", "--no-plot", "--out", str(by_volume)]) == 0
     volumes = [x["mean_volume"] for x in json.loads(by_volume.read_text())["grasps"]]
     assert len(volumes) == 3 and volumes == sorted(volumes, reverse=True) and volumes[0] > 0
+    assert not by_volume.with_suffix(".png").exists()
     scored = tmp_path / "q.json"
     assert main(["quality", "--mesh", str(folder / "truth.obj"), "--grasps", str(grasps), "--out", str(scored)]) == 0
     results = json.loads(scored.read_text())["results"]

@@ -135,7 +135,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples, candidates=args.candidates,
                           metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
                           checkpoint=Path(args.checkpoint) if args.checkpoint else None,
-                          top=None if args.keep_all else args.top)
+                          top=None if args.keep_all else args.top, plot=not args.no_plot)
     t = doc["timings"]
     print(f"kept the best {len(doc['grasps'])} of {doc['reached']} grasps reaching the mean shape "
           f"({doc['candidates']} candidates, {doc['samples']} samples); wrote {out}")
@@ -296,7 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--top", type=positive_int, default=20,
                     help="keep the best N grasps, with their wrench-space volumes (default 20)")
     gr.add_argument("--keep-all", action="store_true",
-                    help="keep every grasp that reaches the mean shape (a qhull volume per pair: slower)")
+                    help="keep every grasp that reaches the mean shape (a whole-hull volume per pair: slower)")
+    gr.add_argument("--no-plot", action="store_true", help="skip the figure written beside --out (.png)")
     gr.add_argument("--checkpoint")
     gr.add_argument("--out", default="grasps.json")
     gr.set_defaults(func=_cmd_grasp)

@@ -122,3 +122,53 @@ def save_uncertainty_figure(path: Path, input_grid: np.ndarray, mean: np.ndarray
     data = _figure_bytes(fig)
     plt.close(fig)
     return write_atomically(path, data)
+
+
+def save_grasp_figure(path: Path, grasps: list[dict], points_W: np.ndarray, metric: str, title: str,
+                      shown: int = 5) -> Path:
+    """The kept grasps' per-sample epsilon and volume (the spread is the shape uncertainty the
+    ranking averages over), and the best few palm poses over the observed cloud."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(16, 4.6))
+    ranks = [g["rank"] for g in grasps]
+    for i, key in enumerate(("epsilon", "volume")):
+        ax = fig.add_subplot(1, 3, i + 1)
+        if grasps:
+            ax.boxplot([g[key] for g in grasps], positions=ranks, widths=0.6, showfliers=True)
+            ax.plot(ranks, [g[f"mean_{key}"] for g in grasps], "o", color="tab:red", ms=4, label="mean over samples")
+            ax.legend(loc="upper right", fontsize=8)
+        ax.set_xlabel("rank")
+        ax.set_ylabel(key + (" (ranked by this)" if key == metric else ""))
+        ax.set_title(f"{key} on each sampled shape", fontsize=10)
+        ax.tick_params(axis="x", labelsize=7)
+    ax = fig.add_subplot(1, 3, 3, projection="3d")
+    if len(points_W):
+        sub = points_W[:: max(1, len(points_W) // 3000)]
+        ax.scatter(sub[:, 0], sub[:, 1], sub[:, 2], s=1, c="grey", alpha=0.5)
+    colours = plt.cm.viridis(np.linspace(0, 0.9, max(1, min(shown, len(grasps)))))
+    for g, colour in zip(grasps[:shown], colours):
+        X = np.asarray(g["X_WP"])
+        p, a = X[:3, 3], X[:3, 2]
+        ax.quiver(*(p - 0.08 * a), *(0.08 * a), color=colour, linewidth=2)
+        ax.scatter(*p, color=colour, s=20, label=f"#{g['rank']}: mean {metric} {g['mean_' + metric]:.3f}")
+    everything = np.vstack([points_W] + [np.asarray(g["X_WP"])[None, :3, 3] for g in grasps[:shown]]) \
+        if len(points_W) or grasps else np.zeros((1, 3))
+    span = max(np.ptp(everything, axis=0).max() / 2, 0.05)
+    mid = (everything.max(0) + everything.min(0)) / 2
+    ax.set_xlim(mid[0] - span, mid[0] + span)
+    ax.set_ylim(mid[1] - span, mid[1] + span)
+    ax.set_zlim(mid[2] - span, mid[2] + span)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.set_title("best palm poses (arrow: approach) over the cloud", fontsize=10)
+    if grasps:
+        ax.legend(loc="upper left", fontsize=7)
+    fig.suptitle(title)
+    data = _figure_bytes(fig)
+    plt.close(fig)
+    return write_atomically(path, data)

@@ -20,7 +20,7 @@ from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh, sdf_from_prob
 
 def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: int = 600, metric: str = "epsilon",
                     method: str = "usn", planner: str = "uniform", seed: int = 0, mu: float = 1.0,
-                    checkpoint: Path | None = None, top: int | None = DEFAULT_TOP) -> dict:
+                    checkpoint: Path | None = None, top: int | None = DEFAULT_TOP, plot: bool = True) -> dict:
     from usn_drake.completion.sampler import ShapeCompleter
     from usn_drake.geometry.cloud_io import read_cloud
 
@@ -64,6 +64,12 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
            "pairs_scored_per_s": round(len(cands) * len(completion.samples) /
                                        max(timings["closure"] + timings["quality"], 1e-9), 1)}
     write_json(out, doc)
+    if plot:
+        from usn_drake.experiments.plots import save_grasp_figure
+
+        save_grasp_figure(Path(out).with_suffix(".png"), result.grasps, cloud.points, metric,
+                          f"{Path(cloud_path).name}: {len(result.grasps)} of {result.reached} grasps, "
+                          f"{len(completion.samples)} {method} samples")
     return doc
 
 
