@@ -26,6 +26,7 @@ from usn_drake.grasping.sdf import SignedDistanceBatch
 from usn_drake.robots.barrett import DISTAL_COUPLING_OFFSET, DISTAL_COUPLING_RATIO
 
 START_BACK = 0.20           # the hand starts this far back along the approach
+FINGER_ITERATIONS = 40      # sphere-tracing steps per finger and phase
 CONTACT_TOL = 0.001         # a link touches when within 1 mm of the surface
 LINKS = ("palm",) + tuple(f"f{f}_{part}" for f in FINGERS for part in ("proximal", "distal"))
 
@@ -99,9 +100,9 @@ class ClosureResult:
 
 
 def _grid_args(sdf: SignedDistanceBatch) -> tuple:
+    """The shapes' volume (S x 4 x n^3, shared memory, no copy) and its frame, as the kernels take them."""
     f = sdf.frame
-    return (sdf.volume.contiguous().numpy(), np.arange(len(sdf)), np.asarray(f.origin_W, float),
-            np.asarray(f.R_WG, float), float(f.voxel_size))
+    return sdf.volume.numpy(), np.asarray(f.origin_W, float), np.asarray(f.R_WG, float), float(f.voxel_size)
 
 
 def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatch,
@@ -122,7 +123,7 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     spread = np.asarray(spread, dtype=float)
     geoms = {f: finger_geometry(hand, f, spread) for f in FINGERS}
 
-    # The approach: every sphere of the open hand plus the palm face.
+    # The approach moves the palm face and every sphere of the open hand.
     palm = palm_points(hand)
     pts, radii = [np.broadcast_to(palm, (C,) + palm.shape)], [np.zeros(len(palm))]
     for f in FINGERS:
@@ -134,11 +135,19 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     X = np.repeat(X0[:, None], S, axis=1)
     X[:, :, :3, 3] += travel[..., None] * a[:, None, :]
 
-    theta, phi = _close_fingers(geoms, X, touched, sdf)
+    volume, origin, R, h = _grid_args(sdf)
+    g = _finger_arrays(geoms)
+    fingers = (g["joint"], g["radial"], g["up"], g["prox_len"], g["prox_s"], g["dist_s"], g["prox_r"], g["dist_r"])
+    # Flex the fingers: coupled until a link touches, then breakaway (per finger, every reached pair).
+    theta, phi = kernels.close_fingers(X, touched, *fingers, g["prox_max"], g["dist_max"],
+                                       float(DISTAL_COUPLING_RATIO), float(DISTAL_COUPLING_OFFSET), volume, origin,
+                                       R, h, h / 2, CONTACT_TOL, FINGER_ITERATIONS)
     joints = np.zeros((C, S, 7))
     joints[..., 0] = spread[:, None]
     joints[..., 1::2], joints[..., 2::2] = theta, phi
-    points, normals, in_contact = _contacts(geoms, palm, X, touched, theta, phi, sdf)
+    # Each link's closest sphere: surface point, outward normal, touching or not.
+    points, normals, in_contact = kernels.link_contacts(X, touched, theta, phi, palm, *fingers, volume, origin, R,
+                                                        h, CONTACT_TOL)
     return ClosureResult(X, joints, touched, points, normals, in_contact)
 
 
@@ -149,18 +158,17 @@ def approach_travel(points: np.ndarray, radius: np.ndarray, X_start: np.ndarray,
     points: C x M x 3 sphere centres in the frame of ``X_start`` (C x 4 x 4), radii M.
     Sphere tracing: each step is the smallest distance to the surface (less half a
     voxel), so no step can pass through it. Returns (travel, touched), C x S."""
-    volume, shape_of, origin, R, h = _grid_args(sdf)
+    volume, origin, R, h = _grid_args(sdf)
     args = (np.ascontiguousarray(points, dtype=float), np.asarray(radius, float),
             np.ascontiguousarray(X_start, dtype=float))
     t_free = np.zeros(len(args[0]))
     if len(sdf) > 1:
         # First on the union of the shapes (its distance is the smallest of theirs, so
         # nothing touches any shape before it touches the union), then on each shape from there.
-        union = np.zeros((1,) + volume.shape[1:], np.float32)
-        union[0, 0] = volume[:, 0].min(axis=0)
-        t_free = kernels.approach(*args, t_free, union, np.zeros(1, np.int64), origin, R, h, h / 2, CONTACT_TOL,
-                                  max_travel, iterations)[0][:, 0]
-    return kernels.approach(*args, t_free, volume, shape_of, origin, R, h, h / 2, CONTACT_TOL, max_travel, iterations)
+        union = volume[:, :1].min(axis=0, keepdims=True)
+        t_free = kernels.approach(*args, t_free, union, origin, R, h, h / 2, CONTACT_TOL, max_travel,
+                                  iterations)[0][:, 0]
+    return kernels.approach(*args, t_free, volume, origin, R, h, h / 2, CONTACT_TOL, max_travel, iterations)
 
 
 def _finger_arrays(geoms: dict[int, FingerGeometry]) -> dict:
@@ -170,25 +178,3 @@ def _finger_arrays(geoms: dict[int, FingerGeometry]) -> dict:
     scalars = {name: np.array([getattr(x, name) for x in g], dtype=float)
                for name in ("prox_len", "prox_r", "dist_r", "prox_max", "dist_max")}
     return stacked | scalars
-
-
-def _contacts(geoms, palm, X, touched, theta, phi, sdf):
-    """Each link's closest sphere: surface point, outward normal, touching or not (C x S x 7)."""
-    volume, shape_of, origin, R, h = _grid_args(sdf)
-    a = _finger_arrays(geoms)
-    return kernels.link_contacts(np.ascontiguousarray(X), touched, theta, phi, np.asarray(palm, float), a["joint"],
-                                 a["radial"], a["up"], a["prox_len"], a["prox_s"], a["dist_s"], a["prox_r"],
-                                 a["dist_r"], volume, shape_of, origin, R, h, CONTACT_TOL)
-
-
-def _close_fingers(geoms: dict[int, FingerGeometry], X: np.ndarray, touched: np.ndarray,
-                   sdf: SignedDistanceBatch, iterations: int = 40) -> tuple[np.ndarray, np.ndarray]:
-    """Flex the fingers on every reached pair: coupled until a link touches, then breakaway.
-    Returns proximal and distal angles, C x S x 3."""
-    volume, shape_of, origin, R, h = _grid_args(sdf)
-    a = _finger_arrays(geoms)
-    return kernels.close_fingers(
-        np.ascontiguousarray(X), touched, a["joint"], a["radial"], a["up"], a["prox_len"], a["prox_s"], a["dist_s"],
-        a["prox_r"], a["dist_r"], a["prox_max"], a["dist_max"], float(DISTAL_COUPLING_RATIO),
-        float(DISTAL_COUPLING_OFFSET), volume, shape_of, origin, R, h, h / 2,
-        CONTACT_TOL, iterations)

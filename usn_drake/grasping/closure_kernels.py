@@ -32,20 +32,22 @@ def grid_distance(grid, origin, R, h, x, y, z):
 
 
 @numba.njit(cache=True, inline="always")
+def _axis(dx, dy, dz, R, k, h, n):
+    """Voxel-centre coordinate along grid axis k, clamped to the grid, and how far outside it was."""
+    c = (dx * R[0, k] + dy * R[1, k] + dz * R[2, k]) / h - 0.5
+    cc = min(max(c, 0.0), n - 1.0)
+    i = min(int(cc), n - 2)
+    return i, cc - i, (c - cc) ** 2
+
+
+@numba.njit(cache=True, inline="always")
 def _cell(n, origin, R, h, x, y, z):
     """The grid cell holding a world point (clamped to the grid) and the squared way out to it, in voxels."""
     dx, dy, dz = x - origin[0], y - origin[1], z - origin[2]
-    u = np.empty(3)
-    outside2 = 0.0
-    for k in range(3):
-        c = (dx * R[0, k] + dy * R[1, k] + dz * R[2, k]) / h - 0.5
-        cc = min(max(c, 0.0), n - 1.0)
-        outside2 += (c - cc) ** 2
-        u[k] = cc
-    i0 = min(int(u[0]), n - 2)
-    j0 = min(int(u[1]), n - 2)
-    k0 = min(int(u[2]), n - 2)
-    return i0, j0, k0, u[0] - i0, u[1] - j0, u[2] - k0, outside2
+    i0, fi, oi = _axis(dx, dy, dz, R, 0, h, n)
+    j0, fj, oj = _axis(dx, dy, dz, R, 1, h, n)
+    k0, fk, ok = _axis(dx, dy, dz, R, 2, h, n)
+    return i0, j0, k0, fi, fj, fk, oi + oj + ok
 
 
 @numba.njit(cache=True, inline="always")
@@ -67,21 +69,20 @@ def _point_distance(grid, origin, R, h, X, px, py, pz):
 
 
 @numba.njit(parallel=True, cache=True)
-def approach(points, radius, X_start, t_start, volume, shape_of, origin, R, h, margin, tol, max_travel, iterations):
+def approach(points, radius, X_start, t_start, volume, origin, R, h, margin, tol, max_travel, iterations):
     """Travel along each pose's +z until the first touch, for every (candidate, shape) pair.
 
     points: C x M x 3 in the pose frame (sphere centres, radii M); X_start: C x 4 x 4;
     t_start: C, travel already known to be free (e.g. on the union of the shapes);
-    volume: S x 4 x n x n x n (distance, then its gradient in grid axes); shape_of: which
-    shape each of the S columns uses.
+    volume: S x channels x n x n x n (channel 0 the distance) on one grid frame.
     Returns travel and touched, C x S."""
     C, M = points.shape[0], points.shape[1]
-    S = shape_of.shape[0]
+    S = volume.shape[0]
     travel = np.zeros((C, S))
     touched = np.zeros((C, S), np.bool_)
     for pair in numba.prange(C * S):
         c, s = pair // S, pair % S
-        grid = volume[shape_of[s], 0]
+        grid = volume[s, 0]
         X = X_start[c].copy()
         # A point's last distance less LIPSCHITZ x the travel since is a lower bound on its
         # distance now; only points whose bound is under the best exact distance are looked up.
@@ -140,7 +141,7 @@ def _link_distance(grid, origin, R, h, X, u, z, angle, base, s_along, radius, bo
 
 @numba.njit(parallel=True, cache=True)
 def close_fingers(X_WP, touched, joints, radials, ups, prox_len, prox_s, dist_s, prox_r, dist_r, prox_max,
-                  dist_max, ratio, offset, volume, shape_of, origin, R, h, margin, tol, iterations):
+                  dist_max, ratio, offset, volume, origin, R, h, margin, tol, iterations):
     """Flex every finger of every reached pair: coupled until a link touches, then breakaway.
 
     X_WP: C x S x 4 x 4 palm poses after the approach; per finger f (leading axis 3):
@@ -154,7 +155,7 @@ def close_fingers(X_WP, touched, joints, radials, ups, prox_len, prox_s, dist_s,
         c, s = pair // S, pair % S
         if not touched[c, s]:
             continue
-        grid = volume[shape_of[s], 0]
+        grid = volume[s, 0]
         X = X_WP[c, s]
         knuckle = np.empty(3)
         b1, b2 = np.empty(K), np.empty(dist_s.shape[1])
@@ -206,24 +207,23 @@ def close_fingers(X_WP, touched, joints, radials, ups, prox_len, prox_s, dist_s,
 
 
 @numba.njit(cache=True, inline="always")
-def _closest_sphere(vol, origin, R, h, X, base, dx, dy, dz, s_along, radius, best, out):
-    """Update ``out`` (distance, centre xyz) with the closest of a link's spheres if closer than ``best``."""
+def _closest_sphere(vol, origin, R, h, X, base, dx, dy, dz, s_along, radius, out):
+    """Spheres at base + s * (dx, dy, dz) (pose-X frame): put the distance and world centre of
+    any closer than ``out[0]`` into ``out``."""
     for k in range(s_along.shape[0]):
         s = s_along[k]
         px, py, pz = base[0] + s * dx, base[1] + s * dy, base[2] + s * dz
         d = _point_distance(vol[0], origin, R, h, X, px, py, pz) - radius
-        if d < best:
-            best = d
+        if d < out[0]:
             out[0] = d
             out[1] = X[0, 0] * px + X[0, 1] * py + X[0, 2] * pz + X[0, 3]
             out[2] = X[1, 0] * px + X[1, 1] * py + X[1, 2] * pz + X[1, 3]
             out[3] = X[2, 0] * px + X[2, 1] * py + X[2, 2] * pz + X[2, 3]
-    return best
 
 
 @numba.njit(parallel=True, cache=True)
 def link_contacts(X_WP, touched, theta, phi, palm, joints, radials, ups, prox_len, prox_s, dist_s, prox_r,
-                  dist_r, volume, shape_of, origin, R, h, tol):
+                  dist_r, volume, origin, R, h, tol):
     """Per pair and link (palm, then proximal and distal of each finger): the closest sphere's
     surface point, outward normal (world) and whether it touches (within 2 x tol)."""
     C, S = touched.shape
@@ -233,7 +233,7 @@ def link_contacts(X_WP, touched, theta, phi, palm, joints, radials, ups, prox_le
     zero = np.zeros(1)
     for pair in numba.prange(C * S):
         c, s = pair // S, pair % S
-        vol = volume[shape_of[s]]
+        vol = volume[s]
         X = X_WP[c, s]
         n = vol.shape[1]
         best = np.empty(4)
@@ -242,7 +242,7 @@ def link_contacts(X_WP, touched, theta, phi, palm, joints, radials, ups, prox_le
             best[0] = np.inf
             if link == 0:
                 for m in range(palm.shape[0]):
-                    _closest_sphere(vol, origin, R, h, X, palm[m], 1.0, 0.0, 0.0, zero, 0.0, best[0], best)
+                    _closest_sphere(vol, origin, R, h, X, palm[m], 1.0, 0.0, 0.0, zero, 0.0, best)
                 r = 0.0
             else:
                 f, distal = (link - 1) // 2, (link - 1) % 2
@@ -250,14 +250,14 @@ def link_contacts(X_WP, touched, theta, phi, palm, joints, radials, ups, prox_le
                 ct, st = np.cos(theta[c, s, f]), np.sin(theta[c, s, f])
                 if distal == 0:
                     _closest_sphere(vol, origin, R, h, X, J, ct * u[0] + st * z[0], ct * u[1] + st * z[1],
-                                    ct * u[2] + st * z[2], prox_s[f], prox_r[f], np.inf, best)
+                                    ct * u[2] + st * z[2], prox_s[f], prox_r[f], best)
                     r = prox_r[f]
                 else:
                     for k in range(3):
                         knuckle[k] = J[k] + prox_len[f] * (ct * u[k] + st * z[k])
                     ca, sa = np.cos(theta[c, s, f] + phi[c, s, f]), np.sin(theta[c, s, f] + phi[c, s, f])
                     _closest_sphere(vol, origin, R, h, X, knuckle, ca * u[0] + sa * z[0], ca * u[1] + sa * z[1],
-                                    ca * u[2] + sa * z[2], dist_s[f], dist_r[f], np.inf, best)
+                                    ca * u[2] + sa * z[2], dist_s[f], dist_r[f], best)
                     r = dist_r[f]
             i0, j0, k0, fi, fj, fk, _ = _cell(n, origin, R, h, best[1], best[2], best[3])
             g0 = _trilinear(vol[1], i0, j0, k0, fi, fj, fk)
