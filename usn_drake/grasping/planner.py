@@ -37,6 +37,21 @@ def _pair_arrays(result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndar
     return result.contact_points[c, s], result.contact_normals[c, s], result.in_contact[c, s], centroids, radii
 
 
+def _measure(quantity: str, result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndarray,
+             mu: float) -> np.ndarray:
+    """epsilon or volume of the (candidate, shape) ``pairs``: the compiled kernel for all, qhull for
+    those it hands back. (Wrenches spanning < 6 dimensions have both 0.)"""
+    points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
+    kernel = wrench_space.epsilon_batch if quantity == "epsilon" else wrench_space.volume_batch
+    out, status = kernel(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact, centroids, radii,
+                         float(mu), CONE_EDGES)
+    for i in np.flatnonzero(status == wrench_space.FAILED):
+        mask = in_contact[i]
+        out[i] = getattr(grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu), quantity) \
+            if mask.sum() >= 2 else 0.0
+    return out
+
+
 def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0,
                    volume: bool | np.ndarray = True) -> Scores:
     """epsilon for every (candidate, shape) pair of a closure result, and volume for the
@@ -46,15 +61,7 @@ def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 
     ~0.1 ms a pair), with qhull for the rare pairs it hands back; volume needs each
     pair's whole hull, about 15x dearer (see ``wrench_volumes``)."""
     C, S = result.touched.shape
-    pairs = np.argwhere(np.ones((C, S), bool))
-    points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
-    eps, status = wrench_space.epsilon_batch(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact,
-                                               centroids, radii, float(mu), CONE_EDGES)
-    # Wrenches spanning < 6 dimensions have epsilon 0; qhull decides what the kernel hands back.
-    for i in np.flatnonzero(status == wrench_space.FAILED):
-        mask = in_contact[i]
-        eps[i] = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu).epsilon \
-            if mask.sum() >= 2 else 0.0
+    eps = _measure("epsilon", result, sdf, np.argwhere(np.ones((C, S), bool)), mu)
     wanted = np.ones(C, bool) if volume is True else np.zeros(C, bool) if volume is False else np.asarray(volume)
     return Scores(eps.reshape(C, S), wrench_volumes(result, sdf, wanted, mu))
 
@@ -71,13 +78,7 @@ def wrench_volumes(result: ClosureResult, sdf: SignedDistanceBatch, candidates: 
     pairs = np.argwhere(np.asarray(candidates, bool)[:, None] & np.ones((1, S), bool))
     if len(pairs) == 0:
         return vol
-    points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
-    v, status = wrench_space.volume_batch(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact,
-                                          centroids, radii, float(mu), CONE_EDGES)
-    for i in np.flatnonzero(status == wrench_space.FAILED):
-        mask = in_contact[i]
-        v[i] = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu).volume
-    vol[pairs[:, 0], pairs[:, 1]] = v
+    vol[pairs[:, 0], pairs[:, 1]] = _measure("volume", result, sdf, pairs, mu)
     return vol
 
 
