@@ -40,9 +40,11 @@ def signed_distance_from_occupancy(occupied: np.ndarray, voxel_size: float) -> n
 
 def _grown_box(occupied: np.ndarray, grow: int = 1) -> tuple[slice, ...]:
     """Slices of the occupied voxels' bounding box, grown by ``grow`` and clipped to the grid."""
-    idx = np.argwhere(occupied)
-    lo, hi = np.maximum(idx.min(0) - grow, 0), np.minimum(idx.max(0) + grow + 1, occupied.shape)
-    return tuple(slice(a, b) for a, b in zip(lo, hi))
+    box = []
+    for axis in range(occupied.ndim):
+        filled = np.flatnonzero(occupied.any(axis=tuple(a for a in range(occupied.ndim) if a != axis)))
+        box.append(slice(max(filled[0] - grow, 0), min(filled[-1] + grow + 1, occupied.shape[axis])))
+    return tuple(box)
 
 
 @dataclass
@@ -174,6 +176,7 @@ def sdf_from_probability_grids(grids: np.ndarray, frame: GridFrame, level: float
         from usn_drake.geometry.grids import occupancy_from_points
 
         seen, _ = occupancy_from_points(observed_points_W, fine)
+
     def one_shape(g: np.ndarray) -> tuple[np.ndarray, ShapeStats]:
         occ = ((upsample2_linear(g) if upsample else g) >= level) | seen
         return signed_distance_from_occupancy(occ, fine.voxel_size), _stats_from_occupancy(occ, fine)
