@@ -232,16 +232,15 @@ def _farthest_apart(W, tiny):
             for c in range(6):
                 v[c] = W[i, c] - q0[c]
             d = _orthogonalise(v, B, k - 1)
-            if d > best:
+            if d > best:  # keep its residual: the next basis row
                 best, arg = d, i
+                for c in range(6):
+                    B[k - 1, c] = v[c]
         if best < tiny:
             return np.full(7, -1, np.int64)
         chosen[k] = arg
         for c in range(6):
-            v[c] = W[arg, c] - q0[c]
-        d = _orthogonalise(v, B, k - 1)
-        for c in range(6):
-            B[k - 1, c] = v[c] / d
+            B[k - 1, c] /= best
     return chosen
 
 
