@@ -36,7 +36,7 @@ def non_negative_int(text: str) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from usn_drake.station.run import run_scenario
+    from usn_drake.app.trial_run import run_scenario
     from usn_drake.station.scenario import load_scenario
 
     scenario_path = Path(args.scenario)
@@ -99,7 +99,7 @@ def _cmd_data_make(args: argparse.Namespace) -> int:
 
 def _cmd_data_show(args: argparse.Namespace) -> int:
     from usn_drake.data.dataset import load_split
-    from usn_drake.experiments.plots import save_grid_pair_figure
+    from usn_drake.app.plots import save_grid_pair_figure
 
     data = load_split(Path(args.data), args.split)
     if not 0 <= args.index < len(data):
@@ -112,7 +112,7 @@ def _cmd_data_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_complete(args: argparse.Namespace) -> int:
-    from usn_drake.completion.run import complete_file
+    from usn_drake.app.complete_files import complete_file
 
     out = Path(args.out or f"runs/complete_{Path(args.cloud).stem}")
     s = complete_file(Path(args.cloud), out, samples=args.samples, method=args.method, seed=args.seed,
@@ -127,7 +127,7 @@ def _cmd_complete(args: argparse.Namespace) -> int:
 
 
 def _cmd_grasp(args: argparse.Namespace) -> int:
-    from usn_drake.grasping.run import plan_from_cloud
+    from usn_drake.app.grasp_files import plan_from_cloud
 
     if args.mu < 0:
         raise UserError(f"--mu must be >= 0, got {args.mu}")
@@ -148,7 +148,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
 
 
 def _cmd_quality(args: argparse.Namespace) -> int:
-    from usn_drake.grasping.run import score_on_mesh
+    from usn_drake.app.grasp_files import score_on_mesh
 
     doc = score_on_mesh(Path(args.mesh), Path(args.grasps), mu=args.mu, out=Path(args.out) if args.out else None)
     for r in doc["results"][: args.show]:
@@ -197,7 +197,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from usn_drake.completion.sampler import DEFAULT_CHECKPOINTS
-    from usn_drake.experiments.completion_eval import evaluate_completion, table_markdown
+    from usn_drake.app.completion_eval import evaluate_completion, table_markdown
     from usn_drake.fileio import write_json
 
     va = None if args.no_va else Path(args.va or DEFAULT_CHECKPOINTS["va"])
@@ -210,7 +210,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from usn_drake.experiments import bench
+    from usn_drake.app import bench
 
     if args.what == "station":
         result = bench.bench_station(Path(args.scenario), repeats=args.repeats)

@@ -21,4 +21,4 @@ class CloudError(ValueError):
 
 
 class GraspFileError(ValueError):
-    """A grasps or mesh file that cannot be read (``grasping.run``)."""
+    """A grasps or mesh file that cannot be read (``app.grasp_files``)."""

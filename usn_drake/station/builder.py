@@ -6,8 +6,12 @@ perception -> visualisation -> Build. The diagram exports:
 
 - ``panda.position`` (7): commanded joint positions; ``barrett.command`` (4):
   spread and three flexion motor angles (rad);
-- ``plant_state``, ``body_poses``, ``object_cloud`` (world-frame PointCloud of
-  the perception camera), and ``{camera}.depth_image`` / ``{camera}.color_image``.
+- ``panda.position_measured`` (7), ``panda.state_estimated`` (14),
+  ``barrett.state_measured`` (the hand's joint positions and velocities);
+- ``object_cloud`` (world-frame PointCloud of the perception camera),
+  ``camera_pose`` (its RigidTransform), ``{camera}.depth_image`` / ``{camera}.color_image``;
+- simulation only (ground truth, no hardware twin): ``plant_state``,
+  ``body_poses``, ``query_object``.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from pydrake.multibody.tree import JointActuatorIndex, PdControllerGains
 from pydrake.perception import DepthImageToPointCloud
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
-from pydrake.systems.primitives import ConstantValueSource, StateInterpolatorWithDiscreteDerivative
+from pydrake.systems.primitives import ConstantValueSource, Demultiplexer, StateInterpolatorWithDiscreteDerivative
 from pydrake.systems.sensors import ApplyCameraConfig, PixelType
 from pydrake.common.value import AbstractValue
 from pydrake.visualization import ApplyVisualizationConfig
@@ -33,12 +37,12 @@ from pydrake.visualization import ApplyVisualizationConfig
 from usn_drake.data.object_model import ObjectModel, ObjectModelOptions, build_object_model
 from usn_drake.data.ycb import load_ycb
 from usn_drake.geometry.clouds import transform_points
+from usn_drake.station import ports
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
 from usn_drake.systems.drivers import BarrettMotorsToDesiredState, GravityCompensation
 from usn_drake.systems.perception import ObjectCloudSegmenter
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
-TABLE_TOP_Z = 0.0
 DROP_HEIGHT = 0.001  # the object starts 1 mm above the table, never inside it
 
 
@@ -52,6 +56,8 @@ class Station:
     X_WO: RigidTransform                  # the object's initial pose
     X_WC: dict[str, RigidTransform] = field(default_factory=dict)  # depth sensor poses
     meshcat: Meshcat | None = None
+    table_z: float = 0.0                  # world height of the table top (from scenario.table_frame)
+    scene_graph: object = None
 
     def object_mesh_in_world(self) -> trimesh.Trimesh:
         out = self.object_mesh.copy()
@@ -97,29 +103,48 @@ def _barrett_gains(driver: BarrettDriver, joints: list[str]) -> tuple[list[float
     return kp, kd
 
 
-def build_station(scenario: Scenario, scenario_path: Path | None = None,
-                  meshcat: Meshcat | None = None) -> Station:
-    builder = DiagramBuilder()
+def _add_models(builder: DiagramBuilder, scenario: Scenario):
+    """The plant, its scene graph, and the directives' models (robot, hand, table)."""
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
-    parser = Parser(plant)
-    parser.package_map().Add("usn_drake", str(MODELS_DIR))
+    parser = make_parser(plant)
     try:
         ProcessModelDirectives(ModelDirectives(directives=scenario.directives), parser)
     except Exception as exc:
         raise ScenarioError(f"directives: {exc}") from None
+    return plant, scene_graph, parser
 
+
+def make_parser(plant: MultibodyPlant) -> Parser:
+    """A parser that resolves ``package://usn_drake/...`` to the shipped ``models/``."""
+    parser = Parser(plant)
+    parser.package_map().Add("usn_drake", str(MODELS_DIR))
+    return parser
+
+
+def table_top_z(plant: MultibodyPlant, scenario: Scenario) -> float:
+    """World height of the table top: the z = 0 plane of ``scenario.table_frame`` (welded by the directives)."""
+    model, _, frame = scenario.table_frame.partition("::")
+    if not plant.HasModelInstanceNamed(model) or not plant.HasFrameNamed(frame, plant.GetModelInstanceByName(model)):
+        raise ScenarioError(f"table_frame: no frame {scenario.table_frame!r} in the directives' models")
+    X_WT = plant.GetFrameByName(frame, plant.GetModelInstanceByName(model)).CalcPoseInWorld(plant.CreateDefaultContext())
+    if abs(X_WT.rotation().matrix()[2, 2] - 1.0) > 1e-6:
+        raise ScenarioError(f"table_frame: {scenario.table_frame!r} must have its z axis up")
+    return float(X_WT.translation()[2])
+
+
+def _add_object(plant: MultibodyPlant, parser: Parser, scenario: Scenario, scenario_path: Path | None):
     name, mesh = load_object_mesh(scenario, scenario_path)
     o = scenario.object
     model = build_object_model(name, mesh, ObjectModelOptions(
         mass=o.mass or None, density=o.density, friction=o.friction))
     (object_instance,) = parser.AddModels(str(model.sdf_path))
-    X_WO = RigidTransform(RollPitchYaw(0.0, 0.0, np.deg2rad(o.yaw_deg)), [o.x, o.y, TABLE_TOP_Z + DROP_HEIGHT])
-    object_body = plant.GetBodyByName("object", object_instance)
-    plant.SetDefaultFloatingBaseBodyPose(object_body, X_WO)
+    return model, mesh, plant.GetBodyByName("object", object_instance)
 
-    drivers = scenario.model_drivers
+
+def _apply_prefinalize_driver_configs(plant: MultibodyPlant, scenario: Scenario) -> dict:
+    """Gains and initial joint angles of each driven model (before Finalize)."""
     instances = {}
-    for instance_name, driver in drivers.items():
+    for instance_name, driver in scenario.model_drivers.items():
         if not plant.HasModelInstanceNamed(instance_name):
             raise ScenarioError(f"model_drivers.{instance_name}: no model instance of that name in directives")
         instance = plant.GetModelInstanceByName(instance_name)
@@ -136,29 +161,42 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
                 plant.GetJointByName(j, instance).set_default_angle(q)
             mimic = plant.GetJointByName("bh_finger2_spread", instance)
             mimic.set_default_angle(driver.initial_spread)
-    plant.Finalize()
+    return instances
 
-    lcm_buses = ApplyLcmBusConfig(scenario.lcm_buses, builder) if scenario.lcm_buses else None
 
-    builder.ExportOutput(plant.get_state_output_port(), "plant_state")
-    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+def _apply_driver_configs_sim(builder: DiagramBuilder, plant: MultibodyPlant, scenario: Scenario,
+                              instances: dict) -> None:
+    """Simulated drivers: the plant's implicit PD plus gravity compensation, exported with the
+    same port names as the hardware interface (``usn_drake.station.ports``)."""
     dt = scenario.plant_config.time_step
-    for instance_name, driver in drivers.items():
+    for instance_name, driver in scenario.model_drivers.items():
         instance = instances[instance_name]
+        names = ports.driver_port_names(instance_name, driver)
         if isinstance(driver, PandaDriver):
             interp = builder.AddNamedSystem(f"{instance_name}.interpolator",
                                             StateInterpolatorWithDiscreteDerivative(7, dt, True))
             builder.Connect(interp.get_output_port(), plant.get_desired_state_input_port(instance))
-            builder.ExportInput(interp.get_input_port(), f"{instance_name}.position")
+            builder.ExportInput(interp.get_input_port(), names.command)
+            nq = plant.num_positions(instance)
+            state = plant.get_state_output_port(instance)
+            positions = builder.AddNamedSystem(f"{instance_name}.position_selector",
+                                               Demultiplexer([nq, plant.num_velocities(instance)]))
+            builder.Connect(state, positions.get_input_port())
+            builder.ExportOutput(positions.get_output_port(0), names.position_measured)
+            builder.ExportOutput(state, names.state_estimated)
         else:
             hand = builder.AddNamedSystem(f"{instance_name}.motors",
                                           BarrettMotorsToDesiredState(_actuated_joint_names(plant, instance)))
             builder.Connect(hand.get_output_port(), plant.get_desired_state_input_port(instance))
-            builder.ExportInput(hand.get_input_port(), f"{instance_name}.command")
+            builder.ExportInput(hand.get_input_port(), names.command)
+            builder.ExportOutput(plant.get_state_output_port(instance), names.state_measured)
         gravity = builder.AddNamedSystem(f"{instance_name}.gravity_compensation", GravityCompensation(plant, instance))
         builder.Connect(plant.get_state_output_port(), gravity.get_input_port())
         builder.Connect(gravity.get_output_port(), plant.get_actuation_input_port(instance))
 
+
+def _apply_camera_configs(builder: DiagramBuilder, plant, scene_graph, scenario: Scenario,
+                          lcm_buses) -> dict[str, RigidTransform]:
     X_WC: dict[str, RigidTransform] = {}
     for cam_name, cam in scenario.cameras.items():
         if cam.name != cam_name:
@@ -177,7 +215,12 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
         if cam.X_PB.base_frame not in (None, "", "world"):
             raise ScenarioError(f"cameras.{cam_name}.X_PB.base_frame: only world-fixed cameras are supported")
         X_WC[cam_name] = X_PB @ cam.X_BD.GetDeterministicValue()
+    return X_WC
 
+
+def _add_perception(builder: DiagramBuilder, scenario: Scenario, X_WC: dict, table_z: float) -> None:
+    """Depth image -> world-frame cloud -> the object's points (``object_cloud``), and the
+    perception camera's pose (``camera_pose``)."""
     p = scenario.perception
     cam = scenario.cameras[p.camera]
     _, depth_camera = cam.MakeCameras()
@@ -185,12 +228,37 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
         depth_camera.core().intrinsics(), PixelType.kDepth32F))
     sensor = builder.GetSubsystemByName(f"rgbd_sensor_{p.camera}")
     builder.Connect(sensor.GetOutputPort("depth_image_32f"), to_cloud.depth_image_input_port())
-    pose_source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(X_WC[p.camera])))
+    pose_source = builder.AddNamedSystem("camera_pose", ConstantValueSource(AbstractValue.Make(X_WC[p.camera])))
     builder.Connect(pose_source.get_output_port(), to_cloud.camera_pose_input_port())
     segmenter = builder.AddNamedSystem("object_segmenter", ObjectCloudSegmenter(
-        p.workspace_min, p.workspace_max, TABLE_TOP_Z, p.table_margin))
+        p.workspace_min, p.workspace_max, table_z, p.table_margin))
     builder.Connect(to_cloud.point_cloud_output_port(), segmenter.get_input_port())
     builder.ExportOutput(segmenter.get_output_port(), "object_cloud")
+    builder.ExportOutput(pose_source.get_output_port(), "camera_pose")
+
+
+def build_station(scenario: Scenario, scenario_path: Path | None = None,
+                  meshcat: Meshcat | None = None) -> Station:
+    """The simulated station, one stage per helper (Drake's hardware_sim order)."""
+    builder = DiagramBuilder()
+    plant, scene_graph, parser = _add_models(builder, scenario)
+    model, mesh, object_body = _add_object(plant, parser, scenario, scenario_path)
+    instances = _apply_prefinalize_driver_configs(plant, scenario)
+    plant.Finalize()
+    table_z = table_top_z(plant, scenario)
+    o = scenario.object
+    X_WO = RigidTransform(RollPitchYaw(0.0, 0.0, np.deg2rad(o.yaw_deg)), [o.x, o.y, table_z + DROP_HEIGHT])
+    plant.SetDefaultFloatingBaseBodyPose(object_body, X_WO)
+
+    lcm_buses = ApplyLcmBusConfig(scenario.lcm_buses, builder) if scenario.lcm_buses else None
+    _apply_driver_configs_sim(builder, plant, scenario, instances)
+    X_WC = _apply_camera_configs(builder, plant, scene_graph, scenario, lcm_buses)
+    _add_perception(builder, scenario, X_WC, table_z)
+
+    # Export "cheat" ports: ground truth that only a simulation has (no hardware twin).
+    builder.ExportOutput(plant.get_state_output_port(), ports.SIM_ONLY_PLANT_STATE)
+    builder.ExportOutput(plant.get_body_poses_output_port(), ports.SIM_ONLY_BODY_POSES)
+    builder.ExportOutput(scene_graph.get_query_output_port(), ports.SIM_ONLY_QUERY_OBJECT)
 
     if meshcat is not None:
         ApplyVisualizationConfig(scenario.visualization, builder, lcm_buses=lcm_buses, plant=plant,
@@ -198,7 +266,7 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
     diagram = builder.Build()
     diagram.set_name("usn_drake_station")
     return Station(diagram=diagram, plant=plant, scenario=scenario, object_model=model, object_mesh=mesh,
-                   X_WO=X_WO, X_WC=X_WC, meshcat=meshcat)
+                   X_WO=X_WO, X_WC=X_WC, meshcat=meshcat, table_z=table_z, scene_graph=scene_graph)
 
 
 def points_in_object_frame(station: Station, points_W: np.ndarray) -> np.ndarray:

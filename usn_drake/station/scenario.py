@@ -99,7 +99,88 @@ class PerceptionConfig:
 
 
 @dc.dataclass
+class CompletionConfig:
+    """How the object's shape is estimated from the cloud.
+
+    Args:
+        method: "usn" (MC-dropout samples), "sn" (dropout off, one shape), "va"
+            (Varley et al.), or "oracle" (the true mesh: the planner's ceiling).
+        samples: MC-dropout samples for "usn" (the paper: 20).
+        checkpoint: network file; empty = the shipped one for the method.
+    """
+
+    method: str = "usn"
+    samples: int = 20
+    checkpoint: str = ""
+
+
+@dc.dataclass
+class GraspingConfig:
+    """Algorithm 1's settings and the executability checks of the chosen grasp.
+
+    Args:
+        candidates: uniform candidates around the mean shape (the paper: 600).
+        metric: "epsilon" or "volume": what the mean over samples ranks by.
+        mu: Coulomb friction of the grasp wrench space (GraspIt's rubber: 1.0).
+        top: ranked grasps handed to the motion planner, tried best first.
+        table_clearance: metres every hand part keeps above the table top, at the
+            pre-grasp, on the way in and closed.
+    """
+
+    candidates: int = 600
+    metric: str = "epsilon"
+    mu: float = 1.0
+    top: int = 20
+    table_clearance: float = 0.01
+
+
+@dc.dataclass
+class TrialConfig:
+    """The paper's real-robot test: reach, close, lift, return, rotate (metres, seconds, degrees).
+
+    Args:
+        pregrasp_distance: the hand waits this far back along the approach.
+        lift_height: how far the grasped object is lifted.
+        rotation_deg: the last joint turns by +this, then -this, about the grasp pose.
+        close_duration: seconds the fingers take to close (the arm holds still).
+        settle_duration: seconds held after each motion before the next starts.
+        max_joint_speed_fraction: arm motions are timed so no joint exceeds this
+            fraction of its velocity limit.
+        min_motion_duration: no arm motion is shorter than this.
+        finger_close_angle: flexion motor target when closing (rad); contact stalls
+            the fingers before it.
+        slip_tolerance: the object may move this far in the palm frame after the
+            grasp closed and still count as held.
+        drop_distance: farther than this from its grasped place, it has left the hand.
+        min_clearance: IK keeps the robot this far from the table and from the
+            estimated shape (except where the hand is meant to touch it).
+    """
+
+    pregrasp_distance: float = 0.20
+    lift_height: float = 0.20
+    rotation_deg: float = 90.0
+    close_duration: float = 1.0
+    settle_duration: float = 0.3
+    max_joint_speed_fraction: float = 0.35
+    min_motion_duration: float = 1.0
+    finger_close_angle: float = 2.2
+    slip_tolerance: float = 0.03
+    drop_distance: float = 0.08
+    min_clearance: float = 0.005
+
+
+@dc.dataclass
 class Scenario:
+    """A whole trial: Drake's hardware_sim sections plus this project's own.
+
+    Args:
+        random_seed: seeds MC-dropout sampling (and everything else random).
+        simulation_duration: seconds simulated when the run stops after
+            perception (``--until perception``); a full trial runs as long as its plan.
+        table_frame: the frame whose z = 0 plane is the table top the object stands on.
+        completion, grasping, trial: the pipeline's settings (see their classes).
+    """
+
     random_seed: int = 0
     simulation_duration: float = 1.0
     simulator_config: SimulatorConfig = dc.field(
@@ -112,8 +193,12 @@ class Scenario:
     model_drivers: typing.Mapping[str, DriverConfig] = dc.field(default_factory=dict)
     cameras: typing.Mapping[str, CameraConfig] = dc.field(default_factory=dict)
     visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
+    table_frame: str = "table::table_top"
     object: ObjectConfig = dc.field(default_factory=ObjectConfig)
     perception: PerceptionConfig = dc.field(default_factory=PerceptionConfig)
+    completion: CompletionConfig = dc.field(default_factory=CompletionConfig)
+    grasping: GraspingConfig = dc.field(default_factory=GraspingConfig)
+    trial: TrialConfig = dc.field(default_factory=TrialConfig)
 
 
 def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) -> Scenario:
@@ -139,6 +224,9 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
         mesh = scenario.object.mesh_file
         if mesh and not Path(mesh).is_absolute():  # relative to the file that names it
             scenario.object.mesh_file = str((path.parent / mesh).resolve())
+        checkpoint = scenario.completion.checkpoint
+        if checkpoint and not Path(checkpoint).is_absolute():
+            scenario.completion.checkpoint = str((path.parent / checkpoint).resolve())
     validate_scenario(scenario, Path(filenames[-1]))
     return scenario
 
@@ -191,5 +279,44 @@ def validate_scenario(s: Scenario, path: Path) -> None:
                     _bad(path, f"{key}.{field}", f"needs 7 values, got {len(getattr(driver, field))}")
             if driver.hand_model_name not in s.model_drivers:
                 _bad(path, f"{key}.hand_model_name", f"no driver for hand model {driver.hand_model_name!r}")
+    _validate_pipeline(s, path)
     if "panda" not in s.model_drivers or not isinstance(s.model_drivers["panda"], PandaDriver):
         _bad(path, "model_drivers.panda", "a !PandaDriver for the model instance 'panda' is required")
+
+
+COMPLETION_METHODS = ("usn", "sn", "va", "oracle")
+
+
+def _in_range(path: Path, key: str, value, lo=None, hi=None, lo_open=False) -> None:
+    ok = np.isfinite(value) and (lo is None or (value > lo if lo_open else value >= lo)) and (hi is None or value <= hi)
+    if not ok:
+        rng = f"{'(' if lo_open else '['}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        _bad(path, key, f"must be in {rng}, got {value}")
+
+
+def _validate_pipeline(s: Scenario, path: Path) -> None:
+    c, g, t = s.completion, s.grasping, s.trial
+    if c.method not in COMPLETION_METHODS:
+        _bad(path, "completion.method", f"must be one of {', '.join(COMPLETION_METHODS)}, got {c.method!r}")
+    _in_range(path, "completion.samples", c.samples, 1, 256)
+    if c.checkpoint and not Path(c.checkpoint).is_file():
+        _bad(path, "completion.checkpoint", f"checkpoint file {c.checkpoint!r} not found")
+    _in_range(path, "grasping.candidates", g.candidates, 1, 20000)
+    if g.metric not in ("epsilon", "volume"):
+        _bad(path, "grasping.metric", f"must be 'epsilon' or 'volume', got {g.metric!r}")
+    _in_range(path, "grasping.mu", g.mu, 0.0, 10.0, lo_open=True)
+    _in_range(path, "grasping.top", g.top, 1, 1000)
+    _in_range(path, "grasping.table_clearance", g.table_clearance, 0.0, 0.2)
+    _in_range(path, "trial.pregrasp_distance", t.pregrasp_distance, 0.02, 0.5)
+    _in_range(path, "trial.lift_height", t.lift_height, 0.0, 0.5, lo_open=True)
+    _in_range(path, "trial.rotation_deg", t.rotation_deg, 0.0, 160.0)
+    _in_range(path, "trial.close_duration", t.close_duration, 0.1, 10.0)
+    _in_range(path, "trial.settle_duration", t.settle_duration, 0.0, 10.0)
+    _in_range(path, "trial.max_joint_speed_fraction", t.max_joint_speed_fraction, 0.0, 1.0, lo_open=True)
+    _in_range(path, "trial.min_motion_duration", t.min_motion_duration, 0.05, 30.0)
+    _in_range(path, "trial.finger_close_angle", t.finger_close_angle, 0.1, 2.44)
+    _in_range(path, "trial.slip_tolerance", t.slip_tolerance, 0.0, 0.5, lo_open=True)
+    _in_range(path, "trial.drop_distance", t.drop_distance, t.slip_tolerance, 1.0, lo_open=True)
+    _in_range(path, "trial.min_clearance", t.min_clearance, 0.0, 0.1)
+    if "::" not in s.table_frame:
+        _bad(path, "table_frame", f"must be 'model::frame', got {s.table_frame!r}")

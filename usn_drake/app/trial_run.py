@@ -7,7 +7,6 @@ Later stages (completion, grasp planning, the grasp trial) hook in after
 
 from __future__ import annotations
 
-import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from usn_drake.experiments.plots import save_perception_figure
+from usn_drake.app.machine import machine_info
+from usn_drake.app.plots import save_perception_figure
 from usn_drake.fileio import write_atomically, write_json, write_with
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
 
@@ -134,17 +134,3 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     }
     write_json(out_dir / "summary.json", summary)
     return RunResult(out_dir=out_dir, object_cloud_W=points_W, summary=summary, timings=timings)
-
-
-def machine_info() -> dict:
-    import os
-
-    info = {"platform": platform.platform(), "python": platform.python_version(),
-            "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()}
-    try:
-        import pydrake
-
-        info["drake"] = getattr(pydrake, "__version__", "unknown")
-    except ImportError:
-        pass
-    return info

@@ -65,7 +65,7 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
                                        max(timings["closure"] + timings["quality"], 1e-9), 1)}
     write_json(out, doc)
     if plot:
-        from usn_drake.experiments.plots import save_grasp_figure
+        from usn_drake.app.plots import save_grasp_figure
 
         save_grasp_figure(Path(out).with_suffix(".png"), result.grasps, cloud.points, metric,
                           f"{Path(cloud_path).name}: {len(result.grasps)} of {result.reached} grasps, "

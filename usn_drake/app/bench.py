@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from usn_drake.station.run import machine_info
+from usn_drake.app.machine import machine_info
 
 _STATION_WORKER = r"""
 import json, sys, time

@@ -39,7 +39,7 @@ def complete_file(cloud_path: Path, out_dir: Path, samples: int = 20, method: st
     files["grids"] = "grids.npz"
     timings["write"] = time.perf_counter() - t
     if plot:
-        from usn_drake.experiments.plots import save_uncertainty_figure
+        from usn_drake.app.plots import save_uncertainty_figure
 
         t = time.perf_counter()
         save_uncertainty_figure(out_dir / "uncertainty.png", completion.input_grid, completion.mean,
