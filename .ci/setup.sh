@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # One-step, idempotent set-up on a fresh Debian machine: the libraries headless
-# rendering needs, a virtual environment in .venv, and the project with its
-# test extras. Re-running it is cheap: it skips what is already in place.
+# rendering needs, chromium (the tests screenshot saved Meshcat pages headless),
+# a virtual environment in .venv, and the project with its test extras.
+# Re-running it is cheap: it skips what is already in place.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 missing=()
-for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri; do
+for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri chromium; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
 done
 if [ ${#missing[@]} -gt 0 ]; then
-  echo "setup: installing ${missing[*]} (headless rendering)"
+  echo "setup: installing ${missing[*]} (headless rendering, headless browser)"
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
   $sudo_cmd apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${missing[@]}" >/dev/null

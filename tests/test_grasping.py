@@ -268,12 +268,12 @@ def test_plan_keeps_the_top_grasps_with_volumes(cylinder):
     c = uniform_candidates(mesh.bounds, n_azimuth=4, elevations_deg=(0.0, 40.0), min_height=0.02)
     top = plan_grasps(sdf, sdf, c, top=5)
     assert len(top.grasps) == 5 and top.reached >= 5
-    assert all(np.isfinite(g["mean_volume"]) for g in top.grasps)
+    assert all(np.isfinite(g.mean_volume) for g in top.grasps)
     every = plan_grasps(sdf, sdf, c, top=None)
     assert len(every.grasps) == every.reached
-    assert [g["candidate"] for g in every.grasps[:5]] == [g["candidate"] for g in top.grasps]
+    assert [g.candidate for g in every.grasps[:5]] == [g.candidate for g in top.grasps]
     by_volume = plan_grasps(sdf, sdf, c, metric="volume", top=3)
-    volumes = [g["mean_volume"] for g in by_volume.grasps]
+    volumes = [g.mean_volume for g in by_volume.grasps]
     assert volumes == sorted(volumes, reverse=True)
     with pytest.raises(ValueError, match="unknown metric"):
         plan_grasps(sdf, sdf, c, metric="beauty")
@@ -304,3 +304,291 @@ def test_approach_over_many_shapes_matches_each_alone(cylinder):
         np.testing.assert_array_equal(hit[:, s], hit_alone[:, 0])
         assert np.abs(together[hit[:, s], s] - alone[hit[:, s], 0]).max() <= CONTACT_TOL
     assert hit.any() and np.all(together[:, 0] >= together[:, 2] - CONTACT_TOL)  # the thinnest is reached last
+
+
+# --- Typed grasps (grasping.grasp) --------------------------------------------------------------
+
+GRASP_KEYS = ["rank", "candidate", "X_WP", "spread", "joints", "joint_names", "contacts", "epsilon", "volume",
+              "mean_epsilon", "mean_volume", "X_WP_start"]   # grasps.json's keys, in the file's order
+
+
+@pytest.fixture(scope="module")
+def planned(cylinder):
+    from usn_drake.grasping.planner import plan_grasps
+
+    mesh, sdf = cylinder
+    c = uniform_candidates(mesh.bounds, n_azimuth=4, elevations_deg=(0.0, 40.0), min_height=0.02)
+    return plan_grasps(sdf, sdf, c, top=3)
+
+
+def test_planner_returns_typed_grasps_that_round_trip_through_json(planned):
+    import json
+
+    from usn_drake.grasping.closure import START_BACK
+    from usn_drake.grasping.grasp import JOINT_NAMES, Contact, Grasp
+
+    assert len(planned.grasps) == 3
+    for rank, g in enumerate(planned.grasps):
+        assert isinstance(g, Grasp) and g.rank == rank
+        assert g.contacts and all(isinstance(c, Contact) and c.link in LINKS for c in g.contacts)
+        assert g.X_WP.shape == (4, 4) and g.joints.shape == (7,) and g.joints[0] == g.spread
+        assert g.mean_epsilon == pytest.approx(g.epsilon.mean()) and np.isfinite(g.mean_volume)
+        d = g.to_json()
+        assert list(d) == GRASP_KEYS and d["joint_names"] == list(JOINT_NAMES)
+        start = np.asarray(d["X_WP_start"])
+        np.testing.assert_array_equal(start[:3, :3], g.X_WP[:3, :3])
+        np.testing.assert_allclose(start[:3, 3], g.X_WP[:3, 3] - START_BACK * g.X_WP[:3, 2], atol=1e-15)
+        again = Grasp.from_json(json.loads(json.dumps(d)))
+        assert again == g   # bit for bit: json keeps every float's 17 digits
+        assert json.dumps(again.to_json()) == json.dumps(d)
+
+
+def test_grasp_json_writes_nan_volumes_as_before(planned):
+    """Volumes not computed are NaN in the arrays and ``NaN`` in grasps.json (Python's json), both ways."""
+    import json
+
+    from usn_drake.grasping.grasp import Grasp
+
+    g = planned.grasps[0]
+    g = Grasp(g.rank, g.candidate, g.X_WP, g.spread, g.joints, g.contacts, epsilon=[0.1, 0.3],
+              volume=[float("nan"), 0.5])
+    assert np.isnan(g.mean_volume) and g.mean_epsilon == pytest.approx(0.2)
+    text = json.dumps(g.to_json())
+    assert '"volume": [NaN, 0.5]' in text and '"mean_volume": NaN' in text
+    back = Grasp.from_json(json.loads(text))
+    assert back == g and np.isnan(back.volume[0])
+
+
+def _bad(**change):
+    def edit(d):
+        for key, value in change.items():
+            if value is KeyError:
+                del d[key]
+            elif callable(value):
+                d[key] = value(d[key])
+            else:
+                d[key] = value
+        return d
+    return edit
+
+
+@pytest.mark.parametrize("edit,message", [
+    (_bad(X_WP=KeyError), "missing 'X_WP'"),
+    (_bad(X_WP=lambda X: [row[:3] for row in X[:3]]), "X_WP must be 4x4"),
+    (_bad(X_WP=lambda X: [[float("nan")] + row[1:] for row in X]), "X_WP must be finite"),
+    (_bad(X_WP=lambda X: [[2 * v for v in row[:3]] + row[3:] for row in X[:3]] + [X[3]]), "rigid transform"),
+    (_bad(X_WP=lambda X: X[:3] + [[0.0, 0.0, 1.0, 1.0]]), "bottom row"),
+    (_bad(X_WP=lambda X: [[-row[0]] + row[1:] for row in X[:3]] + [X[3]]), "proper rotation"),
+    (_bad(X_WP="eye"), "X_WP must be"),
+    (_bad(spread=float("inf")), "spread must be finite"),
+    (_bad(spread=lambda s: s + 0.1), "differs from joints"),
+    (_bad(joints=lambda q: q[:6]), "joints must be 7 numbers"),
+    (_bad(joint_names=lambda n: n[::-1]), "joint_names must be"),
+    (_bad(contacts=lambda cs: cs + [{"link": "thumb", "point": [0, 0, 0], "normal": [1, 0, 0]}]), "not one of"),
+    (_bad(contacts=lambda cs: cs + [{"link": "palm", "point": [0, 0, 0], "normal": [2, 0, 0]}]), "unit vector"),
+    (_bad(contacts=lambda cs: cs + [{"link": "palm", "point": [0, 0]}]), r"contacts\[\d+\] must have"),
+    (_bad(volume=lambda v: v[1:]), "samples but epsilon has"),
+    (_bad(epsilon=lambda e: [float("nan")] + e[1:]), "epsilon must be finite"),
+    (_bad(rank=1.5), "rank must be an integer"),
+])
+def test_grasp_from_json_rejects_bad_data(planned, edit, message):
+    import copy
+
+    from usn_drake.grasping.grasp import Grasp
+
+    d = edit(copy.deepcopy(planned.grasps[0].to_json()))
+    with pytest.raises(ValueError, match=message):
+        Grasp.from_json(d)
+
+
+def test_read_grasps_names_the_file_and_the_grasp(tmp_path, planned):
+    import json
+
+    from usn_drake.app.grasp_files import read_grasps
+    from usn_drake.errors import GraspFileError
+
+    grasps = [g.to_json() for g in planned.grasps]
+    path = tmp_path / "grasps.json"
+    path.write_text(json.dumps({"grasps": grasps}))
+    assert read_grasps(path) == planned.grasps
+    # A hand-written grasp: a pose and a spread; the open hand, no samples, its place as rank.
+    path.write_text(json.dumps({"grasps": [{"X_WP": np.eye(4).tolist(), "spread": 0.3}]}))
+    (g,) = read_grasps(path)
+    assert g.rank == 0 and g.joints.tolist() == [0.3] + [0.0] * 6 and np.isnan(g.mean_epsilon)
+    grasps[1]["X_WP"] = grasps[1]["X_WP"][:3]
+    path.write_text(json.dumps({"grasps": grasps}))
+    with pytest.raises(GraspFileError, match=r"grasps\.json: grasps\[1\]: X_WP must be 4x4"):
+        read_grasps(path)
+    path.write_text("{not json")
+    with pytest.raises(GraspFileError, match="grasps.json: not a grasps file"):
+        read_grasps(path)
+
+
+# --- Candidates honour "up" ---------------------------------------------------------------------
+
+BOUNDS = np.array([[0.0, 0.0, 0.0], [0.2, 0.1, 0.3]])   # centre (0.1, 0.05, 0.15), x1.5 half (0.15, 0.075, 0.225)
+
+
+def _world_z_grid(bounds, n_azimuth=10, elevations_deg=(0.0, 20.0, 40.0, 60.0, 80.0), rolls=4,
+                  spreads=(0.0, np.pi / 3, np.pi / 2), scale=1.5, min_height=None):
+    """The grid as it was written for world z up (the authors' parametrisation), as the reference."""
+    lo, hi = bounds
+    centre, half = (lo + hi) / 2, (hi - lo) / 2 * scale
+    poses = []
+    for el in np.deg2rad(elevations_deg):
+        for az in np.linspace(0, 2 * np.pi, n_azimuth, endpoint=False):
+            p = centre + half * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+            if min_height is not None:
+                p[2] = max(p[2], min_height)
+            poses += [palm_pose(p, centre - p, r) for r in np.linspace(0, np.pi, rolls, endpoint=False)
+                      for _ in spreads]
+    return np.stack(poses)
+
+
+def test_uniform_candidates_for_world_z_are_unchanged():
+    c = uniform_candidates(BOUNDS)
+    # Known poses: the first approaches along -x from (0.25, 0.05, 0.15), palm x down -y.
+    first = np.array([[0.0, 0.0, -1.0, 0.25], [-1.0, 0.0, 0.0, 0.05], [0.0, 1.0, 0.0, 0.15], [0, 0, 0, 1]])
+    np.testing.assert_allclose(c.X_WP[0], first, atol=1e-15)
+    np.testing.assert_array_equal(c.spread[:3], [0.0, np.pi / 3, np.pi / 2])
+    last = c.X_WP[-1]   # elevation 80 deg, azimuth 324 deg
+    d = np.array([np.cos(np.deg2rad(80)) * np.cos(np.deg2rad(324)), np.cos(np.deg2rad(80)) * np.sin(np.deg2rad(324)),
+                  np.sin(np.deg2rad(80))])
+    np.testing.assert_allclose(last[:3, 3], [0.1, 0.05, 0.15] + np.array([0.15, 0.075, 0.225]) * d, atol=1e-15)
+    lifted = uniform_candidates(BOUNDS, min_height=0.2)
+    np.testing.assert_allclose(lifted.X_WP[0, :3, 3], [0.25, 0.05, 0.2], atol=1e-15)
+    np.testing.assert_allclose(lifted.X_WP[0, :3, 2], np.array([-0.15, 0.0, -0.05]) / np.hypot(0.15, 0.05), atol=1e-15)
+    # The whole grid, bit for bit, with and without lifting, for default and explicit "up".
+    for kwargs in ({}, {"min_height": 0.2}, {"n_azimuth": 3, "elevations_deg": (10.0, 70.0), "rolls": 2}):
+        ref = _world_z_grid(BOUNDS, **kwargs)
+        np.testing.assert_array_equal(uniform_candidates(BOUNDS, **kwargs).X_WP, ref)
+        np.testing.assert_array_equal(uniform_candidates(BOUNDS, up=(0.0, 0.0, 1.0), **kwargs).X_WP, ref)
+
+
+def test_uniform_candidates_come_from_above_along_up():
+    """A camera-frame box (up = -y): every approach is level or downward along up, and the
+    approach points sit at the elevation grid's heights above the centre."""
+    up = np.array([0.0, -1.0, 0.0])
+    centre, half = BOUNDS.mean(axis=0), (BOUNDS[1] - BOUNDS[0]) / 2 * 1.5
+    elevations = (0.0, 20.0, 40.0, 60.0, 80.0)
+    c = uniform_candidates(BOUNDS, up=up)
+    assert len(c) == 600
+    approach, p = c.X_WP[:, :3, 2], c.X_WP[:, :3, 3]
+    assert np.all(approach @ up <= 1e-12)
+    assert np.all(approach[-120:] @ up < -0.8)          # the last elevation (80 deg): from well above
+    heights = (p - centre) @ up
+    np.testing.assert_allclose(np.unique(heights.round(12)), half[1] * np.sin(np.deg2rad(elevations)), atol=1e-12)
+    to_centre = (centre - p) / np.linalg.norm(centre - p, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", approach, to_centre), 1.0, atol=1e-12)
+    # min_height is measured along up: nothing below it, and only the low ones moved.
+    floor = centre @ up + 0.05
+    lifted = uniform_candidates(BOUNDS, up=up, min_height=floor)
+    assert np.all(lifted.X_WP[:, :3, 3] @ up >= floor - 1e-12)
+    moved = np.any(lifted.X_WP[:, :3, 3] != p, axis=1)
+    assert moved.any() and np.all(heights[moved] < 0.05)
+    np.testing.assert_allclose((lifted.X_WP[moved, :3, 3] - p[moved]) @ np.eye(3)[[0, 2]].T, 0.0, atol=1e-15)
+
+
+def test_grasps_from_a_camera_frame_cloud_come_from_above(tmp_path):
+    """End to end: a can seen by the station's camera, saved in the camera frame (.npy): every
+    planned approach is level or downward along the camera's up (-y), none from behind or below."""
+    from usn_drake.app.grasp_files import plan_from_cloud, read_grasps
+    from usn_drake.data.views import look_at, render_partial_view
+
+    can = trimesh.creation.cylinder(radius=0.035, height=0.12, sections=64)
+    can.apply_translation([0.55, 0.0, 0.06])
+    view = render_partial_view(can, look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.06]))
+    cloud = tmp_path / "can.npy"
+    np.save(cloud, view.points_C)
+    doc = plan_from_cloud(cloud, tmp_path / "grasps.json", samples=3, candidates=120, plot=False)
+    grasps = read_grasps(tmp_path / "grasps.json")
+    assert doc["frame"] == "camera" and len(grasps) >= 5
+    approach = np.array([g.X_WP[:3, 2] for g in grasps])
+    up_C = np.array([0.0, -1.0, 0.0])
+    assert np.all(approach @ up_C <= 1e-9)
+    assert np.any(approach @ up_C < -0.9)   # some straight down onto the can's top
+    assert grasps[0].mean_epsilon > 0
+
+
+# --- Hand clearance against a table (grasping.clearance) ----------------------------------------
+
+TABLE_Z = 0.1
+OPEN = np.zeros(7)
+
+
+def _palm_down(height_above_table: float) -> np.ndarray:
+    return palm_pose(np.array([0.5, 0.0, TABLE_Z + height_above_table]), np.array([0.0, 0.0, -1.0]), 0.3)
+
+
+def _palm(x_axis, y_axis, height) -> np.ndarray:
+    X = np.eye(4)
+    X[:3, 0], X[:3, 1] = x_axis, y_axis
+    X[:3, 2] = np.cross(x_axis, y_axis)
+    X[:3, 3] = [0.5, 0.0, height]
+    return X
+
+
+def test_hand_model_reads_the_base_cylinder():
+    (cyl,) = default_hand().cylinders
+    assert (cyl.link, cyl.radius, cyl.length) == ("bh_base", 0.042, 0.015)
+    np.testing.assert_array_equal(cyl.X_LC[:3, 3], [0.0, 0.0, 0.0075])
+
+
+def test_lowest_point_of_the_hand_known_answers():
+    """From the SDF's dimensions. Palm down: the knuckles and proximal links stand 10 mm proud
+    of the palm face. Palm down, tilted 30 deg towards the thumb: the thumb's distal corner,
+    178 mm out and 8 mm proud. Palm up, tilted 20 deg: the base cylinder's rim, 99 mm behind
+    the palm face and 42 mm off the axis."""
+    from usn_drake.grasping.clearance import hand_lowest_height
+
+    h = 0.3
+    assert float(hand_lowest_height(_palm_down(h - TABLE_Z), OPEN)) == pytest.approx(h - 0.010, abs=1e-9)
+    b = np.deg2rad(30)
+    tilted_down = _palm([0.0, 1.0, 0.0], [np.cos(b), 0.0, -np.sin(b)], h)
+    expected = h - (0.05 + 0.07 + 0.058) * np.sin(b) - 0.016 / 2 * np.cos(b)
+    assert float(hand_lowest_height(tilted_down, OPEN)) == pytest.approx(expected, abs=1e-9)
+    b = np.deg2rad(20)
+    tilted_up = _palm([0.0, -1.0, 0.0], [np.cos(b), 0.0, -np.sin(b)], h)
+    assert tilted_up[2, 2] > 0.9
+    expected = h - (0.099 * np.cos(b) + 0.042 * np.sin(b))
+    assert float(hand_lowest_height(tilted_up, OPEN)) == pytest.approx(expected, abs=1e-9)
+    # Batched, and along another "up": the same numbers.
+    X = np.stack([_palm_down(h - TABLE_Z), tilted_down, tilted_up])
+    low = hand_lowest_height(X, np.zeros((3, 7)))
+    assert low.shape == (3,) and low[2] == pytest.approx(expected, abs=1e-9)
+    R = trimesh.transformations.rotation_matrix(0.7, [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(hand_lowest_height(R @ X, OPEN, up=R[:3, 2]), low, atol=1e-12)
+
+
+def test_table_clearance_known_answers():
+    from usn_drake.grasping.clearance import check_table_clearance
+
+    def check(X, joints, spread=0.0):
+        return check_table_clearance(X, joints, spread, TABLE_Z, clearance=0.01, pregrasp_distance=0.2)
+
+    # Palm straight down, its face 5 cm above the table: the open hand is 4 cm above it.
+    r = check(_palm_down(0.05), OPEN)
+    assert r.ok.tolist() == [True] and r.reason == [None]
+    assert r.lowest[0] == pytest.approx(TABLE_Z + 0.04, abs=1e-12)
+    # 2 mm above: the fingers' 10 mm thickness is through the table at contact (not at the pre-grasp).
+    r = check(_palm_down(0.002), OPEN)
+    assert r.ok.tolist() == [False] and r.reason == ["approach_below_table"]
+    assert r.lowest[0] == pytest.approx(TABLE_Z - 0.008, abs=1e-12)
+    # From below the table, upwards: the pre-grasp pose is already under it.
+    r = check(palm_pose(np.array([0.5, 0.0, TABLE_Z + 0.15]), np.array([0.0, 0.0, 1.0]), 0.0), OPEN)
+    assert r.reason == ["pregrasp_below_table"]
+    # Horizontal approach, thumb up, fingers 1 and 2 spread level: open, the palm's lower edge
+    # (55 mm) is 15 mm above the table; closed, the thumb curls over (proximal 140 deg, distal
+    # 50 deg) and its distal link reaches 63 mm below the palm centre: under the clearance.
+    X = palm_pose(np.array([0.5, 0.0, TABLE_Z + 0.07]), np.array([1.0, 0.0, 0.0]), 0.0)
+    assert X[2, 1] == pytest.approx(1.0)   # palm +y (the thumb) is world up
+    closed = np.r_[np.pi / 2, np.tile([np.deg2rad(140), np.deg2rad(50)], 3)]
+    r = check(X, closed, np.pi / 2)
+    assert r.reason == ["closed_hand_below_table"] and r.lowest[0] < TABLE_Z + 0.01
+    r_open = check(X, np.r_[np.pi / 2, np.zeros(6)], np.pi / 2)
+    assert r_open.ok[0] and r_open.lowest[0] == pytest.approx(TABLE_Z + 0.015, abs=1e-9)
+    # All at once: the same verdicts, in order.
+    r = check(np.stack([_palm_down(0.05), _palm_down(0.002), X]), np.stack([OPEN, OPEN, closed]),
+              np.array([0.0, 0.0, np.pi / 2]))
+    assert r.ok.tolist() == [True, False, False]
+    assert r.reason == [None, "approach_below_table", "closed_hand_below_table"]

@@ -49,16 +49,29 @@ def _cmd_run(args: argparse.Namespace) -> int:
         meshcat = Meshcat()
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
     html = Path(args.html) if args.html else None
+    progress = None if args.quiet else (lambda message: print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True))
     try:
-        result = run_scenario(scenario, scenario_path, out_dir, until=args.until, html=html, meshcat=meshcat)
+        result = run_scenario(scenario, scenario_path, out_dir, until=args.until, html=html, meshcat=meshcat,
+                              progress=progress)
     except RuntimeError as exc:
         if "object points" in str(exc):
-            raise UserError(f"{scenario_path}: {exc}") from None
+            raise UserError(f"{scenario_path}: {exc.args[0].splitlines()[-1] if exc.args else exc}") from None
         raise
     s = result.summary
     print(f"object {s['object']['name']}: {s['perception']['point_count']} points from "
           f"{s['perception']['camera']}; wrote {out_dir}/summary.json, "
           f"{', '.join(str(out_dir / f) if k != 'html' else f for k, f in s['files'].items())}")
+    if result.result is not None:
+        r = result.result
+        verdict = "SUCCESS: the object stayed in the hand" if r["success"] else \
+            f"FAILURE: {r['reason']}" + (f" (during {r['stage']})" if r["stage"] else "")
+        if r["plan_failure"]:
+            verdict += f"; {r['plan_failure']}"
+        chosen = r["chosen_grasp"]
+        print(f"{r['method']} ({r['samples']} sample(s)): {r['grasps_ranked']} ranked grasps, "
+              f"{r['rejected']['count']} rejected before execution {r['rejected']['by_reason'] or ''}; "
+              + (f"executed #{chosen['rank']} (mean epsilon {chosen['mean_epsilon']:.4f})" if chosen else "none executed"))
+        print(verdict)
     print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in s["timings"].items()))
     if meshcat is not None and sys.stdin.isatty():
         print(f"Meshcat still serving at {meshcat.web_url()}; press Ctrl+C to quit.")
@@ -239,13 +252,15 @@ def build_parser() -> argparse.ArgumentParser:
         "completion -> robust Barrett grasp -> Panda execution."))
     sub = parser.add_subparsers(dest="command", required=True)
 
-    run = sub.add_parser("run", help="run a scenario headlessly and write its results")
+    run = sub.add_parser("run", help="run a scenario's grasp trial headlessly (see, complete, rank, reach, close, "
+                                     "lift, return, rotate) and write its results")
     run.add_argument("scenario", help="scenario YAML, e.g. scenarios/default.yaml")
     run.add_argument("overlays", nargs="*", help="overlay YAMLs applied in order (each overrides what it names)")
     run.add_argument("--until", choices=["perception"], help="stop after this stage")
     run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
     run.add_argument("--html", help="save a self-contained Meshcat recording to this .html file")
     run.add_argument("--meshcat", action="store_true", help="serve Meshcat live and print its URL")
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.set_defaults(func=_cmd_run)
 
     objects = sub.add_parser("objects", help="list the YCB objects a scenario can name")

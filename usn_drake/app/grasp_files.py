@@ -12,7 +12,8 @@ import trimesh
 from usn_drake.errors import GraspFileError  # noqa: F401 (re-exported)
 from usn_drake.fileio import write_json
 from usn_drake.grasping.candidates import Candidates
-from usn_drake.grasping.closure import START_BACK, close_hand
+from usn_drake.grasping.closure import close_hand
+from usn_drake.grasping.grasp import Grasp
 from usn_drake.grasping.planner import (DEFAULT_TOP, anneal_candidates, default_candidates, plan_grasps,
                                         score_closures)
 from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
@@ -52,12 +53,7 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     result = plan_grasps(mean_sdf, sample_sdf, cands, metric=metric, mu=mu, top=top)
     timings.update(result.timings)
     timings["total"] = time.perf_counter() - t0
-    for g in result.grasps:
-        X = np.array(g["X_WP"])
-        start = X.copy()
-        start[:3, 3] -= START_BACK * X[:3, 2]
-        g["X_WP_start"] = start.tolist()
-    doc = {"grasps": result.grasps, "timings": {k: round(v, 4) for k, v in timings.items()},
+    doc = {"grasps": [g.to_json() for g in result.grasps], "timings": {k: round(v, 4) for k, v in timings.items()},
            "cloud": str(cloud_path), "frame": cloud.frame, "method": method, "samples": int(len(completion.samples)),
            "metric": metric, "mu": mu, "planner": planner, "candidates": len(cands), "reached": result.reached,
            "seed": seed,
@@ -73,21 +69,23 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     return doc
 
 
-def read_grasps(path: Path) -> list[dict]:
+def read_grasps(path: Path) -> list[Grasp]:
+    """The grasps of a grasps.json file, best first; GraspFileError names the file and the grasp at fault."""
     if not Path(path).is_file():
         raise GraspFileError(f"{path}: grasps file not found")
     try:
         doc = json.loads(Path(path).read_text())
-        grasps = doc["grasps"]
-        for i, g in enumerate(grasps):
-            X = np.asarray(g["X_WP"], float)
-            if X.shape != (4, 4):
-                raise GraspFileError(f"{path}: grasps[{i}].X_WP must be 4x4")
-            float(g["spread"])
-    except GraspFileError:
-        raise
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, UnicodeDecodeError) as exc:
         raise GraspFileError(f"{path}: not a grasps file ({type(exc).__name__}: {exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("grasps"), list):
+        raise GraspFileError(f"{path}: not a grasps file (needs a \"grasps\" list)")
+    grasps = []
+    for i, g in enumerate(doc["grasps"]):
+        try:
+            # A hand-written grasp without a rank takes its place in the file.
+            grasps.append(Grasp.from_json({"rank": i, **g} if isinstance(g, dict) else g))
+        except ValueError as exc:
+            raise GraspFileError(f"{path}: grasps[{i}]: {exc}") from None
     return grasps
 
 
@@ -103,11 +101,13 @@ def score_on_mesh(mesh_path: Path, grasps_path: Path, mu: float = 1.0, out: Path
     t = time.perf_counter()
     sdf = sdf_from_mesh(mesh)
     # Aim at the planned contact pose: the closure starts 20 cm behind it.
-    cands = Candidates(np.array([g["X_WP"] for g in grasps], float), np.array([g["spread"] for g in grasps]))
+    cands = Candidates(np.array([g.X_WP for g in grasps], float).reshape(-1, 4, 4),
+                       np.array([g.spread for g in grasps], float))
     closure = close_hand(cands.X_WP, cands.spread, sdf)
     scores = score_closures(closure, sdf, mu)
-    rows = [{"rank": g.get("rank", i), "epsilon": float(scores.epsilon[i, 0]), "volume": float(scores.volume[i, 0]),
-             "planned_mean_epsilon": g.get("mean_epsilon"), "planned_mean_volume": g.get("mean_volume"),
+    rows = [{"rank": g.rank, "epsilon": float(scores.epsilon[i, 0]), "volume": float(scores.volume[i, 0]),
+             "planned_mean_epsilon": g.mean_epsilon if len(g.epsilon) else None,
+             "planned_mean_volume": g.mean_volume if len(g.volume) else None,
              "reached": bool(closure.touched[i, 0])} for i, g in enumerate(grasps)]
     doc = {"mesh": str(mesh_path), "grasps": str(grasps_path), "mu": mu, "results": rows,
            "timings": {"total": round(time.perf_counter() - t, 4)}}

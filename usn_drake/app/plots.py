@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from usn_drake.fileio import write_atomically
+
+if TYPE_CHECKING:
+    from usn_drake.grasping.grasp import Grasp
 
 
 def _figure_bytes(fig) -> bytes:
@@ -124,7 +128,7 @@ def save_uncertainty_figure(path: Path, input_grid: np.ndarray, mean: np.ndarray
     return write_atomically(path, data)
 
 
-def save_grasp_figure(path: Path, grasps: list[dict], points_W: np.ndarray, metric: str, title: str,
+def save_grasp_figure(path: Path, grasps: list[Grasp], points_W: np.ndarray, metric: str, title: str,
                       shown: int = 5) -> Path:
     """The kept grasps' per-sample epsilon and volume (the spread is the shape uncertainty the
     ranking averages over), and the best few palm poses over the observed cloud."""
@@ -134,12 +138,13 @@ def save_grasp_figure(path: Path, grasps: list[dict], points_W: np.ndarray, metr
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=(16, 4.6))
-    ranks = [g["rank"] for g in grasps]
+    ranks = [g.rank for g in grasps]
     for i, key in enumerate(("epsilon", "volume")):
         ax = fig.add_subplot(1, 3, i + 1)
         if grasps:
-            ax.boxplot([g[key] for g in grasps], positions=ranks, widths=0.6, showfliers=True)
-            ax.plot(ranks, [g[f"mean_{key}"] for g in grasps], "o", color="tab:red", ms=4, label="mean over samples")
+            ax.boxplot([getattr(g, key) for g in grasps], positions=ranks, widths=0.6, showfliers=True)
+            ax.plot(ranks, [getattr(g, f"mean_{key}") for g in grasps], "o", color="tab:red", ms=4,
+                    label="mean over samples")
             ax.legend(loc="upper right", fontsize=8)
         ax.set_xlabel("rank")
         ax.set_ylabel(key + (" (ranked by this)" if key == metric else ""))
@@ -151,11 +156,10 @@ def save_grasp_figure(path: Path, grasps: list[dict], points_W: np.ndarray, metr
         ax.scatter(sub[:, 0], sub[:, 1], sub[:, 2], s=1, c="grey", alpha=0.5)
     colours = plt.cm.viridis(np.linspace(0, 0.9, max(1, min(shown, len(grasps)))))
     for g, colour in zip(grasps[:shown], colours):
-        X = np.asarray(g["X_WP"])
-        p, a = X[:3, 3], X[:3, 2]
+        p, a = g.X_WP[:3, 3], g.X_WP[:3, 2]
         ax.quiver(*(p - 0.08 * a), *(0.08 * a), color=colour, linewidth=2)
-        ax.scatter(*p, color=colour, s=20, label=f"#{g['rank']}: mean {metric} {g['mean_' + metric]:.3f}")
-    everything = np.vstack([points_W] + [np.asarray(g["X_WP"])[None, :3, 3] for g in grasps[:shown]]) \
+        ax.scatter(*p, color=colour, s=20, label=f"#{g.rank}: mean {metric} {getattr(g, 'mean_' + metric):.3f}")
+    everything = np.vstack([points_W] + [g.X_WP[None, :3, 3] for g in grasps[:shown]]) \
         if len(points_W) or grasps else np.zeros((1, 3))
     span = max(np.ptp(everything, axis=0).max() / 2, 0.05)
     mid = (everything.max(0) + everything.min(0)) / 2

@@ -1,13 +1,25 @@
-"""One scenario run: build the station, look at the object, simulate, write results.
+"""One scenario run: the camera looks, the network completes, Algorithm 1 ranks, the arm tries.
 
-Later stages (completion, grasp planning, the grasp trial) hook in after
-``perception``; for now the run holds the robot at its initial pose for
-``simulation_duration`` after taking the object cloud.
+``run_scenario`` builds the trial diagram (``app.trial``), simulates it to the
+picture, lets the completion, grasp-selection and motion-planning events run,
+plays the motion, and writes what happened:
+
+- ``result.json``: the outcome (success, or the stage and reason of the
+  failure), the chosen grasp, the grasps rejected before execution and why,
+  stage times, and the timings of the paper's Table III;
+- ``summary.json`` (object, camera, cloud, files, machine, timings),
+  ``object_cloud.npz`` / ``.ply``, ``perception.png``, ``grasps.json``,
+  ``mean.obj``, ``trial.png`` (the object in the palm through the stages);
+- with ``html``, the whole trial as a self-contained Meshcat page.
+
+``until="perception"`` stops after the picture (and holds the robot still for
+``simulation_duration``), as the first version of the product did.
 """
 
 from __future__ import annotations
 
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +31,8 @@ from usn_drake.app.plots import save_perception_figure
 from usn_drake.fileio import write_atomically, write_json, write_with
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
 
-STAGES = ("perception", "hold")
+STAGES = ("perception", "completion", "grasp_selection", "motion_planning", "execution")
+PLAN_WAIT = 1.0          # s of simulated time allowed for the three planning events to run
 
 
 @dataclass
@@ -28,6 +41,7 @@ class RunResult:
     object_cloud_W: np.ndarray
     summary: dict
     timings: dict[str, float] = field(default_factory=dict)
+    result: dict | None = None
 
 
 def _cloud_files(out_dir: Path, points_W: np.ndarray, X_WC: np.ndarray) -> dict[str, str]:
@@ -39,29 +53,52 @@ def _cloud_files(out_dir: Path, points_W: np.ndarray, X_WC: np.ndarray) -> dict[
     return {"npz": npz.name, "ply": ply.name}
 
 
+def _perception_images(diagram, context, scenario: Scenario):
+    p = scenario.perception
+    depth = np.squeeze(diagram.GetOutputPort(f"{p.camera}.depth_image").Eval(context).data).copy()
+    color = None
+    if scenario.cameras[p.camera].rgb:
+        color = diagram.GetOutputPort(f"{p.camera}.color_image").Eval(context).data.copy()
+    return color, depth
+
+
+def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
+    p = scenario.perception
+    if len(points_W) < p.min_points:
+        raise RuntimeError(
+            f"camera {p.camera!r} sees only {len(points_W)} object points (perception.min_points = "
+            f"{p.min_points}); check the camera pose and perception.workspace_min/max")
+
+
 def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, until: str | None = None,
-                 html: Path | None = None, meshcat=None, progress=None) -> RunResult:
-    """Run ``scenario`` up to the stage ``until`` (default: every stage)."""
-    t_start = time.perf_counter()
-    timings: dict[str, float] = {}
+                 html: Path | None = None, meshcat=None, progress=None, completer=None) -> RunResult:
+    """Run ``scenario`` up to the stage ``until`` (default: the whole trial)."""
     from pydrake.geometry import Meshcat, Rgba
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
-    from usn_drake.station.builder import build_station
-
+    say = progress or (lambda message: None)
+    t_start = time.perf_counter()
+    timings: dict[str, float] = {}
     if html is not None and meshcat is None:
         meshcat = Meshcat()
     t = time.perf_counter()
-    station = build_station(scenario, scenario_path, meshcat=meshcat)
-    simulator = Simulator(station.diagram)
+    full = until != "perception"
+    if full:
+        from usn_drake.app.trial import build_trial
+
+        say("building the trial diagram (station, completion, grasp selection, motion planning, monitor)")
+        trial = build_trial(scenario, scenario_path, meshcat=meshcat, completer=completer)
+        diagram, station = trial.diagram, trial.station
+    else:
+        from usn_drake.station.builder import build_station
+
+        trial, station = None, build_station(scenario, scenario_path, meshcat=meshcat)
+        diagram = station.diagram
+    simulator = Simulator(diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     context = simulator.get_mutable_context()
-    for name, driver in scenario.model_drivers.items():
-        port = station.diagram.GetInputPort(f"{name}.position" if isinstance(driver, PandaDriver) else f"{name}.command")
-        if isinstance(driver, PandaDriver):
-            port.FixValue(context, np.asarray(driver.initial_position))
-        elif isinstance(driver, BarrettDriver):
-            port.FixValue(context, np.array([driver.initial_spread, 0.0, 0.0, 0.0]))
+    if not full:
+        _hold_initial_commands(diagram, context, scenario)
     simulator.Initialize()
     timings["build"] = time.perf_counter() - t
     if meshcat is not None and html is None:
@@ -69,28 +106,28 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     if meshcat is not None and html is not None:
         meshcat.StartRecording(set_visualizations_while_recording=True)
 
+    say("taking the picture")
     t = time.perf_counter()
-    simulator.AdvanceTo(scenario.perception.settle_time)
-    cloud = station.diagram.GetOutputPort("object_cloud").Eval(context)
-    points_W = np.asarray(cloud.xyzs().T, dtype=float)
-    timings["perception"] = time.perf_counter() - t
     p = scenario.perception
-    depth = np.squeeze(station.diagram.GetOutputPort(f"{p.camera}.depth_image").Eval(context).data).copy()
-    color = None
-    if scenario.cameras[p.camera].rgb:
-        color = station.diagram.GetOutputPort(f"{p.camera}.color_image").Eval(context).data.copy()
-    if len(points_W) < p.min_points:
-        raise RuntimeError(
-            f"camera {p.camera!r} sees only {len(points_W)} object points (perception.min_points = "
-            f"{p.min_points}); check the camera pose and perception.workspace_min/max")
+    simulator.AdvanceTo(p.settle_time)
+    cloud = diagram.GetOutputPort("object_cloud").Eval(context)
+    points_W = np.asarray(cloud.xyzs().T, dtype=float)
+    color, depth = _perception_images(station.diagram, station.diagram.GetMyContextFromRoot(context)
+                                      if full else context, scenario)
+    timings["perception"] = time.perf_counter() - t
+    _check_points(points_W, scenario)
     if meshcat is not None:
         meshcat.SetObject("perception/object_cloud", cloud, point_size=0.004, rgba=Rgba(0.1, 0.8, 0.2, 1.0))
 
-    if until != "perception" and scenario.simulation_duration > simulator.get_context().get_time():
+    result = None
+    if full:
+        result = _run_trial(trial, simulator, scenario, timings, meshcat, points_W, say)
+    elif scenario.simulation_duration > simulator.get_context().get_time():
         t = time.perf_counter()
         simulator.AdvanceTo(scenario.simulation_duration)
         timings["hold"] = time.perf_counter() - t
 
+    say("writing results")
     out_dir.mkdir(parents=True, exist_ok=True)
     X_WC = station.X_WC[p.camera].GetAsMatrix4()
     files = _cloud_files(out_dir, points_W, X_WC)
@@ -98,7 +135,9 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     save_perception_figure(out_dir / "perception.png", color, depth, points_W,
                            f"{station.object_model.name} seen by {p.camera}")
     files["figure"] = "perception.png"
-    timings["figure"] = time.perf_counter() - t
+    if full:
+        files.update(_trial_files(out_dir, trial, context, scenario, result))
+    timings["figures"] = time.perf_counter() - t
     if meshcat is not None and html is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
@@ -110,7 +149,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
                                            plant.GetBodyByName("object")).GetAsMatrix4()
     summary = {
         "scenario": str(scenario_path) if scenario_path else None,
-        "stages_run": ["perception"] if until == "perception" else list(STAGES),
+        "stages_run": ["perception"] if not full else list(STAGES),
         "object": {
             "source": scenario.object.source,
             "name": station.object_model.name,
@@ -132,5 +171,115 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         "machine": machine_info(),
         "timings": {k: round(v, 4) for k, v in timings.items()},
     }
+    if result is not None:
+        result["timings"] = summary["timings"]
+        result["machine"] = summary["machine"]
+        write_json(out_dir / "result.json", result)
+        summary["outcome"] = {k: result[k] for k in ("status", "reason", "stage")}
     write_json(out_dir / "summary.json", summary)
-    return RunResult(out_dir=out_dir, object_cloud_W=points_W, summary=summary, timings=timings)
+    return RunResult(out_dir=out_dir, object_cloud_W=points_W, summary=summary, timings=timings, result=result)
+
+
+def _hold_initial_commands(diagram, context, scenario: Scenario) -> None:
+    from usn_drake.station import ports
+
+    for name, driver in scenario.model_drivers.items():
+        port = diagram.GetInputPort(ports.driver_port_names(name, driver).command)
+        if isinstance(driver, PandaDriver):
+            port.FixValue(context, np.asarray(driver.initial_position))
+        elif isinstance(driver, BarrettDriver):
+            port.FixValue(context, np.array([driver.initial_spread, 0.0, 0.0, 0.0]))
+
+
+def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, points_W: np.ndarray, say) -> dict:
+    """Let the planning events run, then play the motion; returns result.json's contents."""
+    from usn_drake.systems.outcome_monitor import MONITOR_PERIOD
+
+    context = simulator.get_mutable_context()
+    diagram = trial.diagram
+    say(f"completing the shape ({scenario.completion.method}), ranking grasps, planning the motion")
+    t = time.perf_counter()
+    deadline = context.get_time() + PLAN_WAIT
+    plan = None
+    while plan is None and context.get_time() < deadline:
+        simulator.AdvanceTo(context.get_time() + 0.01)
+        plan = diagram.GetOutputPort("plan").Eval(context)
+    wall_planning = time.perf_counter() - t
+    estimate = trial.completion.GetOutputPort("shape_estimate").Eval(trial.completion.GetMyContextFromRoot(context))
+    selection = trial.selector.GetOutputPort("grasps").Eval(trial.selector.GetMyContextFromRoot(context))
+    if plan is None:
+        raise RuntimeError("the planning events did not produce a plan (see the log above)")
+    timings["completion"] = estimate.timings["completion"]
+    timings["grasp_evaluation"] = selection.timings["grasp_evaluation"]
+    timings["motion_planning"] = plan.timings["motion_planning"]
+    if meshcat is not None:
+        _draw_planning(meshcat, points_W, estimate, selection, plan)
+    sim_seconds = 0.0
+    if plan.ok:
+        say(f"executing grasp #{plan.chosen_rank} ({plan.motion.duration:.1f} s of motion)")
+        t = time.perf_counter()
+        end = plan.start_time + plan.motion.duration + 2 * MONITOR_PERIOD
+        sim_seconds = end - context.get_time()
+        simulator.AdvanceTo(end)
+        timings["simulation"] = time.perf_counter() - t
+        timings["real_time_factor"] = sim_seconds / max(timings["simulation"], 1e-9)
+    outcome = diagram.GetOutputPort("outcome").Eval(context)
+    rejected = [{"rank": int(r), "reason": why} for r, why in plan.rejected]
+    return {
+        "status": outcome.status, "reason": outcome.reason, "stage": outcome.stage,
+        "success": outcome.status == "success",
+        "method": scenario.completion.method, "samples": estimate.num_samples,
+        "object": trial.station.object_model.name,
+        "monitor": outcome.as_dict(),
+        "chosen_grasp": None if plan.grasp is None else {
+            "rank": plan.chosen_rank, **{k: v for k, v in plan.grasp.to_json().items()
+                                         if k in ("X_WP", "X_WP_start", "spread", "joints", "mean_epsilon",
+                                                  "mean_volume", "epsilon", "volume")}},
+        "grasps_ranked": len(selection.grasps) + len(selection.rejected),
+        "grasps_reaching_the_mean_shape": selection.reached, "candidates": selection.candidates,
+        "rejected": {"count": len(rejected), "by_reason": dict(Counter(r["reason"] for r in rejected)),
+                     "grasps": rejected},
+        "plan_failure": plan.failure,
+        "stages": [] if plan.motion is None else [
+            {"name": st.name, "start": round(plan.start_time + st.start, 4), "end": round(plan.start_time + st.end, 4)}
+            for st in plan.motion.stages],
+        "ik_solves": plan.timings.get("ik_solves"),
+        "planning_wall_s": round(wall_planning, 4),
+        "simulated_motion_s": round(sim_seconds, 4),
+    }
+
+
+def _draw_planning(meshcat, points_W, estimate, selection, plan) -> None:
+    from usn_drake.app import meshcat_views as views
+
+    views.draw_cloud(meshcat, points_W)
+    views.draw_shapes(meshcat, estimate.mean_mesh, list(estimate.sample_meshes))
+    if selection.grasps:
+        X = np.stack([g.X_WP for g in selection.grasps])
+        scores = np.array([g.mean_epsilon for g in selection.grasps])
+        chosen = next((i for i, g in enumerate(selection.grasps) if g.rank == plan.chosen_rank), None)
+        views.draw_grasps(meshcat, X, scores, chosen=chosen)
+
+
+def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict) -> dict:
+    from usn_drake.app.trial_plots import save_trial_figure
+
+    files = {}
+    estimate = trial.completion.GetOutputPort("shape_estimate").Eval(trial.completion.GetMyContextFromRoot(context))
+    selection = trial.selector.GetOutputPort("grasps").Eval(trial.selector.GetMyContextFromRoot(context))
+    write_atomically(out_dir / "mean.obj", estimate.mean_mesh.export(file_type="obj"))
+    files["mean_mesh"] = "mean.obj"
+    write_json(out_dir / "grasps.json", {
+        "grasps": [g.to_json() for g in selection.grasps], "frame": "world", "method": estimate.method,
+        "samples": estimate.num_samples, "metric": scenario.grasping.metric, "mu": scenario.grasping.mu,
+        "candidates": selection.candidates, "reached": selection.reached,
+        "timings": {k: round(v, 4) for k, v in selection.timings.items()}})
+    files["grasps"] = "grasps.json"
+    log = trial.palm_logger.FindLog(context)
+    save_trial_figure(out_dir / "trial.png", log.sample_times(), log.data(), result["stages"],
+                      scenario.trial.slip_tolerance, scenario.trial.drop_distance,
+                      f"{result['object']}: {result['method']} — {result['status']}"
+                      + (f" ({result['reason']})" if result["reason"] else ""))
+    files["trial_figure"] = "trial.png"
+    files["result"] = "result.json"
+    return files

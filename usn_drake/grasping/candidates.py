@@ -48,8 +48,11 @@ def _direction(az: float, el: float, basis: np.ndarray) -> np.ndarray:
 
 
 def _lift(p: np.ndarray, up: np.ndarray, min_height: float | None) -> np.ndarray:
-    if min_height is not None and p @ up < min_height:
-        p = p + (min_height - p @ up) * up
+    """``p`` raised along ``up`` to ``min_height`` (its height along ``up``) where it is lower.
+    (Rebuilt from its part across ``up``, so for up = world z only z changes, exactly.)"""
+    h = p @ up
+    if min_height is not None and h < min_height:
+        p = (p - h * up) + min_height * up
     return p
 
 
@@ -58,19 +61,21 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
                        min_height: float | None = None, up=(0.0, 0.0, 1.0)) -> Candidates:
     """Regular grid of candidates: directions x rolls x spreads (600 by default).
 
-    ``bounds`` (2x3) is the shape's world bounding box; elevations are above the
-    horizon (z up), so no candidate comes from under the table. Approach points
-    lower than ``min_height`` are lifted to it (keeps the palm above the table).
+    ``bounds`` (2x3) is the shape's bounding box in the cloud's frame and ``up``
+    that frame's up (world z; -y for a camera frame). Elevations are above the
+    plane normal to ``up`` (azimuths about it), so with ``up`` along an axis no
+    candidate comes from below the object's centre (or from under the table).
+    Approach points lower than ``min_height`` along ``up`` are lifted to it
+    (keeps the palm above the table). For up = world z the grid is the one of
+    the authors' code, in the same order.
     """
     lo, hi = np.asarray(bounds, float)
     centre, half = (lo + hi) / 2, (hi - lo) / 2 * scale
+    basis = _up_basis(up)
     poses, spread = [], []
     for el in np.deg2rad(np.asarray(elevations_deg, float)):
         for az in np.linspace(0, 2 * np.pi, n_azimuth, endpoint=False):
-            d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-            p = centre + half * d
-            if min_height is not None:
-                p[2] = max(p[2], min_height)
+            p = _lift(centre + half * _direction(az, el, basis), basis[:, 2], min_height)
             for roll in np.linspace(0, np.pi, rolls, endpoint=False):
                 X = palm_pose(p, centre - p, roll)
                 for s in spreads:

@@ -2,8 +2,8 @@
 
 Parses ``models/barrett/bh282.sdf`` with the standard library's XML parser:
 link poses at zero configuration, revolute joints (axis, limits, parent and
-child), the mimic coupling of finger 2's spread, collision boxes and the
-``bh_palm`` frame. Forward kinematics is batched numpy, in the palm frame.
+child), the mimic coupling of finger 2's spread, collision boxes and
+cylinders, and the ``bh_palm`` frame. Forward kinematics is batched numpy, in the palm frame.
 """
 
 from __future__ import annotations
@@ -46,8 +46,16 @@ class Box:
     X_LB: np.ndarray        # box centre pose in the link frame
 
 
+@dataclass(frozen=True)
+class Cylinder:
+    link: str
+    radius: float
+    length: float           # along the cylinder's z
+    X_LC: np.ndarray        # cylinder centre pose in the link frame
+
+
 class BarrettHandModel:
-    """Zero-configuration poses, joints and boxes of the hand, all in the palm frame."""
+    """Zero-configuration poses, joints and collision geometry (boxes, cylinders) of the hand, in the palm frame."""
 
     def __init__(self, sdf_path: Path = BARRETT_SDF):
         root = ET.parse(sdf_path).getroot()
@@ -55,6 +63,7 @@ class BarrettHandModel:
         model = root.find("model")
         raw: dict[str, tuple[str | None, np.ndarray]] = {}
         self.boxes: list[Box] = []
+        self.cylinders: list[Cylinder] = []
         for link in model.findall("link"):
             pose = link.find("pose")
             raw[link.get("name")] = (pose.get("relative_to") if pose is not None else None,
@@ -64,6 +73,11 @@ class BarrettHandModel:
                 if box is not None:
                     self.boxes.append(Box(link.get("name"), np.array([float(v) for v in box.text.split()]),
                                           _pose_matrix(col.findtext("pose"))))
+                cylinder = col.find("geometry/cylinder")
+                if cylinder is not None:
+                    self.cylinders.append(Cylinder(link.get("name"), float(cylinder.findtext("radius")),
+                                                   float(cylinder.findtext("length")),
+                                                   _pose_matrix(col.findtext("pose"))))
         for frame in model.findall("frame"):
             pose = frame.find("pose")
             raw[frame.get("name")] = (pose.get("relative_to") or frame.get("attached_to"), _pose_matrix(pose.text))

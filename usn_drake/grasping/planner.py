@@ -17,6 +17,7 @@ import numpy as np
 from usn_drake.grasping import wrench_space
 from usn_drake.grasping.candidates import Candidates, candidates_from_params, uniform_candidates
 from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
+from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
 from usn_drake.grasping.quality import CONE_EDGES, grasp_quality
 from usn_drake.grasping.sdf import SignedDistanceBatch
 
@@ -84,26 +85,31 @@ def wrench_volumes(result: ClosureResult, sdf: SignedDistanceBatch, candidates: 
 
 @dataclass
 class PlanResult:
-    grasps: list[dict]
+    grasps: list[Grasp]
     timings: dict = field(default_factory=dict)
     candidates: int = 0
     reached: int = 0      # candidates whose approach reached the mean shape
 
 
-def _grasp_record(rank: int, c: int, mean_closure: ClosureResult, scores: Scores) -> dict:
-    mask = mean_closure.in_contact[c, 0]
-    contacts = [{"link": LINKS[i], "point": mean_closure.contact_points[c, 0, i].tolist(),
-                 "normal": mean_closure.contact_normals[c, 0, i].tolist()} for i in np.flatnonzero(mask)]
-    return {
-        "rank": rank, "candidate": int(c),
-        "X_WP": mean_closure.X_WP[c, 0].tolist(),
-        "spread": float(mean_closure.joints[c, 0, 0]),
-        "joints": mean_closure.joints[c, 0].tolist(),
-        "joint_names": ["spread", "f1_proximal", "f1_distal", "f2_proximal", "f2_distal", "f3_proximal", "f3_distal"],
-        "contacts": contacts,
-        "epsilon": scores.epsilon[c].tolist(), "volume": scores.volume[c].tolist(),
-        "mean_epsilon": float(scores.epsilon[c].mean()), "mean_volume": float(scores.volume[c].mean()),
-    }
+def _contacts(mean_closure: ClosureResult, c: int) -> list[Contact]:
+    """The touching links of candidate ``c`` on the mean shape. The kernel's normals are unit
+    (renormalised here only if rounding left them off; a zero gradient gives no direction: dropped)."""
+    contacts = []
+    for i in np.flatnonzero(mean_closure.in_contact[c, 0]):
+        n = mean_closure.contact_normals[c, 0, i]
+        length = float(np.linalg.norm(n))
+        if length < 1e-12:
+            continue
+        if abs(length - 1.0) > UNIT_TOL:
+            n = n / length
+        contacts.append(Contact(LINKS[i], mean_closure.contact_points[c, 0, i], n))
+    return contacts
+
+
+def _grasp_record(rank: int, c: int, mean_closure: ClosureResult, scores: Scores) -> Grasp:
+    return Grasp(rank=rank, candidate=int(c), X_WP=mean_closure.X_WP[c, 0],
+                 spread=float(mean_closure.joints[c, 0, 0]), joints=mean_closure.joints[c, 0],
+                 contacts=_contacts(mean_closure, c), epsilon=scores.epsilon[c], volume=scores.volume[c])
 
 
 def rank_candidates(scores: Scores, metric: str) -> np.ndarray:

@@ -195,6 +195,16 @@ def _apply_driver_configs_sim(builder: DiagramBuilder, plant: MultibodyPlant, sc
         builder.Connect(gravity.get_output_port(), plant.get_actuation_input_port(instance))
 
 
+def _remove_image_publishers(builder: DiagramBuilder, cam_name: str) -> None:
+    """ApplyCameraConfig always adds an LCM image publisher, which renders every camera at its
+    fps (about 40 % of the simulation's wall time here); a simulated trial only needs the
+    perception camera's image once, on demand."""
+    for system in list(builder.GetSystems()):
+        if system.get_name() in (f"image_to_lcm_{cam_name}",
+                                 f"LcmPublisherSystem(DRAKE_RGBD_CAMERA_IMAGES_{cam_name})"):
+            builder.RemoveSystem(system)
+
+
 def _apply_camera_configs(builder: DiagramBuilder, plant, scene_graph, scenario: Scenario,
                           lcm_buses) -> dict[str, RigidTransform]:
     X_WC: dict[str, RigidTransform] = {}
@@ -206,28 +216,35 @@ def _apply_camera_configs(builder: DiagramBuilder, plant, scene_graph, scenario:
                               scene_graph=scene_graph)
         except Exception as exc:
             raise ScenarioError(f"cameras.{cam_name}: {exc}") from None
+        if not scenario.perception.publish_camera_images:
+            _remove_image_publishers(builder, cam_name)
         sensor = builder.GetSubsystemByName(f"rgbd_sensor_{cam_name}")
         if cam.depth:
             builder.ExportOutput(sensor.GetOutputPort("depth_image_32f"), f"{cam_name}.depth_image")
         if cam.rgb:
             builder.ExportOutput(sensor.GetOutputPort("color_image"), f"{cam_name}.color_image")
-        X_PB = cam.X_PB.GetDeterministicValue()
-        if cam.X_PB.base_frame not in (None, "", "world"):
-            raise ScenarioError(f"cameras.{cam_name}.X_PB.base_frame: only world-fixed cameras are supported")
-        X_WC[cam_name] = X_PB @ cam.X_BD.GetDeterministicValue()
+        X_WC[cam_name] = camera_pose_in_world(cam_name, cam)
     return X_WC
 
 
-def _add_perception(builder: DiagramBuilder, scenario: Scenario, X_WC: dict, table_z: float) -> None:
+def camera_pose_in_world(cam_name: str, cam) -> RigidTransform:
+    """X_WC of a world-fixed camera's depth sensor, from its CameraConfig (X_PB then X_BD)."""
+    if cam.X_PB.base_frame not in (None, "", "world"):
+        raise ScenarioError(f"cameras.{cam_name}.X_PB.base_frame: only world-fixed cameras are supported")
+    return cam.X_PB.GetDeterministicValue() @ cam.X_BD.GetDeterministicValue()
+
+
+def _add_perception(builder: DiagramBuilder, scenario: Scenario, X_WC: dict, table_z: float,
+                    depth_image) -> None:
     """Depth image -> world-frame cloud -> the object's points (``object_cloud``), and the
-    perception camera's pose (``camera_pose``)."""
+    perception camera's pose (``camera_pose``). ``depth_image`` is the perception camera's
+    ImageDepth32F output port: the rendered one in simulation, the decoded LCM one on hardware."""
     p = scenario.perception
     cam = scenario.cameras[p.camera]
     _, depth_camera = cam.MakeCameras()
     to_cloud = builder.AddNamedSystem("depth_to_cloud", DepthImageToPointCloud(
         depth_camera.core().intrinsics(), PixelType.kDepth32F))
-    sensor = builder.GetSubsystemByName(f"rgbd_sensor_{p.camera}")
-    builder.Connect(sensor.GetOutputPort("depth_image_32f"), to_cloud.depth_image_input_port())
+    builder.Connect(depth_image, to_cloud.depth_image_input_port())
     pose_source = builder.AddNamedSystem("camera_pose", ConstantValueSource(AbstractValue.Make(X_WC[p.camera])))
     builder.Connect(pose_source.get_output_port(), to_cloud.camera_pose_input_port())
     segmenter = builder.AddNamedSystem("object_segmenter", ObjectCloudSegmenter(
@@ -253,7 +270,8 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
     lcm_buses = ApplyLcmBusConfig(scenario.lcm_buses, builder) if scenario.lcm_buses else None
     _apply_driver_configs_sim(builder, plant, scenario, instances)
     X_WC = _apply_camera_configs(builder, plant, scene_graph, scenario, lcm_buses)
-    _add_perception(builder, scenario, X_WC, table_z)
+    sensor = builder.GetSubsystemByName(f"rgbd_sensor_{scenario.perception.camera}")
+    _add_perception(builder, scenario, X_WC, table_z, sensor.GetOutputPort("depth_image_32f"))
 
     # Export "cheat" ports: ground truth that only a simulation has (no hardware twin).
     builder.ExportOutput(plant.get_state_output_port(), ports.SIM_ONLY_PLANT_STATE)

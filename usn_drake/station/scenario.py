@@ -35,8 +35,8 @@ class PandaDriver:
     """Joint-position control of the Panda.
 
     In simulation the plant's own implicit PD controllers track the command
-    (stable at any gain with SAP); ``lcm_bus`` other than "default" is reserved
-    for the real robot's LCM driver.
+    (stable at any gain with SAP). ``lcm_bus`` names the bus in ``lcm_buses``
+    that the hardware interface's messages travel on (unused in simulation).
     """
 
     hand_model_name: str = "barrett"
@@ -96,6 +96,9 @@ class PerceptionConfig:
     table_margin: float = 0.004
     settle_time: float = 0.05      # seconds simulated before the image is taken
     min_points: int = 50
+    # Publish every camera's images over LCM at its fps, as a real camera driver does.
+    # Off by default in simulation: each publish renders (about 40 % of the sim's wall time).
+    publish_camera_images: bool = False
 
 
 @dc.dataclass
@@ -271,8 +274,6 @@ def validate_scenario(s: Scenario, path: Path) -> None:
         key = f"model_drivers.{name}"
         if driver.lcm_bus != "default" and driver.lcm_bus not in s.lcm_buses:
             _bad(path, f"{key}.lcm_bus", f"no LCM bus named {driver.lcm_bus!r} in lcm_buses")
-        if driver.lcm_bus != "default":
-            _bad(path, f"{key}.lcm_bus", "hardware LCM drivers are not available in this version; use 'default'")
         if isinstance(driver, PandaDriver):
             for field in ("kp", "kd", "initial_position"):
                 if len(getattr(driver, field)) != 7:

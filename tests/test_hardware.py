@@ -1,0 +1,295 @@
+"""The hardware interface: the simulated station's twin over LCM.
+
+Checked against the simulated station (same ports, same images in give the same
+cloud out) and against a loopback fake robot on an in-process LCM bus.
+"""
+
+import dataclasses
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from drake import (lcmt_allegro_command, lcmt_allegro_status, lcmt_header, lcmt_image, lcmt_image_array,
+                   lcmt_panda_command, lcmt_panda_status)
+from pydrake.lcm import DrakeLcm, DrakeLcmParams
+from pydrake.manipulation import PandaControlMode
+from pydrake.systems.analysis import Simulator
+
+from usn_drake.station import ports
+from usn_drake.station.builder import Station, build_station
+from usn_drake.station.hardware import (COMMAND_PERIOD, DriverChannels, HardwareInterface, build_hardware_interface,
+                                        make_station)
+from usn_drake.station.scenario import ScenarioError, validate_scenario
+from usn_drake.systems.barrett_lcm import BarrettStatusReceiver
+
+from conftest import DEFAULT_SCENARIO, fixed_context
+
+kFirstMessageTimeout = 0.5  # s; the loopback bus delivers at once, so only a missing message waits
+# A failed start waits one timeout per silent subscriber at most (4 here: 2 s); a hang never returns.
+kMaxWait = 5.0  # s
+
+# The fake robot's state: distinct, non-round doubles, so a swapped or rounded value shows.
+Q_PANDA = np.array([0.1234567, -0.7654321, 0.0312, -2.3456789, 0.0987, 1.5678901, 0.7777777])
+V_PANDA = np.array([0.011, -0.022, 0.033, -0.044, 0.055, -0.066, 0.077])
+Q_HAND = np.array([0.31, 0.92, 1.03, 0.31, 0.94, 1.05, 0.96, 1.07])
+V_HAND = np.array([-0.1, 0.2, -0.3, -0.1, 0.5, -0.6, 0.7, -0.8])
+Q_PANDA_COMMAND = np.array([0.2, -0.5, 0.1, -2.0, 0.05, 1.7, 0.6])
+BARRETT_COMMAND = np.array([0.6, 0.9, 1.1, 1.3])
+
+
+@pytest.fixture(scope="module")
+def station(default_scenario):
+    return build_station(default_scenario, DEFAULT_SCENARIO)
+
+
+def _port_signature(diagram) -> dict:
+    """{(direction, name): (data type, size, value type)} of a diagram's exported ports."""
+    sig = {}
+    for direction, count, get in (("in", diagram.num_input_ports(), diagram.get_input_port),
+                                  ("out", diagram.num_output_ports(), diagram.get_output_port)):
+        for i in range(count):
+            port = get(i)
+            sig[(direction, port.get_name())] = (port.get_data_type(), port.size(), type(port.Allocate()).__name__)
+    return sig
+
+
+def _depth_16u(depth: np.ndarray) -> np.ndarray:
+    """float32 metres -> uint16 millimetres as Drake's RgbdSensor makes them (too far: 65535)."""
+    mm = np.where(np.isfinite(depth), np.round(depth * 1000.0), 65535.0)
+    return np.clip(mm, 0, 65535).astype(np.uint16)
+
+
+def _image_array(width: int, height: int, depth: np.ndarray, color: np.ndarray) -> lcmt_image_array:
+    """depth : (h, w) float32 metres or uint16 millimetres; color : (h, w, 4) uint8 RGBA ->
+    Drake's lcmt_image_array, zlib-compressed (as Drake's camera publisher sends it)."""
+    depth_channel = {np.dtype(np.float32): lcmt_image.CHANNEL_TYPE_FLOAT32,
+                     np.dtype(np.uint16): lcmt_image.CHANNEL_TYPE_UINT16}[depth.dtype]
+    images = []
+    for pixels, fmt, channel in ((color, lcmt_image.PIXEL_FORMAT_RGBA, lcmt_image.CHANNEL_TYPE_UINT8),
+                                 (depth, lcmt_image.PIXEL_FORMAT_DEPTH, depth_channel)):
+        image = lcmt_image()
+        image.header = lcmt_header()
+        raw = np.ascontiguousarray(pixels).tobytes()
+        image.width, image.height, image.row_stride = width, height, len(raw) // height
+        image.data = zlib.compress(raw)
+        image.size = len(image.data)
+        image.bigendian = False
+        image.pixel_format, image.channel_type = fmt, channel
+        image.compression_method = lcmt_image.COMPRESSION_METHOD_ZLIB
+        images.append(image)
+    msg = lcmt_image_array()
+    msg.header = lcmt_header()
+    msg.num_images = len(images)
+    msg.images = images
+    return msg
+
+
+class FakeRobot:
+    """A Panda, a Barrett and the cameras on the other end of the bus: publishes status messages
+    with known values (the layout written out here, independently of the interface's code) and
+    records every command it receives."""
+
+    def __init__(self, lcm: DrakeLcm, hw: HardwareInterface):
+        self.lcm, self.hw = lcm, hw
+        self.panda_commands: list[lcmt_panda_command] = []
+        self.barrett_commands: list[lcmt_allegro_command] = []
+        lcm.Subscribe(hw.channels["panda"].command, lambda data: self.panda_commands.append(
+            lcmt_panda_command.decode(data)))
+        lcm.Subscribe(hw.channels["barrett"].command, lambda data: self.barrett_commands.append(
+            lcmt_allegro_command.decode(data)))
+
+    def publish_panda(self, q, v) -> None:
+        msg = lcmt_panda_status()
+        msg.utime = 1
+        msg.num_joints = 7
+        msg.joint_position, msg.joint_velocity = list(q), list(v)
+        zeros = [0.0] * 7
+        msg.joint_position_desired = msg.joint_velocity_desired = msg.joint_acceleration_desired = zeros
+        msg.joint_torque = msg.joint_torque_desired = msg.joint_torque_external = zeros
+        msg.control_mode = PandaControlMode.kPosition
+        self.lcm.Publish(self.hw.channels["panda"].status, msg.encode())
+
+    def publish_barrett(self, q, v) -> None:
+        msg = lcmt_allegro_status()
+        msg.utime = 1
+        msg.num_joints = 8
+        msg.joint_position_measured, msg.joint_velocity_estimated = list(q), list(v)
+        msg.joint_position_commanded = msg.joint_torque_commanded = [0.0] * 8
+        self.lcm.Publish(self.hw.channels["barrett"].status, msg.encode())
+
+    def publish_images(self, depth=None, color=None, camera: str | None = None) -> None:
+        """The given images on ``camera``'s channel (None: every camera's); a flat wall 0.7 m
+        away in black on the others."""
+        for name, channel in self.hw.camera_channels.items():
+            cam = self.hw.scenario.cameras[name]
+            mine = camera in (None, name)
+            d = np.full((cam.height, cam.width), 0.7, np.float32) if depth is None or not mine else depth
+            c = np.zeros((cam.height, cam.width, 4), np.uint8) if color is None or not mine else color
+            self.lcm.Publish(channel, _image_array(cam.width, cam.height, d, c).encode())
+
+
+def test_interface_ports_equal_station_ports_minus_sim_only(station, default_scenario):
+    hw = build_hardware_interface(default_scenario, DrakeLcm("memq://"))
+    expected = {k: v for k, v in _port_signature(station.diagram).items() if k[1] not in ports.SIM_ONLY_PORTS}
+    assert _port_signature(hw.diagram) == expected
+    assert hw.table_z == station.table_z
+    for name, X in station.X_WC.items():
+        np.testing.assert_array_equal(hw.X_WC[name].GetAsMatrix4(), X.GetAsMatrix4())
+
+
+def test_loopback_fake_robot_gets_commands_and_interface_reports_status(default_scenario):
+    lcm = DrakeLcm("memq://loopback")
+    hw = build_hardware_interface(default_scenario, lcm, first_message_timeout=kFirstMessageTimeout)
+    fake = FakeRobot(lcm, hw)
+    fake.publish_panda(Q_PANDA, V_PANDA)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    fake.publish_images()
+    simulator = Simulator(hw.diagram)
+    context = simulator.get_mutable_context()
+    d = hw.diagram
+    d.GetInputPort("panda.position").FixValue(context, Q_PANDA_COMMAND)
+    d.GetInputPort("barrett.command").FixValue(context, BARRETT_COMMAND)
+    simulator.Initialize()
+    # Status: reported exactly (doubles end to end).
+    np.testing.assert_array_equal(d.GetOutputPort("panda.position_measured").Eval(context), Q_PANDA)
+    np.testing.assert_array_equal(d.GetOutputPort("panda.state_estimated").Eval(context),
+                                  np.concatenate([Q_PANDA, V_PANDA]))
+    np.testing.assert_array_equal(d.GetOutputPort("barrett.state_measured").Eval(context),
+                                  np.concatenate([Q_HAND, V_HAND]))
+
+    simulator.AdvanceTo(4 * COMMAND_PERIOD)
+    lcm.HandleSubscriptions(0)
+    # Commands: one every COMMAND_PERIOD from t = 0, carrying exactly the inputs.
+    assert len(fake.panda_commands) == len(fake.barrett_commands) == 5
+    for msg in fake.panda_commands:
+        assert msg.control_mode_expected == PandaControlMode.kPosition
+        assert msg.num_joint_position == 7 and msg.num_joint_torque == 0
+        np.testing.assert_array_equal(msg.joint_position, Q_PANDA_COMMAND)
+    for msg in fake.barrett_commands:
+        assert msg.num_joints == 4 and msg.num_torques == 0
+        np.testing.assert_array_equal(msg.joint_position, BARRETT_COMMAND)
+    assert [m.utime for m in fake.barrett_commands] == [round(i * COMMAND_PERIOD * 1e6) for i in range(5)]
+
+    # A new status reaches the ports while the diagram runs.
+    fake.publish_panda(Q_PANDA[::-1], -V_PANDA)
+    fake.publish_barrett(-Q_HAND, V_HAND[::-1])
+    simulator.AdvanceTo(6 * COMMAND_PERIOD)
+    np.testing.assert_array_equal(d.GetOutputPort("panda.state_estimated").Eval(context),
+                                  np.concatenate([Q_PANDA[::-1], -V_PANDA]))
+    np.testing.assert_array_equal(d.GetOutputPort("barrett.state_measured").Eval(context),
+                                  np.concatenate([-Q_HAND, V_HAND[::-1]]))
+
+
+@pytest.fixture(scope="module")
+def rendered(station, default_scenario):
+    """The simulated perception camera's images and object cloud at the initial pose."""
+    context = fixed_context(station)
+    cam = default_scenario.perception.camera
+    depth = station.diagram.GetOutputPort(f"{cam}.depth_image").Eval(context)
+    color = station.diagram.GetOutputPort(f"{cam}.color_image").Eval(context)
+    return depth.data[:, :, 0].copy(), color.data.copy(), station.diagram.GetOutputPort("object_cloud").Eval(
+        context).xyzs().copy()
+
+
+# Drake's RgbdSensor publishes depth in whole millimetres: a pixel is off by at most 0.5 mm
+# (plus float32 rounding of the metres), and the cloud's centre moves by less than that.
+kDepthQuantum = 0.5e-3 + 1e-6  # m
+kCloudCentreTolerance = 1e-3   # m
+kCloudSizeTolerance = 0.02     # fraction of points gained or lost at the segmentation's edges
+
+
+@pytest.mark.parametrize("encoding", ["float32_metres", "uint16_millimetres"])
+def test_same_images_give_the_same_cloud_as_the_simulated_station(station, default_scenario, rendered, encoding):
+    depth, color, cloud_sim = rendered
+    lcm = DrakeLcm(f"memq://images_{encoding}")
+    hw = build_hardware_interface(default_scenario, lcm, first_message_timeout=kFirstMessageTimeout)
+    fake = FakeRobot(lcm, hw)
+    fake.publish_panda(Q_PANDA, V_PANDA)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    cam = default_scenario.perception.camera
+    fake.publish_images(depth if encoding == "float32_metres" else _depth_16u(depth), color, camera=cam)
+    simulator = Simulator(hw.diagram)
+    context = simulator.get_mutable_context()
+    hw.diagram.GetInputPort("panda.position").FixValue(context, Q_PANDA)
+    hw.diagram.GetInputPort("barrett.command").FixValue(context, np.zeros(4))
+    simulator.Initialize()
+    got_depth = hw.diagram.GetOutputPort(f"{cam}.depth_image").Eval(context).data[:, :, 0]
+    cloud_hw = hw.diagram.GetOutputPort("object_cloud").Eval(context).xyzs()
+    np.testing.assert_array_equal(hw.diagram.GetOutputPort(f"{cam}.color_image").Eval(context).data, color)
+    np.testing.assert_array_equal(hw.diagram.GetOutputPort("camera_pose").Eval(context).GetAsMatrix4(),
+                                  station.X_WC[cam].GetAsMatrix4())
+    assert cloud_sim.shape[1] >= 500
+    if encoding == "float32_metres":  # lossless: the very same cloud
+        np.testing.assert_array_equal(got_depth, depth)
+        np.testing.assert_array_equal(cloud_hw, cloud_sim)
+    else:
+        seen = np.isfinite(depth)
+        assert np.max(np.abs(got_depth[seen] - depth[seen])) <= kDepthQuantum
+        assert abs(cloud_hw.shape[1] - cloud_sim.shape[1]) <= kCloudSizeTolerance * cloud_sim.shape[1]
+        np.testing.assert_allclose(cloud_hw.mean(axis=1), cloud_sim.mean(axis=1), atol=kCloudCentreTolerance)
+
+
+def test_no_robot_bounded_wait_then_a_clear_error(default_scenario):
+    lcm = DrakeLcm("memq://silent_panda")
+    hw = build_hardware_interface(default_scenario, lcm, first_message_timeout=kFirstMessageTimeout)
+    fake = FakeRobot(lcm, hw)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    fake.publish_images()  # everything but the Panda answers
+    simulator = Simulator(hw.diagram)
+    context = simulator.get_mutable_context()
+    hw.diagram.GetInputPort("panda.position").FixValue(context, Q_PANDA_COMMAND)
+    hw.diagram.GetInputPort("barrett.command").FixValue(context, BARRETT_COMMAND)
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match="Timed out without receiving any message on channel PANDA_STATUS"):
+        simulator.Initialize()
+    assert time.monotonic() - start < kMaxWait
+
+    # Nobody at all: still bounded, still an error.
+    hw = build_hardware_interface(default_scenario, DrakeLcm("memq://nobody"),
+                                  first_message_timeout=kFirstMessageTimeout)
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match="Timed out without receiving any message"):
+        Simulator(hw.diagram).Initialize()
+    assert time.monotonic() - start < kMaxWait
+
+
+def test_hand_state_is_never_made_up(default_scenario):
+    hw = build_hardware_interface(default_scenario, DrakeLcm("memq://"))
+    context = hw.diagram.CreateDefaultContext()  # not initialised: no status yet
+    with pytest.raises(RuntimeError, match="no lcmt_allegro_status received on BARRETT_STATUS"):
+        hw.diagram.GetOutputPort("barrett.state_measured").Eval(context)
+    receiver = BarrettStatusReceiver([f"j{i}" for i in range(8)])
+    receiver_context = receiver.CreateDefaultContext()
+    msg = lcmt_allegro_status()
+    msg.num_joints = 7
+    msg.joint_position_measured = msg.joint_velocity_estimated = [0.0] * 7
+    receiver.get_input_port().FixValue(receiver_context, msg)
+    with pytest.raises(RuntimeError, match="reports 7 joints, the hand model has 8"):
+        receiver.get_output_port().Eval(receiver_context)
+
+
+def test_channels_buses_and_one_entry_for_both_twins(default_scenario, station):
+    # Channels: Drake-like defaults, overridable per model; a clash on one bus is refused.
+    hw = build_hardware_interface(default_scenario, DrakeLcm("memq://"),
+                                  channels={"barrett": DriverChannels("BH_CMD", "BH_STATUS")})
+    assert hw.channels["panda"] == DriverChannels("PANDA_COMMAND", "PANDA_STATUS")
+    assert hw.channels["barrett"] == DriverChannels("BH_CMD", "BH_STATUS")
+    assert hw.camera_channels["camera_left"] == "DRAKE_RGBD_CAMERA_IMAGES_camera_left"
+    with pytest.raises(ScenarioError, match="PANDA_STATUS.*already used by model_drivers.panda"):
+        build_hardware_interface(default_scenario, DrakeLcm("memq://"),
+                                 channels={"barrett": DriverChannels("BH_CMD", "PANDA_STATUS")})
+    # Each driver's lcm_bus names its bus in lcm_buses (no override).
+    drivers = dict(default_scenario.model_drivers)
+    drivers["barrett"] = dataclasses.replace(drivers["barrett"], lcm_bus="hand")
+    scenario = dataclasses.replace(default_scenario, model_drivers=drivers, lcm_buses={
+        "default": DrakeLcmParams(lcm_url="memq://"), "hand": DrakeLcmParams(lcm_url="memq://")})
+    validate_scenario(scenario, Path("overlay.yaml"))  # a named bus is accepted now
+    hw = build_hardware_interface(scenario)
+    assert isinstance(hw, HardwareInterface) and hw.lcm is None
+    with pytest.raises(ScenarioError, match="no LCM bus named 'hand'"):
+        validate_scenario(dataclasses.replace(scenario, lcm_buses={}), Path("overlay.yaml"))
+    # One entry, two twins.
+    assert isinstance(make_station(default_scenario, hardware=True, lcm=DrakeLcm("memq://")), HardwareInterface)
+    assert isinstance(make_station(default_scenario, DEFAULT_SCENARIO), Station)

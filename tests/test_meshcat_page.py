@@ -1,0 +1,215 @@
+"""Planning drawings in Meshcat, and saved Meshcat pages checked in headless Chromium."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from usn_drake.app import meshcat_views as mv
+from usn_drake.app.page_check import PageCheckError, chromium_path, scene_is_drawn, screenshot_page
+
+REPO = Path(__file__).resolve().parents[1]
+
+needs_chromium = pytest.mark.skipif(chromium_path() is None,
+                                    reason="no /usr/bin/chromium: `bash .ci/setup.sh` installs it")
+
+
+@pytest.fixture(scope="module")
+def meshcat_factory():
+    from pydrake.geometry import Meshcat
+
+    made = []
+
+    def make():
+        made.append(Meshcat())
+        return made[-1]
+
+    yield make
+    made.clear()
+
+
+def _planning_scene():
+    """A 5 cm sphere at (0.6, 0, 0.1): its front half as the cloud, jittered copies as
+    samples, and six palm poses around it aiming at the centre."""
+    import trimesh
+
+    rng = np.random.default_rng(0)
+    c = np.array([0.6, 0.0, 0.1])
+    mean = trimesh.creation.icosphere(3, radius=0.05)
+    mean.apply_translation(c)
+    samples = []
+    for _ in range(3):
+        s = trimesh.creation.icosphere(2, radius=0.05 * (1 + 0.1 * rng.standard_normal()))
+        s.apply_translation(c + 0.01 * rng.standard_normal(3))
+        samples.append(s)
+    points = mean.sample(3000, seed=1)
+    points = points[points[:, 0] < c[0]]
+    X = []
+    for k in range(6):
+        z = -np.array([np.cos(k), np.sin(k), -0.3])
+        z /= np.linalg.norm(z)
+        x = np.cross([0.0, 0.0, 1.0], z)
+        x /= np.linalg.norm(x)
+        T = np.eye(4)
+        T[:3, :3] = np.c_[x, np.cross(z, x), z]
+        T[:3, 3] = c - 0.07 * z
+        X.append(T)
+    return points, mean, samples, np.array(X), np.linspace(0.0, 1.0, 6)
+
+
+def _draw_all(meshcat):
+    points, mean, samples, X, scores = _planning_scene()
+    mv.draw_cloud(meshcat, points)
+    mv.draw_shapes(meshcat, mean, samples)
+    mv.draw_grasps(meshcat, X, scores, chosen=5)
+    mv.frame_camera(meshcat, points)
+
+
+def _save_page(meshcat, path: Path) -> Path:
+    path.write_text(meshcat.StaticHtml())
+    return path
+
+
+def test_draw_functions_fill_the_planning_layer(meshcat_factory):
+    from pydrake.geometry import Sphere
+
+    meshcat = meshcat_factory()
+    points, mean, samples, X, scores = _planning_scene()
+    assert mv.draw_cloud(meshcat, points) == "planning/cloud"
+    paths = mv.draw_shapes(meshcat, mean, samples)
+    assert paths[-1] == "planning/shapes/mean" and len(paths) == len(samples) + 1
+    grasps = mv.draw_grasps(meshcat, X, scores, chosen=2)
+    assert grasps == [f"planning/grasps/{k:03d}" for k in range(len(X))]
+    for p in paths + grasps + ["planning/cloud", "planning/grasps/002/tip", "planning/grasps/002/spread"]:
+        assert meshcat.HasPath(p), p
+    # Redrawing with fewer leaves no stale ones.
+    mv.draw_shapes(meshcat, None, samples[:1])
+    assert meshcat.HasPath("planning/shapes/samples/00") and not meshcat.HasPath("planning/shapes/samples/01")
+    assert not meshcat.HasPath("planning/shapes/mean")
+    mv.draw_grasps(meshcat, X[:2], scores[:2])
+    assert not meshcat.HasPath("planning/grasps/002")
+    meshcat.SetObject("visualizer/keep", Sphere(0.01))
+    mv.clear_planning(meshcat)
+    assert not meshcat.HasPath("planning/cloud") and meshcat.HasPath("visualizer/keep")
+    with pytest.raises(ValueError, match="scores"):
+        mv.draw_grasps(meshcat, X, scores[:3])
+    with pytest.raises(ValueError, match="chosen"):
+        mv.draw_grasps(meshcat, X, scores, chosen=len(X))
+    with pytest.raises(ValueError, match="after"):
+        mv.show_planning_in_recording(meshcat, shown_from=1.0, hidden_from=0.5)
+
+
+def test_score_colours_put_the_best_at_the_bright_end():
+    import matplotlib
+
+    c = mv.score_colours(np.array([0.2, 0.9, 0.5, np.nan]))
+    top, bottom = matplotlib.colormaps["viridis"](1.0), matplotlib.colormaps["viridis"](0.0)
+    assert np.allclose(c[1], top) and np.allclose(c[0], bottom)
+    assert np.allclose(c[3], [0.5, 0.5, 0.5, 1.0])
+    assert np.allclose(mv.score_colours(np.array([3.0, 3.0])), top)
+
+
+@needs_chromium
+def test_recorded_planning_page_is_drawn(tmp_path, meshcat_factory):
+    """Objects set while recording are in the saved page, and Chromium draws them."""
+    from pydrake.geometry import Box, Rgba
+    from pydrake.math import RigidTransform
+
+    meshcat = meshcat_factory()
+    meshcat.StartRecording(set_visualizations_while_recording=True)
+    meshcat.SetObject("visualizer/marker", Box(0.01, 0.01, 0.01), Rgba(0.5, 0.5, 0.5, 1.0))
+    for k in range(9):
+        meshcat.SetTransform("visualizer/marker", RigidTransform([2.0, 0.0, 0.01 * k]), time_in_recording=k / 8)
+    _draw_all(meshcat)
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    png = screenshot_page(_save_page(meshcat, tmp_path / "planning.html"), tmp_path / "planning.png")
+    drawn, m = scene_is_drawn(png)
+    assert drawn, m
+    assert m["solid_fraction"] > 10 * m["min_fraction"], m  # measured 1.33e-2 against 5e-4
+
+
+@needs_chromium
+@pytest.mark.parametrize("case", ["empty", "planning hidden"])
+def test_a_page_without_a_scene_is_not_drawn(tmp_path, meshcat_factory, case):
+    """The check that can fail: an empty Meshcat (gradient, grid, axes only) and the
+    planning layer hidden (framed close, so the grid and triad fill the view)."""
+    meshcat = meshcat_factory()
+    if case == "planning hidden":
+        _draw_all(meshcat)
+        mv.set_planning_visible(meshcat, False)
+    png = screenshot_page(_save_page(meshcat, tmp_path / "page.html"), tmp_path / "page.png")
+    drawn, m = scene_is_drawn(png)
+    assert not drawn, m
+    assert m["distinct_colours"] > 100, m  # WebGL ran: Meshcat's gradient, not a blank white page
+
+
+@needs_chromium
+def test_hidden_keyframe_applies_in_the_page(tmp_path, meshcat_factory):
+    """show_planning_in_recording's keyframes reach the page (full /drake/... path): with
+    the animation clamped at its end the planning layer is gone from the last frame."""
+    from pydrake.geometry import Box
+    from pydrake.math import RigidTransform
+
+    meshcat = meshcat_factory()
+    meshcat.StartRecording()
+    _draw_all(meshcat)
+    meshcat.SetObject("visualizer/marker", Box(0.01, 0.01, 0.01))
+    for t in (0.0, 1.0):  # a recording 1 s long
+        meshcat.SetTransform("visualizer/marker", RigidTransform([2.0, 0.0, t]), time_in_recording=t)
+    meshcat.StopRecording()
+    meshcat.get_mutable_recording().set_clamp_when_finished(True)
+    mv.show_planning_in_recording(meshcat, shown_from=0.0, hidden_from=0.5)
+    meshcat.PublishRecording()
+    png = screenshot_page(_save_page(meshcat, tmp_path / "hide.html"), tmp_path / "hide.png")
+    drawn, m = scene_is_drawn(png)
+    assert not drawn, m
+
+
+def test_screenshot_errors_are_clear(tmp_path, monkeypatch):
+    if chromium_path() is not None:
+        with pytest.raises(PageCheckError, match="no such page"):
+            screenshot_page(tmp_path / "missing.html", tmp_path / "x.png")
+    monkeypatch.setattr("usn_drake.app.page_check.chromium_path", lambda: None)
+    (tmp_path / "p.html").write_text("<html></html>")
+    with pytest.raises(PageCheckError, match="setup.sh"):
+        screenshot_page(tmp_path / "p.html", tmp_path / "x.png")
+
+
+def test_scene_is_drawn_on_synthetic_pictures(tmp_path):
+    """No browser: a smooth gradient with 1-px lines is background; a solid block is a scene."""
+    from PIL import Image
+
+    H, W = 400, 640
+    y = np.linspace(210, 100, H)[:, None, None] * np.ones((1, W, 1))
+    img = np.concatenate([y, y, y + 10], axis=2)
+    img[::20, :, :] -= 30  # grid lines
+    img[50:200, 300, :] = [40, 80, 220]  # an axis
+    bg = tmp_path / "bg.png"
+    Image.fromarray(np.clip(img, 0, 255).astype(np.uint8)).save(bg)
+    assert not scene_is_drawn(bg)[0]
+    img[200:260, 280:360, :] = [240, 240, 240]  # a white 60 x 80 px object
+    obj = tmp_path / "obj.png"
+    Image.fromarray(np.clip(img, 0, 255).astype(np.uint8)).save(obj)
+    drawn, m = scene_is_drawn(obj)
+    assert drawn and 0.8 < m["solid_pixels"] / (60 * 80) <= 1.0, m
+    white = tmp_path / "white.png"
+    Image.fromarray(np.full((H, W, 3), 255, np.uint8)).save(white)
+    drawn, m = scene_is_drawn(white)
+    assert not drawn and m["distinct_colours"] == 1
+
+
+@needs_chromium
+@pytest.mark.slow
+def test_station_page_from_the_cli_is_drawn(tmp_path):
+    from usn_drake.cli import main
+
+    html = tmp_path / "x.html"
+    assert main(["run", str(REPO / "scenarios" / "default.yaml"), "--until", "perception",
+                 "--out", str(tmp_path / "run"), "--html", str(html)]) == 0
+    png = screenshot_page(html, tmp_path / "x.png")
+    drawn, m = scene_is_drawn(png)
+    assert drawn, m
+    assert m["solid_fraction"] > 10 * m["min_fraction"], m  # measured 1.26e-2 against 5e-4

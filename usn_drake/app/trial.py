@@ -1,0 +1,124 @@
+"""The whole grasp trial as one Drake diagram, and a run of it.
+
+    station.object_cloud, camera_pose ─> ShapeCompletionSystem ─shape_estimate─> GraspSelectorSystem
+    GraspSelectorSystem ─grasps─> MotionPlannerSystem <─ station.panda.position_measured
+    MotionPlannerSystem ─plan─> ArmTrajectorySource ─> station.panda.position
+                              ─> HandScheduleSource ─> station.barrett.command
+                              ─> OutcomeMonitor <─ station.body_poses (simulation only)
+
+The picture is taken after ``perception.settle_time``; the completion, the
+grasp ranking and the motion plan each run once, in their own events, at the
+next checks (0.01 s apart in simulated time); the motion then plays and the
+monitor judges it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
+
+
+@dataclass
+class TrialDiagram:
+    diagram: object
+    station: object                 # station.builder.Station
+    completion: object
+    selector: object
+    planner: object
+    monitor: object
+    arm_source: object
+    hand_source: object
+    palm_logger: object             # VectorLogSink of the monitor's object_in_palm
+
+
+def load_completer(scenario: Scenario):
+    """The network of ``completion.method`` (None for ``oracle``)."""
+    c = scenario.completion
+    if c.method == "oracle":
+        return None
+    from usn_drake.completion.sampler import ShapeCompleter
+
+    return ShapeCompleter.from_checkpoint(c.method, c.checkpoint or None)
+
+
+def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=None, completer=None) -> TrialDiagram:
+    """The station plus the trial's systems, wired by port name."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LogVectorOutput
+
+    from usn_drake.grasping.robust import RobustGraspSettings
+    from usn_drake.planning.robot_plant import PALM_FRAME, make_robot_plant
+    from usn_drake.station import ports
+    from usn_drake.station.builder import build_station
+    from usn_drake.systems.completion_system import ShapeCompletionSystem
+    from usn_drake.systems.grasp_selector import GraspSelectorSystem
+    from usn_drake.systems.motion_planner import MotionPlannerSystem
+    from usn_drake.systems.outcome_monitor import OutcomeMonitor
+    from usn_drake.systems.trajectory_sources import ArmTrajectorySource, HandScheduleSource
+
+    station = build_station(scenario, scenario_path, meshcat=meshcat)
+    arm_name, hand_name = _driver_names(scenario)
+    arm_ports = ports.driver_port_names(arm_name, scenario.model_drivers[arm_name])
+    hand_ports = ports.driver_port_names(hand_name, scenario.model_drivers[hand_name])
+    builder = DiagramBuilder()
+    builder.AddNamedSystem("station", station.diagram)
+    s = station.diagram
+    c, g, t = scenario.completion, scenario.grasping, scenario.trial
+    if c.method == "oracle":
+        completion = ShapeCompletionSystem(true_mesh_W=station.object_mesh_in_world(), seed=scenario.random_seed,
+                                           request_time=scenario.perception.settle_time,
+                                           min_points=scenario.perception.min_points)
+    else:
+        completion = ShapeCompletionSystem(completer or load_completer(scenario), samples=c.samples,
+                                           seed=scenario.random_seed, request_time=scenario.perception.settle_time,
+                                           min_points=scenario.perception.min_points)
+    builder.AddNamedSystem("shape_completion", completion)
+    settings = RobustGraspSettings(candidates=g.candidates, metric=g.metric, mu=g.mu, top=g.top,
+                                   table_clearance=g.table_clearance, pregrasp_distance=t.pregrasp_distance)
+    selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(settings, station.table_z))
+    planner = builder.AddNamedSystem("motion_planner", MotionPlannerSystem(
+        lambda mesh: make_robot_plant(scenario, arm_name, mesh), t, seed=scenario.random_seed))
+    arm_driver: PandaDriver = scenario.model_drivers[arm_name]
+    hand_driver: BarrettDriver = scenario.model_drivers[hand_name]
+    arm_source = builder.AddNamedSystem("arm_trajectory", ArmTrajectorySource(arm_driver.initial_position))
+    hand_source = builder.AddNamedSystem("hand_schedule", HandScheduleSource(
+        np.array([hand_driver.initial_spread, 0.0, 0.0, 0.0])))
+
+    plant = station.plant
+    palm = plant.GetFrameByName(PALM_FRAME, plant.GetModelInstanceByName(hand_name))
+    obj = plant.GetBodyByName("object")
+    monitor = builder.AddNamedSystem("outcome_monitor", OutcomeMonitor(
+        int(obj.index()), int(palm.body().index()), palm.GetFixedPoseInBodyFrame(),
+        station.object_mesh.centroid, t))
+
+    builder.Connect(s.GetOutputPort("object_cloud"), completion.GetInputPort("object_cloud"))
+    builder.Connect(s.GetOutputPort("camera_pose"), completion.GetInputPort("camera_pose"))
+    builder.Connect(completion.GetOutputPort("shape_estimate"), selector.GetInputPort("shape_estimate"))
+    builder.Connect(completion.GetOutputPort("shape_estimate"), planner.GetInputPort("shape_estimate"))
+    builder.Connect(selector.GetOutputPort("grasps"), planner.GetInputPort("grasps"))
+    builder.Connect(s.GetOutputPort(arm_ports.position_measured), planner.GetInputPort("panda.position_measured"))
+    for system in (arm_source, hand_source, monitor):
+        builder.Connect(planner.GetOutputPort("plan"), system.GetInputPort("plan"))
+    builder.Connect(arm_source.get_output_port(), s.GetInputPort(arm_ports.command))
+    builder.Connect(hand_source.get_output_port(), s.GetInputPort(hand_ports.command))
+    builder.Connect(s.GetOutputPort(ports.SIM_ONLY_BODY_POSES), monitor.GetInputPort("body_poses"))
+    palm_logger = LogVectorOutput(monitor.GetOutputPort("object_in_palm"), builder, 0.05)
+    palm_logger.set_name("object_in_palm_log")
+    for name in ("object_cloud", "camera_pose", arm_ports.position_measured, arm_ports.state_estimated,
+                 hand_ports.state_measured):
+        builder.ExportOutput(s.GetOutputPort(name), name)
+    builder.ExportOutput(planner.GetOutputPort("plan"), "plan")
+    builder.ExportOutput(monitor.GetOutputPort("outcome"), "outcome")
+    diagram = builder.Build()
+    diagram.set_name("usn_drake_trial")
+    return TrialDiagram(diagram, station, completion, selector, planner, monitor, arm_source, hand_source,
+                        palm_logger)
+
+
+def _driver_names(scenario: Scenario) -> tuple[str, str]:
+    arm = next(n for n, d in scenario.model_drivers.items() if isinstance(d, PandaDriver))
+    return arm, scenario.model_drivers[arm].hand_model_name

@@ -1,0 +1,79 @@
+"""MotionPlannerSystem: ranked grasps in, the first executable grasp's trial motion out.
+
+Grasps are tried best first. Each is planned on a robot-only plant built from
+the scenario (``planning.robot_plant``) with the estimated shape as an
+obstacle; a grasp without a collision-free, in-limits IK solution for every
+waypoint is dropped with its reason and the next one is tried. The result, a
+``TrialPlan``, feeds the trajectory sources and the outcome monitor.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import EventStatus, LeafSystem
+
+from usn_drake.planning.grasp_motion import GraspMotionPlanner, MotionPlanningError
+from usn_drake.systems.records import TrialPlan
+
+CHECK_PERIOD = 0.01
+START_DELAY = 0.05     # s between the plan being made and the motion starting
+
+
+class MotionPlannerSystem(LeafSystem):
+    """Inputs ``grasps`` (``GraspSelection``), ``shape_estimate`` (for the obstacle) and
+    ``panda.position_measured`` (7: where the motion starts); output ``plan`` (``TrialPlan``
+    or None before there is one).
+
+    ``make_robot`` builds the robot-only plant from an obstacle mesh (world frame);
+    ``trial`` is the scenario's ``TrialConfig``."""
+
+    def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0):
+        super().__init__()
+        self._make_robot = make_robot
+        self._trial = trial
+        self._max_attempts = max_attempts
+        self._seed = seed
+        self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make(None))
+        self._shapes = self.DeclareAbstractInputPort("shape_estimate", AbstractValue.Make(None))
+        self._q = self.DeclareVectorInputPort("panda.position_measured", 7)
+        self._plan = self.DeclareAbstractState(AbstractValue.Make(None))
+        self.DeclareAbstractOutputPort("plan", lambda: AbstractValue.Make(None), self._output_plan)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(CHECK_PERIOD, 0.0, self._serve)
+
+    def _serve(self, context, state):
+        selection = self._grasps.Eval(context)
+        current = context.get_abstract_state(self._plan).get_value()
+        if selection is None or (current is not None and current.request == selection.request):
+            return EventStatus.DidNothing()
+        plan = self.plan(selection, self._shapes.Eval(context), self._q.Eval(context), context.get_time())
+        state.get_mutable_abstract_state(self._plan).set_value(plan)
+        return EventStatus.Succeeded()
+
+    def plan(self, selection, estimate, q_start: np.ndarray, now: float) -> TrialPlan:
+        """Try the ranked grasps in order (also callable without a simulator)."""
+        t = time.perf_counter()
+        robot = self._make_robot(None if estimate is None else estimate.mean_mesh)
+        planner = GraspMotionPlanner(robot, self._trial, np.asarray(q_start, float), seed=self._seed)
+        rejected = list(selection.rejected)
+        grasps = selection.grasps if self._max_attempts is None else selection.grasps[: self._max_attempts]
+        solves = 0
+        for grasp in grasps:
+            try:
+                motion = planner.plan(grasp.X_WP, grasp.spread)
+            except MotionPlanningError as exc:
+                rejected.append((grasp.rank, exc.reason))
+                solves += planner.solves
+                continue
+            solves += motion.ik_solves
+            return TrialPlan(selection.request, now + START_DELAY, motion, grasp, grasp.rank, tuple(rejected),
+                             timings={"motion_planning": time.perf_counter() - t, "ik_solves": solves})
+        why = "no grasp reached the mean shape" if not selection.grasps and not selection.rejected else \
+            f"none of the {len(rejected)} ranked grasps is executable"
+        return TrialPlan(selection.request, now + START_DELAY, None, None, None, tuple(rejected), why,
+                         timings={"motion_planning": time.perf_counter() - t, "ik_solves": solves})
+
+    def _output_plan(self, context, output) -> None:
+        output.set_value(context.get_abstract_state(self._plan).get_value())
