@@ -566,14 +566,17 @@ def test_table_clearance_known_answers():
     def check(X, joints, spread=0.0):
         return check_table_clearance(X, joints, spread, TABLE_Z, clearance=0.01, pregrasp_distance=0.2)
 
-    # Palm straight down, its face 5 cm above the table: the open hand is 4 cm above it.
-    r = check(_palm_down(0.05), OPEN)
+    # Palm straight down, its face 6 cm above the table. The open hand, as the driver holds it,
+    # has its distal links at the coupling's 42 deg: their far lower corners (58 mm along the
+    # link, 8 mm half-thickness) hang 58 sin 42 + 8 cos 42 = 44.75 mm below the palm face.
+    dip = 0.058 * np.sin(np.deg2rad(42)) + 0.008 * np.cos(np.deg2rad(42))
+    r = check(_palm_down(0.06), OPEN)
     assert r.ok.tolist() == [True] and r.reason == [None]
-    assert r.lowest[0] == pytest.approx(TABLE_Z + 0.04, abs=1e-12)
-    # 2 mm above: the fingers' 10 mm thickness is through the table at contact (not at the pre-grasp).
+    assert r.lowest[0] == pytest.approx(TABLE_Z + 0.06 - dip, abs=1e-12)
+    # 2 mm above: the curled fingertips are through the table at contact (not at the pre-grasp).
     r = check(_palm_down(0.002), OPEN)
     assert r.ok.tolist() == [False] and r.reason == ["approach_below_table"]
-    assert r.lowest[0] == pytest.approx(TABLE_Z - 0.008, abs=1e-12)
+    assert r.lowest[0] == pytest.approx(TABLE_Z + 0.002 - dip, abs=1e-12)
     # From below the table, upwards: the pre-grasp pose is already under it.
     r = check(palm_pose(np.array([0.5, 0.0, TABLE_Z + 0.15]), np.array([0.0, 0.0, 1.0]), 0.0), OPEN)
     assert r.reason == ["pregrasp_below_table"]
@@ -588,7 +591,7 @@ def test_table_clearance_known_answers():
     r_open = check(X, np.r_[np.pi / 2, np.zeros(6)], np.pi / 2)
     assert r_open.ok[0] and r_open.lowest[0] == pytest.approx(TABLE_Z + 0.015, abs=1e-9)
     # All at once: the same verdicts, in order.
-    r = check(np.stack([_palm_down(0.05), _palm_down(0.002), X]), np.stack([OPEN, OPEN, closed]),
+    r = check(np.stack([_palm_down(0.06), _palm_down(0.002), X]), np.stack([OPEN, OPEN, closed]),
               np.array([0.0, 0.0, np.pi / 2]))
     assert r.ok.tolist() == [True, False, False]
     assert r.reason == [None, "approach_below_table", "closed_hand_below_table"]

@@ -63,8 +63,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{', '.join(str(out_dir / f) if k != 'html' else f for k, f in s['files'].items())}")
     if result.result is not None:
         r = result.result
-        verdict = "SUCCESS: the object stayed in the hand" if r["success"] else \
-            f"FAILURE: {r['reason']}" + (f" (during {r['stage']})" if r["stage"] else "")
+        if r["status"] == "planned":
+            verdict = "PLANNED (not executed: --until planning)"
+        elif r["success"]:
+            verdict = "SUCCESS: the object stayed in the hand"
+        else:
+            verdict = f"FAILURE: {r['reason']}" + (f" (during {r['stage']})" if r["stage"] else "")
         if r["plan_failure"]:
             verdict += f"; {r['plan_failure']}"
         chosen = r["chosen_grasp"]
@@ -256,7 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "lift, return, rotate) and write its results")
     run.add_argument("scenario", help="scenario YAML, e.g. scenarios/default.yaml")
     run.add_argument("overlays", nargs="*", help="overlay YAMLs applied in order (each overrides what it names)")
-    run.add_argument("--until", choices=["perception"], help="stop after this stage")
+    run.add_argument("--until", choices=["perception", "planning"],
+                     help="stop after this stage (perception: the picture; planning: completion, grasp "
+                          "ranking and the motion plan, without executing it)")
     run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
     run.add_argument("--html", help="save a self-contained Meshcat recording to this .html file")
     run.add_argument("--meshcat", action="store_true", help="serve Meshcat live and print its URL")

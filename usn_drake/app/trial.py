@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
+from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
 
 
 @dataclass
@@ -45,8 +45,13 @@ def load_completer(scenario: Scenario):
     return ShapeCompleter.from_checkpoint(c.method, c.checkpoint or None)
 
 
-def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=None, completer=None) -> TrialDiagram:
-    """The station plus the trial's systems, wired by port name."""
+def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=None, completer=None,
+                hardware: bool = False, lcm=None) -> TrialDiagram:
+    """The station plus the trial's systems, wired by port name.
+
+    With ``hardware`` the station is the LCM hardware interface (``station.hardware``): the
+    same ports, real drivers behind them; the outcome monitor, which needs ground truth, is
+    left out (``monitor`` is None) and so is the ``oracle`` completion."""
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
@@ -60,7 +65,14 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     from usn_drake.systems.outcome_monitor import OutcomeMonitor
     from usn_drake.systems.trajectory_sources import ArmTrajectorySource, HandScheduleSource
 
-    station = build_station(scenario, scenario_path, meshcat=meshcat)
+    if hardware:
+        from usn_drake.station.hardware import build_hardware_interface
+
+        if scenario.completion.method == "oracle":
+            raise ScenarioError("completion.method: 'oracle' needs the true mesh, which only a simulation has")
+        station = build_hardware_interface(scenario, lcm, meshcat=meshcat)
+    else:
+        station = build_station(scenario, scenario_path, meshcat=meshcat)
     arm_name, hand_name = _driver_names(scenario)
     arm_ports = ports.driver_port_names(arm_name, scenario.model_drivers[arm_name])
     hand_ports = ports.driver_port_names(hand_name, scenario.model_drivers[hand_name])
@@ -88,12 +100,14 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     hand_source = builder.AddNamedSystem("hand_schedule", HandScheduleSource(
         np.array([hand_driver.initial_spread, 0.0, 0.0, 0.0])))
 
-    plant = station.plant
-    palm = plant.GetFrameByName(PALM_FRAME, plant.GetModelInstanceByName(hand_name))
-    obj = plant.GetBodyByName("object")
-    monitor = builder.AddNamedSystem("outcome_monitor", OutcomeMonitor(
-        int(obj.index()), int(palm.body().index()), palm.GetFixedPoseInBodyFrame(),
-        station.object_mesh.centroid, t))
+    monitor = None
+    if not hardware:
+        plant = station.plant
+        palm = plant.GetFrameByName(PALM_FRAME, plant.GetModelInstanceByName(hand_name))
+        obj = plant.GetBodyByName("object")
+        monitor = builder.AddNamedSystem("outcome_monitor", OutcomeMonitor(
+            int(obj.index()), int(palm.body().index()), palm.GetFixedPoseInBodyFrame(),
+            station.object_mesh.centroid, t))
 
     builder.Connect(s.GetOutputPort("object_cloud"), completion.GetInputPort("object_cloud"))
     builder.Connect(s.GetOutputPort("camera_pose"), completion.GetInputPort("camera_pose"))
@@ -101,18 +115,21 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     builder.Connect(completion.GetOutputPort("shape_estimate"), planner.GetInputPort("shape_estimate"))
     builder.Connect(selector.GetOutputPort("grasps"), planner.GetInputPort("grasps"))
     builder.Connect(s.GetOutputPort(arm_ports.position_measured), planner.GetInputPort("panda.position_measured"))
-    for system in (arm_source, hand_source, monitor):
+    for system in (arm_source, hand_source):
         builder.Connect(planner.GetOutputPort("plan"), system.GetInputPort("plan"))
     builder.Connect(arm_source.get_output_port(), s.GetInputPort(arm_ports.command))
     builder.Connect(hand_source.get_output_port(), s.GetInputPort(hand_ports.command))
-    builder.Connect(s.GetOutputPort(ports.SIM_ONLY_BODY_POSES), monitor.GetInputPort("body_poses"))
-    palm_logger = LogVectorOutput(monitor.GetOutputPort("object_in_palm"), builder, 0.05)
-    palm_logger.set_name("object_in_palm_log")
+    palm_logger = None
+    if monitor is not None:
+        builder.Connect(planner.GetOutputPort("plan"), monitor.GetInputPort("plan"))
+        builder.Connect(s.GetOutputPort(ports.SIM_ONLY_BODY_POSES), monitor.GetInputPort("body_poses"))
+        palm_logger = LogVectorOutput(monitor.GetOutputPort("object_in_palm"), builder, 0.05)
+        palm_logger.set_name("object_in_palm_log")
+        builder.ExportOutput(monitor.GetOutputPort("outcome"), "outcome")
     for name in ("object_cloud", "camera_pose", arm_ports.position_measured, arm_ports.state_estimated,
                  hand_ports.state_measured):
         builder.ExportOutput(s.GetOutputPort(name), name)
     builder.ExportOutput(planner.GetOutputPort("plan"), "plan")
-    builder.ExportOutput(monitor.GetOutputPort("outcome"), "outcome")
     diagram = builder.Build()
     diagram.set_name("usn_drake_trial")
     return TrialDiagram(diagram, station, completion, selector, planner, monitor, arm_source, hand_source,

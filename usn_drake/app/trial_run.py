@@ -121,7 +121,8 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
 
     result = None
     if full:
-        result = _run_trial(trial, simulator, scenario, timings, meshcat, points_W, say)
+        result = _run_trial(trial, simulator, scenario, timings, meshcat, points_W, say,
+                            execute=until != "planning")
     elif scenario.simulation_duration > simulator.get_context().get_time():
         t = time.perf_counter()
         simulator.AdvanceTo(scenario.simulation_duration)
@@ -149,7 +150,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
                                            plant.GetBodyByName("object")).GetAsMatrix4()
     summary = {
         "scenario": str(scenario_path) if scenario_path else None,
-        "stages_run": ["perception"] if not full else list(STAGES),
+        "stages_run": ["perception"] if not full else list(STAGES[:-1]) if until == "planning" else list(STAGES),
         "object": {
             "source": scenario.object.source,
             "name": station.object_model.name,
@@ -191,8 +192,10 @@ def _hold_initial_commands(diagram, context, scenario: Scenario) -> None:
             port.FixValue(context, np.array([driver.initial_spread, 0.0, 0.0, 0.0]))
 
 
-def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, points_W: np.ndarray, say) -> dict:
-    """Let the planning events run, then play the motion; returns result.json's contents."""
+def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, points_W: np.ndarray, say,
+               execute: bool = True) -> dict:
+    """Let the planning events run, then play the motion (unless not ``execute``); returns
+    result.json's contents."""
     from usn_drake.systems.outcome_monitor import MONITOR_PERIOD
 
     context = simulator.get_mutable_context()
@@ -215,7 +218,7 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     if meshcat is not None:
         _draw_planning(meshcat, points_W, estimate, selection, plan)
     sim_seconds = 0.0
-    if plan.ok:
+    if plan.ok and execute:
         say(f"executing grasp #{plan.chosen_rank} ({plan.motion.duration:.1f} s of motion)")
         t = time.perf_counter()
         end = plan.start_time + plan.motion.duration + 2 * MONITOR_PERIOD
@@ -224,6 +227,8 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         timings["simulation"] = time.perf_counter() - t
         timings["real_time_factor"] = sim_seconds / max(timings["simulation"], 1e-9)
     outcome = diagram.GetOutputPort("outcome").Eval(context)
+    if not execute and plan.ok:
+        outcome = type(outcome)("planned", None, None, 0.0, 0.0, 0.0, None)
     rejected = [{"rank": int(r), "reason": why} for r, why in plan.rejected]
     return {
         "status": outcome.status, "reason": outcome.reason, "stage": outcome.stage,
@@ -253,6 +258,7 @@ def _draw_planning(meshcat, points_W, estimate, selection, plan) -> None:
     from usn_drake.app import meshcat_views as views
 
     views.draw_cloud(meshcat, points_W)
+    views.frame_camera(meshcat, np.vstack([points_W, estimate.mean_mesh.vertices]), distance=1.2)
     views.draw_shapes(meshcat, estimate.mean_mesh, list(estimate.sample_meshes))
     if selection.grasps:
         X = np.stack([g.X_WP for g in selection.grasps])

@@ -22,7 +22,7 @@ import trimesh
 
 from usn_drake.fileio import cache_root
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: convex pieces simplified to max_hull_vertices
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,10 @@ class ObjectModelOptions:
     hydroelastic_modulus: float = 5.0e5  # Pa; soft enough to hold, stiff enough not to sink
     max_convex_pieces: int = 16
     decomposition_threshold: float = 0.08  # CoACD concavity threshold
+    # Vertices kept per convex piece. Every hull face the hand touches becomes a contact
+    # polygon that SAP solves for: CoACD's ~1,000-vertex hulls made a grasp step cost
+    # ~8 ms; 64 vertices keep the pieces within a few mm of the mesh.
+    max_hull_vertices: int = 64
 
 
 @dataclass(frozen=True)
@@ -57,7 +61,7 @@ def convex_pieces(mesh: trimesh.Trimesh, options: ObjectModelOptions) -> list[tr
     """CoACD convex decomposition; a convex mesh is returned as its own hull."""
     hull = mesh.convex_hull
     if mesh.is_watertight and mesh.volume > 0.97 * hull.volume:
-        return [hull]
+        return [simplify_hull(hull, options.max_hull_vertices)]
     import coacd
 
     coacd.set_log_level("error")
@@ -71,7 +75,32 @@ def convex_pieces(mesh: trimesh.Trimesh, options: ObjectModelOptions) -> list[tr
         mcts_max_depth=2,
         seed=0,
     )
-    return [trimesh.Trimesh(v, f).convex_hull for v, f in parts]
+    return [simplify_hull(trimesh.Trimesh(v, f).convex_hull, options.max_hull_vertices) for v, f in parts]
+
+
+def simplify_hull(hull: trimesh.Trimesh, max_vertices: int, tolerance: float = 5e-4) -> trimesh.Trimesh:
+    """The hull of at most ``max_vertices`` of its vertices, grown greedily as quickhull does:
+    start from the six axis extremes and keep adding the vertex farthest outside, until none
+    is more than ``tolerance`` outside or the budget is spent. The piece only shrinks, and
+    by as little as the budget allows."""
+    from scipy.spatial import ConvexHull
+
+    v = np.asarray(hull.vertices, float)
+    if len(v) <= max_vertices:
+        return hull
+    chosen = sorted({int(i) for axis in range(3) for i in (np.argmin(v[:, axis]), np.argmax(v[:, axis]))})
+    while len(chosen) < max_vertices:
+        try:
+            planes = ConvexHull(v[chosen]).equations
+        except Exception:  # degenerate start (flat): add the point farthest from the centroid
+            chosen.append(int(np.argmax(np.linalg.norm(v - v[chosen].mean(0), axis=1))))
+            continue
+        outside = (v @ planes[:, :3].T + planes[:, 3]).max(axis=1)
+        worst = int(np.argmax(outside))
+        if outside[worst] <= tolerance:
+            break
+        chosen.append(worst)
+    return trimesh.convex.convex_hull(v[chosen])
 
 
 def _inertia_xml(mesh: trimesh.Trimesh, mass: float) -> str:

@@ -90,6 +90,18 @@ class ClearanceResult:
     lowest: np.ndarray         # (C,) float: the lowest height the hand reaches (world z), over the whole motion
 
 
+def open_hand_joints(spread: np.ndarray) -> np.ndarray:
+    """(C, 7) joints of the open hand as the driver holds it: flexion motors at 0, so each
+    proximal link at 0 and each distal link at the coupling's fixed offset (42 deg)."""
+    from usn_drake.robots.barrett import coupled_distal
+
+    spread = np.asarray(spread, float).reshape(-1)
+    q = np.zeros((len(spread), N_JOINTS))
+    q[:, 0] = spread
+    q[:, [2, 4, 6]] = coupled_distal(0.0)
+    return q
+
+
 def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float, pregrasp_distance: float,
                           hand: BarrettHandModel | None = None) -> ClearanceResult:
     """Whether C grasps keep the hand ``clearance`` above a table at height ``table_z`` (world z up).
@@ -99,7 +111,7 @@ def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float
     spread : (C,) or float, the spread of the open hand on the way in
     pregrasp_distance : how far back along the approach the pre-grasp pose is (m)
 
-    Checked in the order of execution: the open hand (spread, flexions 0) at the
+    Checked in the order of execution: the open hand (``open_hand_joints``) at the
     pre-grasp pose, then at the contact pose (the straight way in is lowest at
     one of those ends), then the closed hand at the contact pose.
     """
@@ -107,8 +119,7 @@ def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float
     q = np.asarray(joints, float).reshape(-1, N_JOINTS)
     C = max(len(X), len(q))
     X, q = np.broadcast_to(X, (C, 4, 4)), np.broadcast_to(q, (C, N_JOINTS))
-    open_q = np.zeros((C, N_JOINTS))
-    open_q[:, 0] = np.broadcast_to(np.asarray(spread, float).reshape(-1), (C,))
+    open_q = open_hand_joints(np.broadcast_to(np.asarray(spread, float).reshape(-1), (C,)))
     X_pre = X.copy()
     X_pre[:, :3, 3] -= pregrasp_distance * X[:, :3, 2]
     up = np.array([0.0, 0.0, 1.0])

@@ -89,6 +89,7 @@ class PlanResult:
     timings: dict = field(default_factory=dict)
     candidates: int = 0
     reached: int = 0      # candidates whose approach reached the mean shape
+    rejected: list = field(default_factory=list)   # (rank, reason) of ranked grasps `accept` refused
 
 
 def _contacts(mean_closure: ClosureResult, c: int) -> list[Contact]:
@@ -121,12 +122,17 @@ def rank_candidates(scores: Scores, metric: str) -> np.ndarray:
 
 
 def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, candidates: Candidates,
-                metric: str = "epsilon", mu: float = 1.0, top: int | None = DEFAULT_TOP) -> PlanResult:
+                metric: str = "epsilon", mu: float = 1.0, top: int | None = DEFAULT_TOP,
+                accept=None) -> PlanResult:
     """Algorithm 1: close every candidate on the mean and on each sample; rank by the mean over samples.
 
     Ranking by epsilon scores every pair with the expanding-polytope kernel and
     computes volumes only for the ``top`` grasps kept; ranking by volume needs
-    every pair's whole hull and is several times slower. ``top=None`` keeps every grasp."""
+    every pair's whole hull and is several times slower. ``top=None`` keeps every grasp.
+
+    ``accept(X_WP (K,4,4), joints (K,7), spread (K,)) -> (ok (K,) bool, reasons)`` filters the
+    ranked grasps before the ``top`` are kept (e.g. the table check), so refused grasps never
+    crowd out executable ones; a grasp's ``rank`` stays its place in the whole ranking."""
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
     timings = {}
@@ -141,16 +147,24 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
     # A grasp that does not reach the mean shape is no grasp at all.
     order = [c for c in order if mean_closure.touched[c, 0]]
     reached = len(order)
+    ranks = list(range(reached))
+    rejected = []
+    if accept is not None and order:
+        idx = np.asarray(order)
+        ok, reasons = accept(mean_closure.X_WP[idx, 0], mean_closure.joints[idx, 0], mean_closure.joints[idx, 0, 0])
+        rejected = [(r, reasons[r]) for r in range(reached) if not ok[r]]
+        ranks = [r for r in range(reached) if ok[r]]
+        order = [order[r] for r in ranks]
     if top is not None:
-        order = order[:top]
+        order, ranks = order[:top], ranks[:top]
     if metric != "volume":
         t = time.perf_counter()
         kept = np.zeros(len(candidates), bool)
         kept[order] = True
         scores.volume = wrench_volumes(sample_closure, sample_sdf, kept, mu)
         timings["volume_of_kept"] = time.perf_counter() - t
-    grasps = [_grasp_record(r, c, mean_closure, scores) for r, c in enumerate(order)]
-    return PlanResult(grasps, timings, len(candidates), reached)
+    grasps = [_grasp_record(r, c, mean_closure, scores) for r, c in zip(ranks, order)]
+    return PlanResult(grasps, timings, len(candidates), reached, rejected)
 
 
 def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains: int = 32, steps: int = 25,

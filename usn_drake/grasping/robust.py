@@ -21,7 +21,6 @@ from usn_drake.grasping.planner import default_candidates, plan_grasps
 from usn_drake.grasping.sdf import SignedDistanceBatch, occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
 
 CANDIDATE_FLOOR = 0.03   # m: candidate approach points stay this far above the table top
-RANK_SURPLUS = 3         # rank this many times `top` before the table check drops some
 
 
 @dataclass(frozen=True)
@@ -68,21 +67,14 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
     cands: Candidates = default_candidates(bounds, settings.candidates, min_height=table_z + CANDIDATE_FLOOR,
                                            up=(0.0, 0.0, 1.0))
     timings["candidates"] = time.perf_counter() - t
-    plan = plan_grasps(mean_sdf, sample_sdf, cands, metric=settings.metric, mu=settings.mu,
-                       top=settings.top * RANK_SURPLUS)
-    timings.update(plan.timings)
     t = time.perf_counter()
-    kept, rejected = [], []
-    if plan.grasps:
-        X = np.stack([g.X_WP for g in plan.grasps])
-        joints = np.stack([g.joints for g in plan.grasps])
-        spread = np.array([g.spread for g in plan.grasps])
-        check = check_table_clearance(X, joints, spread, table_z, settings.table_clearance,
+
+    def clear_of_table(X_WP, joints, spread):
+        check = check_table_clearance(X_WP, joints, spread, table_z, settings.table_clearance,
                                       settings.pregrasp_distance)
-        for g, ok, reason in zip(plan.grasps, check.ok, check.reason):
-            if ok and len(kept) < settings.top:
-                kept.append(g)
-            elif not ok:
-                rejected.append((g.rank, reason))
-    timings["table_check"] = time.perf_counter() - t
-    return RankedGrasps(kept, plan.candidates, plan.reached, rejected, timings)
+        return check.ok, check.reason
+
+    plan = plan_grasps(mean_sdf, sample_sdf, cands, metric=settings.metric, mu=settings.mu, top=settings.top,
+                       accept=clear_of_table)
+    timings.update(plan.timings)
+    return RankedGrasps(plan.grasps, plan.candidates, plan.reached, plan.rejected, timings)

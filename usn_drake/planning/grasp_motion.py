@@ -170,7 +170,7 @@ class GraspMotionPlanner:
     def _step_duration(self, qa: np.ndarray, qb: np.ndarray) -> float:
         """Time between waypoints of a straight line: joint speeds within the same fraction."""
         speed = self.config.max_joint_speed_fraction * self.vmax
-        return max(LINE_STEP / 0.1, float(np.max(np.abs(qb - qa) / speed)))   # at most 10 cm/s along the line
+        return max(LINE_STEP / self.config.line_speed, float(np.max(np.abs(qb - qa) / speed)))
 
     def _check_reach(self, qa: np.ndarray, qb: np.ndarray, hand_q: np.ndarray) -> None:
         for s in np.linspace(0.0, 1.0, REACH_CHECKS):

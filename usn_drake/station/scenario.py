@@ -149,7 +149,8 @@ class TrialConfig:
         settle_duration: seconds held after each motion before the next starts.
         max_joint_speed_fraction: arm motions are timed so no joint exceeds this
             fraction of its velocity limit.
-        min_motion_duration: no arm motion is shorter than this.
+        min_motion_duration: no free arm motion is shorter than this.
+        line_speed: palm speed (m/s) along the straight approach, lift and return.
         finger_close_angle: flexion motor target when closing (rad); contact stalls
             the fingers before it.
         slip_tolerance: the object may move this far in the palm frame after the
@@ -163,9 +164,10 @@ class TrialConfig:
     lift_height: float = 0.20
     rotation_deg: float = 90.0
     close_duration: float = 1.0
-    settle_duration: float = 0.3
-    max_joint_speed_fraction: float = 0.35
+    settle_duration: float = 0.2
+    max_joint_speed_fraction: float = 0.5
     min_motion_duration: float = 1.0
+    line_speed: float = 0.15
     finger_close_angle: float = 2.2
     slip_tolerance: float = 0.03
     drop_distance: float = 0.08
@@ -315,6 +317,7 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
     _in_range(path, "trial.settle_duration", t.settle_duration, 0.0, 10.0)
     _in_range(path, "trial.max_joint_speed_fraction", t.max_joint_speed_fraction, 0.0, 1.0, lo_open=True)
     _in_range(path, "trial.min_motion_duration", t.min_motion_duration, 0.05, 30.0)
+    _in_range(path, "trial.line_speed", t.line_speed, 0.0, 1.0, lo_open=True)
     _in_range(path, "trial.finger_close_angle", t.finger_close_angle, 0.1, 2.44)
     _in_range(path, "trial.slip_tolerance", t.slip_tolerance, 0.0, 0.5, lo_open=True)
     _in_range(path, "trial.drop_distance", t.drop_distance, t.slip_tolerance, 1.0, lo_open=True)
