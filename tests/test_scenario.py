@@ -49,6 +49,18 @@ def _write(tmp_path: Path, extra: str) -> Path:
     ("perception:\n  workspace_min: [1, 1, 1]\n", "perception.workspace_min", "below"),
     ("plant_config:\n  time_step: 0.0\n", "plant_config.time_step", "discrete"),
     ("cameras:\n  camera_left:\n    name: camera_left\n    widht: 3\n", "cameras.camera_left.widht", "unknown key"),
+    ("completion:\n  method: gpt\n", "completion.method", "one of usn, sn, va, oracle"),
+    ("completion:\n  samples: 0\n", "completion.samples", "must be in [1, 256]"),
+    ("completion:\n  checkpoint: nowhere.pt\n", "completion.checkpoint", "not found"),
+    ("grasping:\n  mu: .nan\n", "grasping.mu", "expected a number"),
+    ("grasping:\n  mu: -1.0\n", "grasping.mu", "must be in"),
+    ("grasping:\n  metric: beauty\n", "grasping.metric", "'epsilon' or 'volume'"),
+    ("grasping:\n  candidates: 0\n", "grasping.candidates", "must be in"),
+    ("trial:\n  lift_height: -0.2\n", "trial.lift_height", "must be in"),
+    ("trial:\n  rotation_deg: 400\n", "trial.rotation_deg", "must be in"),
+    ("trial:\n  slip_tolerance: 0.1\n  drop_distance: 0.05\n", "trial.drop_distance", "must be in"),
+    ("trial:\n  close_durashun: 1\n", "trial.close_durashun", "unknown key"),
+    ("table_frame: table_top\n", "table_frame", "'model::frame'"),
 ])
 def test_bad_scenarios_name_file_and_key(tmp_path, extra, key, words):
     path = _write(tmp_path, extra)
@@ -94,3 +106,30 @@ def test_mesh_file_is_relative_to_the_file_naming_it(tmp_path):
     overlay.write_text("object:\n  source: mesh\n  name: block\n  mesh_file: block.obj\n")
     s = load_scenario(DEFAULT_SCENARIO, overlay)
     assert Path(s.object.mesh_file) == (tmp_path / "block.obj").resolve()
+
+
+def test_trial_sections_default_to_the_paper_protocol(default_scenario):
+    s = default_scenario
+    assert (s.completion.method, s.completion.samples) == ("usn", 20)
+    assert (s.grasping.candidates, s.grasping.metric, s.grasping.mu) == (600, "epsilon", 1.0)
+    assert (s.trial.pregrasp_distance, s.trial.lift_height, s.trial.rotation_deg) == (0.20, 0.20, 90.0)
+
+
+@pytest.mark.parametrize("overlay,check", [
+    ("yaw_144.yaml", lambda s: s.object.yaw_deg == 144.0),
+    ("across.yaml", lambda s: s.perception.camera == "camera_across"),
+    ("left.yaml", lambda s: s.perception.camera == "camera_left"),
+    ("oracle.yaml", lambda s: s.completion.method == "oracle"),
+])
+def test_protocol_overlays(overlay, check):
+    assert check(load_scenario(DEFAULT_SCENARIO, REPO / "scenarios" / "overlays" / overlay))
+
+
+def test_unknown_table_frame_is_reported(tmp_path, default_scenario):
+    import dataclasses
+
+    from usn_drake.station.builder import build_station
+
+    bad = dataclasses.replace(default_scenario, table_frame="table::tabletop")
+    with pytest.raises(ScenarioError, match="table_frame: no frame 'table::tabletop'"):
+        build_station(bad)

@@ -239,6 +239,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_completion(repeats=args.repeats)
     elif args.what == "grasping":
         result = bench.bench_grasping()
+    elif args.what == "trial":
+        result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
+                                   out_dir=Path(args.keep) if args.keep else None)
     else:  # argparse restricts the choices
         raise UserError(f"unknown benchmark {args.what!r}")
     text = json.dumps(result, indent=2)
@@ -360,10 +363,13 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_evaluate)
 
     bench = sub.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
-    bench.add_argument("what", choices=["station", "data", "meshing", "completion", "grasping"])
+    bench.add_argument("what", choices=["station", "data", "meshing", "completion", "grasping", "trial"])
     bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"))
     bench.add_argument("--repeats", type=positive_int, default=5)
     bench.add_argument("--out", help="also write the JSON here")
+    bench.add_argument("--no-sweep", action="store_true",
+                       help="trial: only the default trial (not the 5 yaws x 2 viewpoints x usn/oracle sweep)")
+    bench.add_argument("--keep", help="trial: keep every run's files under this folder")
     bench.set_defaults(func=_cmd_bench)
     return parser
 
