@@ -58,12 +58,45 @@ def test_batchnorm_statistics_never_change_at_test_time():
     assert all(m.training for m in net.modules() if isinstance(m, torch.nn.Dropout))
 
 
+# Replaying one sample's masks alone must give the batched pass's output for that sample, up to
+# float32 rounding through the network (batched and single convolutions sum in different orders:
+# measured 6e-8 on probabilities); two samples of this small network differ by ~1e-2, so
+# coupling between samples (BatchNorm in train mode, a mask shared across the batch) shows.
+REPLAY_TOL = 1e-5   # probability
+
+
 def test_one_batched_pass_matches_per_sample_masks():
-    net = set_mc_dropout(USN(SMALL), True)
-    x = torch.from_numpy(_input().astype(np.float32))[None, None].repeat(4, 1, 1, 1, 1)
-    torch.manual_seed(0)
-    y = net(x)
-    assert not torch.allclose(y[0], y[1])
+    """The sampler's single batched forward pass equals N separate passes, each with the dropout
+    masks its batch element drew: the samples are independent MC-dropout draws."""
+    completer = ShapeCompleter(USN(SMALL), "usn")
+    drops = [m for m in completer.model.modules() if isinstance(m, torch.nn.Dropout)]
+    assert len(drops) == 6
+    masks = {}
+
+    def record(module, inputs, output):
+        masks[module] = output != 0    # dropout zeroes dropped elements and rescales the rest
+    handles = [m.register_forward_hook(record) for m in drops]
+    samples = completer.sample_grid(_input(), 4, seed=3)
+    for h in handles:
+        h.remove()
+    p = drops[0].p
+    for m in drops:
+        mask = masks[m]
+        assert mask.shape[0] == 4
+        n = mask[0].numel()
+        assert abs(1 - float(mask.float().mean()) - p) < 5 * np.sqrt(p * (1 - p) / (4 * n))  # rate p
+        assert float((mask[0] != mask[1]).float().mean()) > p * (1 - p)  # own masks (2p(1-p) expected)
+    x = torch.from_numpy(_input().astype(np.float32))[None, None]
+    for i in range(4):
+        completer.model.eval()      # dropout off: the hooks put sample i's masks back instead
+        handles = [m.register_forward_hook(lambda mod, inp, out, i=i: inp[0] * masks[mod][i:i + 1] / (1 - mod.p))
+                   for m in drops]
+        with torch.no_grad():
+            alone = completer.model(x)[0, 0].numpy()
+        for h in handles:
+            h.remove()
+        np.testing.assert_allclose(alone, samples[i], atol=REPLAY_TOL, rtol=0)
+    assert np.abs(samples[0] - samples[1]).max() > 100 * REPLAY_TOL
 
 
 def test_checkpoint_round_trip_half_precision(tmp_path):
@@ -71,9 +104,13 @@ def test_checkpoint_round_trip_half_precision(tmp_path):
     path = save_checkpoint(tmp_path / "usn.pt", net, meta={"note": "test"}, half=True)
     loaded, meta = load_checkpoint(path, expect_kind="usn")
     assert meta["note"] == "test"
+    assert list(loaded.state_dict()) == list(net.state_dict())
     for (k, a), b in zip(net.state_dict().items(), loaded.state_dict().values()):
         assert b.dtype == a.dtype, k
-        assert torch.allclose(a.double(), b.double(), atol=1e-2, rtol=1e-2), k
+        # Exactly the float16 rounding of each weight (relative error <= 2^-11), nothing more.
+        expected = a.half().to(a.dtype) if a.is_floating_point() else a
+        assert torch.equal(b, expected), k
+    assert any(not torch.equal(a, b) for a, b in zip(net.state_dict().values(), loaded.state_dict().values()))
 
 
 def test_bad_checkpoints_are_named(tmp_path):

@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import trimesh
 import pytest
 
 from usn_drake.data import catalog, procedural
@@ -49,7 +50,61 @@ def test_partial_view_holds_only_the_visible_side():
     np.testing.assert_allclose(u, view.pixels[:, 0], atol=1e-6)  # each point on its pixel's ray
 
 
-def test_noise_model_perturbs_depth_and_drops_pixels():
+def _plane(distance: float, yaw_deg: float = 0.0) -> trimesh.Trimesh:
+    """A 20 cm square facing -x (towards a camera at the origin looking along +x at height 0.3),
+    turned ``yaw_deg`` about z, centred ``distance`` ahead."""
+    v = np.array([[0.0, -0.1, -0.1], [0.0, 0.1, -0.1], [0.0, 0.1, 0.1], [0.0, -0.1, 0.1]])
+    plane = trimesh.Trimesh(v, [[0, 2, 1], [0, 3, 2]], process=False)
+    plane.apply_transform(trimesh.transformations.rotation_matrix(np.deg2rad(yaw_deg), [0, 0, 1]))
+    plane.apply_translation([distance, 0.0, 0.3])
+    return plane
+
+
+PLANE_CAMERA = look_at([0.0, 0.0, 0.3], [1.0, 0.0, 0.3])
+
+
+@pytest.mark.parametrize("depth", [0.5, 1.4])
+def test_axial_noise_follows_the_sensor_model(depth):
+    """A plane square to the camera has depth exactly ``depth`` at every pixel; the noisy depths
+    scatter about it with sigma(z) = a + b (z - 0.4)^2 and stay on their pixels' rays."""
+    plane = _plane(depth)
+    noise = DepthNoise()
+    clean = render_partial_view(plane, PLANE_CAMERA)
+    np.testing.assert_allclose(clean.points_C[:, 2], depth, atol=1e-12)
+    noisy = render_partial_view(plane, PLANE_CAMERA, noise=noise, rng=np.random.default_rng(0))
+    n = len(noisy.points_C)
+    residual = noisy.points_C[:, 2] - depth
+    sigma = noise.sigma_a + noise.sigma_b * (depth - 0.4) ** 2
+    # Statistical tolerances: 5 standard errors of the sample mean (sigma / sqrt(n)) and of the
+    # sample standard deviation (sigma / sqrt(2 n)) of n normal draws.
+    assert abs(residual.mean()) < 5 * sigma / np.sqrt(n)
+    assert residual.std() == pytest.approx(sigma, rel=5 / np.sqrt(2 * n))
+    # Each point moved along its own pixel's ray: it still projects onto that pixel.
+    K = CameraIntrinsics()
+    u = K.fx * noisy.points_C[:, 0] / noisy.points_C[:, 2] + K.cx
+    v = K.fy * noisy.points_C[:, 1] / noisy.points_C[:, 2] + K.cy
+    np.testing.assert_allclose(np.stack([u, v], axis=1), noisy.pixels, atol=1e-6)
+    # Random pixel loss: the kept fraction is 1 - dropout, within 5 binomial standard errors.
+    N, p = len(clean.points_C), noise.dropout
+    assert abs((N - n) / N - p) < 5 * np.sqrt(p * (1 - p) / N)
+
+
+def test_grazing_pixels_are_dropped_exactly():
+    """Turned 80 deg, the plane is seen at incidence angles either side of arccos(0.15): exactly
+    the pixels whose ray meets it more obliquely than that are lost."""
+    plane = _plane(0.6, yaw_deg=80.0)
+    noise = DepthNoise(dropout=0.0)
+    clean = render_partial_view(plane, PLANE_CAMERA)
+    normal = plane.face_normals[0]
+    rays = clean.points_W - PLANE_CAMERA[:3, 3]
+    cos = np.abs(rays @ normal) / np.linalg.norm(rays, axis=1)
+    expected = clean.pixels[cos > noise.grazing_cos]
+    assert 0 < len(expected) < len(clean.pixels)        # both kinds of pixel are present
+    noisy = render_partial_view(plane, PLANE_CAMERA, noise=noise, rng=np.random.default_rng(0))
+    assert {tuple(p) for p in noisy.pixels} == {tuple(p) for p in expected}
+
+
+def test_noise_drops_some_pixels_of_an_object_and_nothing_behind_the_camera_is_seen():
     mesh = catalog.load_object("proc_can_0")
     centre = mesh.bounds.mean(axis=0)
     X_WC = look_at(centre + [0.5, 0.2, 0.3], centre)
@@ -124,3 +179,24 @@ def test_partial_view_matches_station_camera(default_scenario):
     assert np.median(d_station) < 0.002 and np.percentile(d_station, 95) < 0.004
     assert np.median(d_view) < 0.002 and np.percentile(d_view, 95) < 0.004
     assert abs(len(view_pts) - len(cloud)) < 0.05 * len(cloud)
+
+
+def test_convex_pieces_are_simplified_without_growing():
+    """The collision hulls keep at most 64 vertices (each is a contact polygon source in SAP), only
+    shrink, and stay within 2 mm of the full hull on a real YCB object."""
+    from scipy.spatial import ConvexHull
+
+    from usn_drake.data.object_model import simplify_hull
+    from usn_drake.data.ycb import load_ycb
+
+    hull = load_ycb("006_mustard_bottle").convex_hull
+    small = simplify_hull(hull, 64)
+    assert len(small.vertices) <= 64 < len(hull.vertices)
+    # Every kept vertex is a vertex of the full hull: the piece cannot grow.
+    d = np.min(np.linalg.norm(small.vertices[:, None] - hull.vertices[None], axis=2), axis=1)
+    assert d.max() < 1e-12
+    planes = ConvexHull(small.vertices).equations
+    outside = (hull.vertices @ planes[:, :3].T + planes[:, 3]).max(axis=1)
+    assert outside.max() < 0.002
+    box = trimesh.creation.box([0.1, 0.2, 0.3])
+    assert simplify_hull(box, 64) is box          # small hulls are kept as they are

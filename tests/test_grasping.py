@@ -150,15 +150,33 @@ def test_probability_grid_shapes(cylinder):
     assert batch.stats[0].max_radius == pytest.approx(np.hypot(0.035, 0.075), rel=0.1)
 
 
-def test_annealing_finds_force_closure_grasps(cylinder):
+# The annealed chains must beat where they started by a clear margin: over 8 chains from seed 1 on
+# the cylinder, 6 steps lift the mean epsilon from 0.22 to 0.33 (measured); without the annealing
+# steps the gain is exactly 0.
+ANNEAL_MIN_GAIN = 0.05     # mean epsilon (dimensionless, torque scaled by the object's radius)
+
+
+def test_annealing_improves_on_its_starting_states(cylinder):
     from usn_drake.grasping.planner import anneal_candidates
 
     mesh, sdf = cylinder
-    c = anneal_candidates(sdf, mesh.bounds, chains=6, steps=6, seed=1, min_height=0.02)
-    assert len(c) == 6
-    r = close_hand(c.X_WP, c.spread, sdf)
-    eps = score_closures(r, sdf).epsilon[:, 0]
-    assert r.touched.all() and eps.max() > 0.05
+
+    def epsilon(c):
+        r = close_hand(c.X_WP, c.spread, sdf)
+        assert r.touched.all()
+        return score_closures(r, sdf).epsilon[:, 0]
+
+    # steps=0 returns the chains' random starting states (the same draws: the same seed).
+    start = anneal_candidates(sdf, mesh.bounds, chains=8, steps=0, seed=1, min_height=0.02)
+    annealed = anneal_candidates(sdf, mesh.bounds, chains=8, steps=6, seed=1, min_height=0.02)
+    assert len(annealed) == 8
+    e0, e1 = epsilon(start), epsilon(annealed)
+    assert np.all(e1 >= e0)                    # each chain returns its best state, never worse than its start
+    assert (e1 > e0).sum() >= 6                # most chains moved to a better grasp
+    assert e1.mean() - e0.mean() >= ANNEAL_MIN_GAIN, (e0.mean(), e1.mean())
+    assert e1.min() > 0.05                     # every chain ends in force closure
+    again = anneal_candidates(sdf, mesh.bounds, chains=8, steps=6, seed=1, min_height=0.02)
+    np.testing.assert_array_equal(again.X_WP, annealed.X_WP)   # the seed fixes the result
 
 
 def _random_grasps(n: int, seed: int):

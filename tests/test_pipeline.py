@@ -53,8 +53,49 @@ def test_shipped_checkpoints_load():
 
     for kind, path in (("usn", DEFAULT_CHECKPOINTS["usn"]), ("va", DEFAULT_CHECKPOINTS["va"])):
         assert path.stat().st_size <= 25 * 2 ** 20
-        model, meta = load_checkpoint(path, expect_kind=kind)
-        assert meta.get("holdout_model_jaccard", 0) > 0.5
+        load_checkpoint(path, expect_kind=kind)
+
+
+@pytest.fixture(scope="module")
+def holdout_examples():
+    """One view of every holdout model (13 procedural, 12 YCB), made as the dataset makes them."""
+    from usn_drake.data import catalog
+    from usn_drake.data.dataset import DatasetSpec, jobs_for, make_example
+
+    spec = DatasetSpec(procedural_holdout_per_family=1, views_holdout_model=1)
+    return [make_example(catalog.load_object(j.object_name), np.random.default_rng(j.seed), spec)
+            for j in jobs_for(spec, "holdout_model")]
+
+
+# The model card's holdout-model Jaccard is a mean over 512 examples; 25 others scatter about it
+# with the standard error of their own mean (sd / sqrt(25), ~0.035 for SN, ~0.065 for VA). A
+# measured mean more than 3 standard errors off means the shipped weights are not the ones measured.
+JACCARD_STANDARD_ERRORS = 3.0
+
+
+@pytest.mark.parametrize("kind", ["usn", "va"])
+def test_shipped_checkpoints_complete_holdout_objects_as_published(kind, holdout_examples):
+    """Measured, not read back: grid Jaccard of the shipped network (dropout off: SN for usn.pt)
+    against the true shapes of objects it never saw, near what its metadata claims."""
+    import torch
+
+    from usn_drake.completion.checkpoints import load_checkpoint
+    from usn_drake.completion.networks import set_mc_dropout
+    from usn_drake.geometry.jaccard import jaccard_grids
+
+    model, meta = load_checkpoint(DEFAULT_CHECKPOINTS[kind], expect_kind=kind)
+    set_mc_dropout(model, False)
+    x = torch.from_numpy(np.stack([e.inputs for e in holdout_examples]).astype(np.float32))[:, None]
+    with torch.no_grad():
+        p = model(x)[:, 0].numpy()
+    j = np.array([jaccard_grids(p[i], e.targets) for i, e in enumerate(holdout_examples)])
+    seen_only = np.mean([jaccard_grids(e.inputs, e.targets) for e in holdout_examples])   # ~0.13
+    standard_error = j.std(ddof=1) / np.sqrt(len(j))
+    assert abs(j.mean() - meta["holdout_model_jaccard"]) < JACCARD_STANDARD_ERRORS * standard_error, (
+        j.mean(), meta["holdout_model_jaccard"], standard_error)
+    assert j.mean() > seen_only + 0.3           # it completes: far more than the visible voxels
+    if kind == "usn":
+        assert j.mean() > 0.7                   # the model card: SN 0.81 vs VA 0.58 on holdout models
 
 
 @pytest.mark.slow

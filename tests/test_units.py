@@ -34,7 +34,22 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path):
         write_with(target, explode)
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["f.txt"]
-    assert (target.stat().st_mode & 0o777) != 0o600 or True  # readable like open() would make it
+
+
+def test_atomic_write_gives_the_permissions_open_would(tmp_path):
+    """mkstemp makes 0600 files; the renamed result must get what open() gives under the umask."""
+    import os
+
+    old_mask = os.umask(0o027)
+    try:
+        write_atomically(tmp_path / "atomic.txt", "x")
+        with open(tmp_path / "plain.txt", "w") as f:
+            f.write("x")
+    finally:
+        os.umask(old_mask)
+    mode = lambda name: (tmp_path / name).stat().st_mode & 0o777  # noqa: E731
+    assert mode("plain.txt") == 0o640
+    assert mode("atomic.txt") == mode("plain.txt")
 
 
 def test_barrett_motor_mapping():

@@ -52,7 +52,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else (lambda message: print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True))
     try:
         result = run_scenario(scenario, scenario_path, out_dir, until=args.until, html=html, meshcat=meshcat,
-                              progress=progress)
+                              progress=progress, hardware=args.hardware)
     except RuntimeError as exc:
         if "object points" in str(exc):
             raise UserError(f"{scenario_path}: {exc.args[0].splitlines()[-1] if exc.args else exc}") from None
@@ -63,7 +63,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{', '.join(str(out_dir / f) if k != 'html' else f for k, f in s['files'].items())}")
     if result.result is not None:
         r = result.result
-        if r["status"] == "planned":
+        if r["status"] == "executed":
+            verdict = "EXECUTED on hardware: judge whether the object stayed in the hand"
+        elif r["status"] == "planned":
             verdict = "PLANNED (not executed: --until planning)"
         elif r["success"]:
             verdict = "SUCCESS: the object stayed in the hand"
@@ -270,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--html", help="save a self-contained Meshcat recording to this .html file")
     run.add_argument("--meshcat", action="store_true", help="serve Meshcat live and print its URL")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--hardware", action="store_true",
+                     help="drive the real robot: the same trial diagram over the LCM hardware interface "
+                          "(lcm_buses and each driver's lcm_bus), in real time; the operator judges the outcome")
     run.set_defaults(func=_cmd_run)
 
     objects = sub.add_parser("objects", help="list the YCB objects a scenario can name")

@@ -71,8 +71,13 @@ def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
 
 
 def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, until: str | None = None,
-                 html: Path | None = None, meshcat=None, progress=None, completer=None) -> RunResult:
-    """Run ``scenario`` up to the stage ``until`` (default: the whole trial)."""
+                 html: Path | None = None, meshcat=None, progress=None, completer=None,
+                 hardware: bool = False, lcm=None) -> RunResult:
+    """Run ``scenario`` up to the stage ``until`` (default: the whole trial).
+
+    With ``hardware`` the same trial diagram drives the real robot through the LCM hardware
+    interface, in real time; nothing there knows the object's true pose, so the outcome is
+    left to the operator (``status`` "executed")."""
     from pydrake.geometry import Meshcat, Rgba
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
@@ -87,12 +92,14 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         from usn_drake.app.trial import build_trial
 
         say("building the trial diagram (station, completion, grasp selection, motion planning, monitor)")
-        trial = build_trial(scenario, scenario_path, meshcat=meshcat, completer=completer)
+        trial = build_trial(scenario, scenario_path, meshcat=meshcat, completer=completer, hardware=hardware,
+                            lcm=lcm)
         diagram, station = trial.diagram, trial.station
     else:
-        from usn_drake.station.builder import build_station
+        from usn_drake.station.hardware import make_station
 
-        trial, station = None, build_station(scenario, scenario_path, meshcat=meshcat)
+        trial, station = None, make_station(scenario, scenario_path, meshcat=meshcat, hardware=hardware,
+                                            **({"lcm": lcm} if hardware else {}))
         diagram = station.diagram
     simulator = Simulator(diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
@@ -101,8 +108,8 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         _hold_initial_commands(diagram, context, scenario)
     simulator.Initialize()
     timings["build"] = time.perf_counter() - t
-    if meshcat is not None and html is None:
-        simulator.set_target_realtime_rate(1.0)  # live viewing: play at wall-clock speed
+    if hardware or (meshcat is not None and html is None):
+        simulator.set_target_realtime_rate(1.0)  # the real robot, or live viewing: wall-clock speed
     if meshcat is not None and html is not None:
         meshcat.StartRecording(set_visualizations_while_recording=True)
 
@@ -133,8 +140,8 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     X_WC = station.X_WC[p.camera].GetAsMatrix4()
     files = _cloud_files(out_dir, points_W, X_WC)
     t = time.perf_counter()
-    save_perception_figure(out_dir / "perception.png", color, depth, points_W,
-                           f"{station.object_model.name} seen by {p.camera}")
+    object_name = _object_name(station, scenario)
+    save_perception_figure(out_dir / "perception.png", color, depth, points_W, f"{object_name} seen by {p.camera}")
     files["figure"] = "perception.png"
     if full:
         files.update(_trial_files(out_dir, trial, context, scenario, result))
@@ -145,21 +152,11 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         write_atomically(html, meshcat.StaticHtml())
         files["html"] = str(html)
     timings["total"] = time.perf_counter() - t_start
-    plant = station.plant
-    X_WO_final = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context),
-                                           plant.GetBodyByName("object")).GetAsMatrix4()
     summary = {
         "scenario": str(scenario_path) if scenario_path else None,
         "stages_run": ["perception"] if not full else list(STAGES[:-1]) if until == "planning" else list(STAGES),
-        "object": {
-            "source": scenario.object.source,
-            "name": station.object_model.name,
-            "mass": station.object_model.mass,
-            "collision_pieces": len(station.object_model.collision_paths),
-            "X_WO_initial": station.X_WO.GetAsMatrix4().tolist(),
-            "X_WO_final": X_WO_final.tolist(),
-            "bounds_object_frame": station.object_model.bounds.tolist(),
-        },
+        "hardware": hardware,
+        "object": _object_summary(station, scenario, context),
         "perception": {
             "camera": p.camera,
             "X_WC": X_WC.tolist(),
@@ -179,6 +176,24 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         summary["outcome"] = {k: result[k] for k in ("status", "reason", "stage")}
     write_json(out_dir / "summary.json", summary)
     return RunResult(out_dir=out_dir, object_cloud_W=points_W, summary=summary, timings=timings, result=result)
+
+
+def _object_name(station, scenario: Scenario) -> str:
+    model = getattr(station, "object_model", None)   # the hardware twin has no object model
+    return model.name if model is not None else (scenario.object.name or "object")
+
+
+def _object_summary(station, scenario: Scenario, context) -> dict:
+    """What the run knows of the object: everything in simulation, only the name on hardware."""
+    if getattr(station, "object_model", None) is None:
+        return {"source": scenario.object.source, "name": _object_name(station, scenario)}
+    plant = station.plant
+    X_WO_final = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context),
+                                           plant.GetBodyByName("object")).GetAsMatrix4()
+    m = station.object_model
+    return {"source": scenario.object.source, "name": m.name, "mass": m.mass,
+            "collision_pieces": len(m.collision_paths), "X_WO_initial": station.X_WO.GetAsMatrix4().tolist(),
+            "X_WO_final": X_WO_final.tolist(), "bounds_object_frame": m.bounds.tolist()}
 
 
 def _hold_initial_commands(diagram, context, scenario: Scenario) -> None:
@@ -226,15 +241,21 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         simulator.AdvanceTo(end)
         timings["simulation"] = time.perf_counter() - t
         timings["real_time_factor"] = sim_seconds / max(timings["simulation"], 1e-9)
-    outcome = diagram.GetOutputPort("outcome").Eval(context)
+    from usn_drake.systems.outcome_monitor import TrialOutcome
+
+    if trial.monitor is not None:
+        outcome = diagram.GetOutputPort("outcome").Eval(context)
+    else:   # hardware: nobody here sees the object; the operator judges
+        outcome = TrialOutcome("executed", None, None, 0.0, 0.0, 0.0, None) if plan.ok else \
+            TrialOutcome("failure", "plan_failed", "planning", 0.0, 0.0, 0.0, None)
     if not execute and plan.ok:
-        outcome = type(outcome)("planned", None, None, 0.0, 0.0, 0.0, None)
+        outcome = TrialOutcome("planned", None, None, 0.0, 0.0, 0.0, None)
     rejected = [{"rank": int(r), "reason": why} for r, why in plan.rejected]
     return {
         "status": outcome.status, "reason": outcome.reason, "stage": outcome.stage,
         "success": outcome.status == "success",
         "method": scenario.completion.method, "samples": estimate.num_samples,
-        "object": trial.station.object_model.name,
+        "object": _object_name(trial.station, scenario),
         "monitor": outcome.as_dict(),
         "chosen_grasp": None if plan.grasp is None else {
             "rank": plan.chosen_rank, **{k: v for k, v in plan.grasp.to_json().items()
@@ -281,6 +302,9 @@ def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict
         "candidates": selection.candidates, "reached": selection.reached,
         "timings": {k: round(v, 4) for k, v in selection.timings.items()}})
     files["grasps"] = "grasps.json"
+    if trial.palm_logger is None:       # hardware: no ground truth to plot
+        files["result"] = "result.json"
+        return files
     log = trial.palm_logger.FindLog(context)
     save_trial_figure(out_dir / "trial.png", log.sample_times(), log.data(), result["stages"],
                       scenario.trial.slip_tolerance, scenario.trial.drop_distance,

@@ -1,0 +1,582 @@
+"""Drake as the judge of the planner's closure (``usn-drake bench fidelity``).
+
+The planner closes a kinematic Barrett hand on a signed-distance grid and
+scores the contacts it finds (``grasping.closure``, ``grasping.planner``).
+Here the same palm poses are closed by the simulated hand Drake runs in a
+trial, and the two answers are compared:
+
+* **the Drake closure**: a plant with the BH8-282 alone (``models/barrett/bh282.sdf``),
+  its palm frame ``bh_palm`` welded at the planner's contact pose ``X_WP``, the
+  object a free body with the station's compliant hydroelastic convex pieces,
+  gravity off, discrete SAP at the station's time step; the hand driven by the
+  station's Barrett driver (plant PD actuators, ``BarrettMotorsToDesiredState``)
+  with the spread set and the three flexion motors ramped to the trial's close
+  angle over the trial's close duration, then held;
+* **joint angles**: proximal and distal of each finger, planner vs Drake;
+* **links touching**: the planner's ``in_contact`` per link vs Drake's contact
+  results per hand body (hydroelastic and point pairs);
+* **force closure**: planner epsilon > 0 on the true shape vs a hold test: from
+  the closed state, a 1 g force on the object's centre of mass along each of
+  +-x, +-y, +-z of the world in turn (the palm stays welded, the fingers keep
+  their command); held when the object stays within ``HOLD_TOLERANCE`` of where
+  it was held in all six.
+
+Poses come from the planner's own 600 candidates closed on the true mesh:
+those that reach it, half with force closure and half without where the
+object has both, spread evenly over the candidate list.
+
+What Drake finds that the planner does not model is named for each
+disagreement (``diagnose``): the palm or a link sinking into the object at the
+planned pose (the planner samples the palm at 5 x 5 points and counts a link
+as touching within a tolerance), the knuckles standing 1 cm proud of the palm,
+a free finger stopping at the motor's close angle instead of the joint limit,
+breakaway of the distal link, and the free object being pushed away while the
+fingers close.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
+from usn_drake.grasping.hand_model import BARRETT_SDF, FINGERS, default_hand, finger_link_poses
+from usn_drake.robots.barrett import DISTAL_COUPLING_OFFSET
+
+DEFAULT_OBJECTS = ("003_cracker_box", "005_tomato_soup_can", "006_mustard_bottle", "025_mug",
+                   "010_potted_meat_can")
+DEFAULT_POSES = 20
+HOLD_DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
+                   "+z": (0, 0, 1), "-z": (0, 0, -1)}
+GRAVITY = 9.81               # m/s^2: the hold test's load, along each direction in turn
+HOLD_DURATION = 0.5          # s per direction
+HOLD_TOLERANCE = 0.01        # m: the object's centre of mass may move this far and count as held
+HOLD_CHECK_EVERY = 0.05      # s: a direction stops as soon as the object has left
+# A direction also stops early once the object is at rest: after HOLD_SETTLED_AFTER, when its
+# shift plus its speed times a whole HOLD_DURATION is still under half the tolerance, a constant
+# load cannot take it past the tolerance in the time left (a held object only creeps, < 1 mm/s).
+HOLD_SETTLED_AFTER = 0.15    # s
+FIRST_TOUCH_EVERY = 0.01     # s: contact checks while closing, for the angles at first touch
+PUSHED_AWAY = 0.01           # m: the object moving more than this while the fingers close is "pushed away"
+CONTACT_FORCE_MIN = 1e-3     # N: a Drake contact lighter than this is no touch
+SINK_REPORTED = 0.001        # m: a hand part this deep in the object at the planned pose is named
+# Targets of issue 10 (item 4).
+TARGET_JOINT_ERROR_DEG = 3.0
+TARGET_LINK_AGREEMENT = 0.90
+TARGET_CLOSURE_AGREEMENT = 0.85
+JOINT_NAMES = tuple(f"f{f}_{part}" for f in FINGERS for part in ("proximal", "distal"))
+HAND_PARTS = LINKS + tuple(f"f{f}_knuckle" for f in (1, 2))
+
+
+def _body_part(body_name: str) -> str | None:
+    """The planner's link name (or a knuckle) of a hand body; None for other bodies."""
+    if body_name == "bh_base":
+        return "palm"
+    if body_name.startswith("bh_finger"):
+        return f"f{body_name[len('bh_finger')]}_{body_name.rsplit('_', 1)[1]}"
+    return None
+
+
+# --------------------------------------------------------------------------- the planner's side
+
+
+@dataclass
+class PlannerPoses:
+    """The chosen candidates closed on the true mesh by the planner."""
+
+    index: np.ndarray          # K candidate indices (into the 600)
+    X_WP: np.ndarray           # K x 4 x 4 palm poses at contact
+    spread: np.ndarray         # K
+    joints: np.ndarray         # K x 7 (spread, prox1, dist1, ...)
+    in_contact: np.ndarray     # K x 7 (LINKS order)
+    epsilon: np.ndarray        # K, on the true shape
+    candidates: int = 0
+    reached: int = 0
+    closure_fraction: float = 0.0   # of the reached candidates
+
+
+def choose_poses(closure: ClosureResult, epsilon: np.ndarray, count: int) -> np.ndarray:
+    """``count`` reached candidates, half with epsilon > 0 and half without where both kinds
+    exist (the rest from the other kind), each half spread evenly over the candidate list."""
+    reached = np.flatnonzero(closure.touched[:, 0])
+    good, bad = reached[epsilon[reached] > 0], reached[epsilon[reached] <= 0]
+    n_good = min(len(good), max(count // 2, count - len(bad)))
+    n_bad = min(len(bad), count - n_good)
+
+    def spaced(items: np.ndarray, n: int) -> np.ndarray:
+        if n <= 0:
+            return np.zeros(0, int)
+        return items[np.unique(np.linspace(0, len(items) - 1, n).round().astype(int))]
+
+    return np.sort(np.concatenate([spaced(good, n_good), spaced(bad, n_bad)]))
+
+
+def planner_poses(mesh: trimesh.Trimesh, count: int, mu: float = 1.0) -> tuple[PlannerPoses, object]:
+    """The planner's 600 candidates around ``mesh`` closed on its signed distances; ``count`` of
+    those that reach it (see ``choose_poses``). Returns the poses and the signed-distance grid."""
+    from usn_drake.grasping.planner import default_candidates, score_closures
+    from usn_drake.grasping.sdf import sdf_from_mesh
+
+    sdf = sdf_from_mesh(mesh)
+    cands = default_candidates(np.asarray(mesh.bounds))
+    closure = close_hand(cands.X_WP, cands.spread, sdf)
+    eps = score_closures(closure, sdf, mu, volume=False).epsilon[:, 0]
+    pick = choose_poses(closure, eps, count)
+    reached = closure.touched[:, 0]
+    return PlannerPoses(pick, closure.X_WP[pick, 0], cands.spread[pick], closure.joints[pick, 0],
+                        closure.in_contact[pick, 0], eps[pick], len(cands), int(reached.sum()),
+                        float((eps[reached] > 0).mean()) if reached.any() else 0.0), sdf
+
+
+# --------------------------------------------------------------------------- geometry: what sinks
+
+
+def _box_surface_points(size: np.ndarray, spacing: float = 0.002) -> np.ndarray:
+    """Points on the six faces of a box of full extents ``size`` centred at the origin."""
+    half = np.asarray(size, float) / 2
+    out = []
+    for axis in range(3):
+        u, v = [a for a in range(3) if a != axis]
+        nu, nv = (max(2, int(np.ceil(2 * half[a] / spacing)) + 1) for a in (u, v))
+        gu, gv = np.meshgrid(np.linspace(-half[u], half[u], nu), np.linspace(-half[v], half[v], nv), indexing="ij")
+        for sign in (-1, 1):
+            p = np.zeros((gu.size, 3))
+            p[:, u], p[:, v], p[:, axis] = gu.ravel(), gv.ravel(), sign * half[axis]
+            out.append(p)
+    return np.concatenate(out)
+
+
+def hand_part_points(joints: np.ndarray, spacing: float = 0.002) -> dict[str, np.ndarray]:
+    """Surface points (palm frame) of every collision box of the hand model at ``joints`` (7)."""
+    hand = default_hand()
+    spread = float(joints[0])
+    X_PL = {"bh_base": hand.X_P0["bh_base"]}
+    for i, f in enumerate(FINGERS):
+        X_PL.update(finger_link_poses(hand, f, spread, joints[1 + 2 * i], joints[2 + 2 * i]))
+    out: dict[str, list] = {}
+    for box in hand.boxes:
+        if box.link not in X_PL:
+            continue
+        X = X_PL[box.link] @ box.X_LB
+        p = _box_surface_points(box.size, spacing) @ X[:3, :3].T + X[:3, 3]
+        out.setdefault(_body_part(box.link), []).append(p)
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def penetration(sdf, X_WP: np.ndarray, joints: np.ndarray) -> dict[str, float]:
+    """How deep (m, >= 0) each hand part's collision box lies inside the shape of ``sdf`` with the
+    palm at ``X_WP`` and the hand at ``joints``: 0 where it is outside."""
+    parts = hand_part_points(joints)
+    names = list(parts)
+    counts = [len(parts[n]) for n in names]
+    p_P = np.concatenate([parts[n] for n in names])
+    p_W = p_P @ X_WP[:3, :3].T + X_WP[:3, 3]
+    dist, _ = sdf.query(p_W[None].astype(np.float32))
+    dist = dist.numpy()[0]
+    out, start = {}, 0
+    for n, k in zip(names, counts):
+        out[n] = float(max(0.0, -dist[start:start + k].min()))
+        start += k
+    return out
+
+
+# --------------------------------------------------------------------------- the Drake side
+
+
+@dataclass
+class DrakeClosure:
+    joints: np.ndarray                 # 6: prox1, dist1, prox2, dist2, prox3, dist3 (rad)
+    touching: dict[str, bool]          # HAND_PARTS -> touching after closing
+    force: dict[str, float]            # HAND_PARTS -> contact force (N)
+    initial_touching: list[str]        # parts already in contact with the open hand at t = 0
+    pushed: float                      # m: the object's centre of mass moved while closing
+    X_WO: np.ndarray                   # 4 x 4: the object's pose after closing (it started at identity)
+    held: bool | None                  # None when the hold test did not run
+    hold_shift: dict[str, float] = field(default_factory=dict)   # direction -> largest shift (m)
+    failed_direction: str | None = None
+    first_touch: np.ndarray | None = None   # 6: each finger's angles when one of its links first touched (NaN: never)
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+
+
+def _hold_settings():
+    """The station's plant config, Barrett driver and trial timing, from the default scenario."""
+    from usn_drake.station.scenario import BarrettDriver, load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "default.yaml")
+    driver = next(d for d in scenario.model_drivers.values() if isinstance(d, BarrettDriver))
+    return scenario.plant_config, driver, scenario.trial
+
+
+class DrakeHandJudge:
+    """Closes the simulated BH8-282 on one object at given palm poses."""
+
+    def __init__(self, name: str, mesh: trimesh.Trimesh, hold: bool = True):
+        from usn_drake.data.object_model import build_object_model
+
+        self.name, self.mesh, self.hold = name, mesh, hold
+        self.model = build_object_model(name, mesh)
+        self.plant_config, self.driver, self.trial = _hold_settings()
+
+    def _build(self, X_WP: np.ndarray, spread: float):
+        from pydrake.math import RigidTransform
+        from pydrake.multibody.plant import AddMultibodyPlant
+        from pydrake.systems.framework import DiagramBuilder
+        from pydrake.systems.primitives import TrajectorySource
+        from pydrake.trajectories import PiecewisePolynomial
+
+        from usn_drake.station.builder import _actuated_joint_names, _barrett_gains, _set_gains, make_parser
+        from usn_drake.systems.drivers import BarrettMotorsToDesiredState
+
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlant(self.plant_config, builder)
+        parser = make_parser(plant)
+        (hand,) = parser.AddModels(str(BARRETT_SDF))
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("bh_palm", hand), RigidTransform(X_WP))
+        (obj,) = parser.AddModels(str(self.model.sdf_path))
+        body = plant.GetBodyByName("object", obj)
+        joints = _actuated_joint_names(plant, hand)
+        _set_gains(plant, hand, *_barrett_gains(self.driver, joints))
+        motors = BarrettMotorsToDesiredState(joints)
+        for j, q in zip(joints, motors.joint_targets(np.array([spread, 0.0, 0.0, 0.0]))):
+            plant.GetJointByName(j, hand).set_default_angle(q)
+        plant.GetJointByName("bh_finger2_spread", hand).set_default_angle(spread)
+        plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+        plant.Finalize()
+        plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform())  # the mesh is in world coordinates
+
+        motors = builder.AddSystem(BarrettMotorsToDesiredState(joints))
+        a, T = self.trial.finger_close_angle, self.trial.close_duration
+        ramp = PiecewisePolynomial.FirstOrderHold([0.0, T], np.array([[spread, 0, 0, 0], [spread, a, a, a]]).T)
+        command = builder.AddSystem(TrajectorySource(ramp))
+        builder.Connect(command.get_output_port(), motors.get_input_port())
+        builder.Connect(motors.get_output_port(), plant.get_desired_state_input_port(hand))
+        builder.ExportInput(plant.get_applied_spatial_force_input_port(), "object_force")
+        diagram = builder.Build()
+        return diagram, plant, scene_graph, hand, body
+
+    def _contacts(self, plant, scene_graph, plant_context) -> dict[str, float]:
+        """Contact force (N) on each hand part from the plant's contact results."""
+        results = plant.get_contact_results_output_port().Eval(plant_context)
+        inspector = scene_graph.model_inspector()
+        force = {p: 0.0 for p in HAND_PARTS}
+
+        def add(body_a, body_b, f: float) -> None:
+            for b in (body_a, body_b):
+                part = _body_part(b.name())
+                if part is not None and part in force:
+                    force[part] += f
+
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            s = info.contact_surface()
+            bodies = [plant.GetBodyFromFrameId(inspector.GetFrameId(g)) for g in (s.id_M(), s.id_N())]
+            add(*bodies, float(np.linalg.norm(info.F_Ac_W().translational())))
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            add(plant.get_body(info.bodyA_index()), plant.get_body(info.bodyB_index()),
+                float(np.linalg.norm(info.contact_force())))
+        return force
+
+    def close(self, X_WP: np.ndarray, spread: float) -> DrakeClosure:
+        from pydrake.common.value import AbstractValue
+        from pydrake.multibody.math import SpatialForce
+        from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+        from pydrake.systems.analysis import Simulator
+
+        t0 = time.perf_counter()
+        diagram, plant, scene_graph, hand, body = self._build(np.asarray(X_WP, float), float(spread))
+        simulator = Simulator(diagram)
+        context = simulator.get_mutable_context()
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        force_port = diagram.get_input_port(0)
+        com_B = np.asarray(body.default_com())
+
+        def object_force(f_W) -> AbstractValue:
+            f = ExternallyAppliedSpatialForce()
+            f.body_index, f.p_BoBq_B = body.index(), com_B
+            f.F_Bq_W = SpatialForce(np.zeros(3), np.asarray(f_W, float))
+            return AbstractValue.Make([f])
+
+        force_port.FixValue(context, object_force(np.zeros(3)))
+        simulator.Initialize()
+        initial = [p for p, f in self._contacts(plant, scene_graph, plant_context).items() if f > CONTACT_FORCE_MIN]
+
+        def com_W() -> np.ndarray:
+            return np.asarray(plant.EvalBodyPoseInWorld(plant_context, body).multiply(com_B))
+
+        start = com_W()
+        finger_joints = [plant.GetJointByName(f"bh_finger{f}_{part}_joint", hand)
+                         for f in FINGERS for part in ("proximal", "distal")]
+
+        def angles() -> np.ndarray:
+            return np.array([j.get_angle(plant_context) for j in finger_joints])
+
+        # Close in short steps, noting each finger's angles when one of its links first touches.
+        first_touch = np.full(6, np.nan)
+        t_closed = self.trial.close_duration + self.trial.settle_duration
+        t = 0.0
+        while t < t_closed - 1e-9:
+            t = min(t + FIRST_TOUCH_EVERY, t_closed)
+            simulator.AdvanceTo(t)
+            touching = self._contacts(plant, scene_graph, plant_context)
+            q = angles()
+            for i, f in enumerate(FINGERS):
+                if np.isnan(first_touch[2 * i]) and max(touching[f"f{f}_proximal"],
+                                                        touching[f"f{f}_distal"]) > CONTACT_FORCE_MIN:
+                    first_touch[2 * i:2 * i + 2] = q[2 * i:2 * i + 2]
+        held_at = com_W()
+        force = self._contacts(plant, scene_graph, plant_context)
+        out = DrakeClosure(angles(), {p: f > CONTACT_FORCE_MIN for p, f in force.items()}, force, initial,
+                           float(np.linalg.norm(held_at - start)),
+                           plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix4(), None,
+                           first_touch=first_touch)
+        sim_time = t_closed
+        if self.hold and any(out.touching.values()):
+            closed = context.Clone()
+            load = body.default_mass() * GRAVITY
+            out.held = True
+            for name, d in HOLD_DIRECTIONS.items():
+                context.SetTimeStateAndParametersFrom(closed)
+                force_port.FixValue(context, object_force(load * np.asarray(d, float)))
+                simulator.Initialize()
+                shift, t = 0.0, t_closed
+                while t < t_closed + HOLD_DURATION - 1e-9:
+                    t = min(t + HOLD_CHECK_EVERY, t_closed + HOLD_DURATION)
+                    simulator.AdvanceTo(t)
+                    shift = max(shift, float(np.linalg.norm(com_W() - held_at)))
+                    if shift > HOLD_TOLERANCE:
+                        break
+                    speed = float(np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(plant_context, body)
+                                                 .translational()))
+                    if t - t_closed >= HOLD_SETTLED_AFTER and shift + speed * HOLD_DURATION < HOLD_TOLERANCE / 2:
+                        break  # at rest under a constant load: it stays (see HOLD_SETTLED_AFTER)
+                sim_time += t - t_closed
+                out.hold_shift[name] = shift
+                if shift > HOLD_TOLERANCE:
+                    out.held, out.failed_direction = False, name
+                    break
+        elif self.hold:
+            out.held = False
+            out.failed_direction = "no contact"
+        out.sim_time, out.wall_time = sim_time, time.perf_counter() - t0
+        return out
+
+
+# --------------------------------------------------------------------------- comparison
+
+
+@dataclass
+class PoseComparison:
+    object: str
+    candidate: int
+    spread: float
+    planner_joints: np.ndarray          # 6 (rad)
+    drake_joints: np.ndarray            # 6 (rad)
+    planner_touching: dict[str, bool]   # LINKS
+    drake: DrakeClosure
+    planner_epsilon: float
+    sink_planned: dict[str, float]      # depth (m) of each part at the planner's closed pose
+    sink_open: dict[str, float]         # ... with the hand open at the planned palm pose
+    diagnosis: list[str] = field(default_factory=list)
+
+    @property
+    def joint_error_deg(self) -> np.ndarray:
+        return np.rad2deg(np.abs(self.planner_joints - self.drake_joints))
+
+    @property
+    def first_touch_error_deg(self) -> np.ndarray:
+        """|planner - Drake at the finger's first touch| (6, NaN where Drake's finger never touched)."""
+        return np.rad2deg(np.abs(self.planner_joints - self.drake.first_touch))
+
+    @property
+    def links_agree(self) -> np.ndarray:
+        return np.array([self.planner_touching[l] == self.drake.touching[l] for l in LINKS])
+
+    @property
+    def planner_closure(self) -> bool:
+        return self.planner_epsilon > 0
+
+    @property
+    def closure_agrees(self) -> bool:
+        return self.planner_closure == bool(self.drake.held)
+
+    @property
+    def badness(self) -> float:
+        """For ordering disagreements: a closure verdict counts most, then links, then degrees."""
+        return 100.0 * (not self.closure_agrees) + 20.0 * (~self.links_agree).sum() + self.joint_error_deg.sum()
+
+
+def diagnose(c: PoseComparison) -> list[str]:
+    """Short reasons for where the planner and Drake part ways on one pose."""
+    out = []
+    sunk = {p: d for p, d in c.sink_open.items() if d > SINK_REPORTED}
+    if sunk.get("palm"):
+        out.append(f"planner palm sinks {1000 * sunk['palm']:.1f} mm into the object at the planned pose")
+    knuckles = [p for p in ("f1_knuckle", "f2_knuckle") if sunk.get(p) or c.drake.touching.get(p)]
+    if knuckles:
+        out.append(f"knuckle {'/'.join(k[:2] for k in knuckles)} (not in the planner's hand) "
+                   + ("sinks into" if any(sunk.get(k) for k in knuckles) else "touches") + " the object")
+    sunk_links = [p for p, d in c.sink_planned.items() if d > SINK_REPORTED and p in LINKS and p != "palm"]
+    if sunk_links:
+        out.append("planner closes " + ", ".join(f"{p} {1000 * c.sink_planned[p]:.1f} mm" for p in sunk_links)
+                   + " into the object")
+    if c.drake.pushed > PUSHED_AWAY:
+        out.append(f"Drake object pushed away {100 * c.drake.pushed:.1f} cm during closing")
+    err = c.joint_error_deg
+    for i, f in enumerate(FINGERS):
+        prox, dist = err[2 * i], err[2 * i + 1]
+        link_p, link_d = f"f{f}_proximal", f"f{f}_distal"
+        planner_free = not (c.planner_touching[link_p] or c.planner_touching[link_d])
+        drake_free = not (c.drake.touching[link_p] or c.drake.touching[link_d])
+        if planner_free and drake_free and max(prox, dist) > TARGET_JOINT_ERROR_DEG:
+            out.append(f"f{f} free in both: planner closes to the joint limit, Drake's motor stops at "
+                       f"{np.rad2deg(c.drake_joints[2 * i]):.0f} deg")
+        elif prox <= TARGET_JOINT_ERROR_DEG < dist:
+            out.append(f"f{f} distal breakaway differs ({dist:.0f} deg)")
+        elif prox > TARGET_JOINT_ERROR_DEG:
+            out.append(f"f{f} proximal differs {prox:.0f} deg")
+    for l, agree in zip(LINKS, c.links_agree):
+        if not agree:
+            if c.planner_touching[l]:
+                out.append(f"{l}: planner contact, none in Drake")
+            else:
+                out.append(f"{l}: Drake contact ({c.drake.force[l]:.2f} N) the planner misses")
+    if not c.closure_agrees:
+        if c.planner_closure:
+            out.append(f"planner force closure (eps {c.planner_epsilon:.3f}) but Drake drops it "
+                       f"({c.drake.failed_direction})")
+        else:
+            out.append("planner no force closure but Drake holds in all six directions"
+                       " (contact patches and finger squeeze resist more than point contacts)")
+    return out
+
+
+def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0, progress=None) -> dict:
+    """Planner vs Drake on ``poses`` palm poses of one object: per-pose comparisons and timings."""
+    t = time.perf_counter()
+    planned, sdf = planner_poses(mesh, poses, mu)
+    t_planner = time.perf_counter() - t
+    judge = DrakeHandJudge(name, mesh)
+    rows = []
+    for k in range(len(planned.index)):
+        drake = judge.close(planned.X_WP[k], planned.spread[k])
+        j = planned.joints[k]
+        open_joints = np.concatenate([[j[0]], np.tile([0.0, DISTAL_COUPLING_OFFSET], 3)])
+        c = PoseComparison(name, int(planned.index[k]), float(planned.spread[k]), j[1:].copy(), drake.joints,
+                           dict(zip(LINKS, map(bool, planned.in_contact[k]))), drake, float(planned.epsilon[k]),
+                           penetration(sdf, planned.X_WP[k], j), penetration(sdf, planned.X_WP[k], open_joints))
+        c.diagnosis = diagnose(c)
+        rows.append(c)
+        if progress:
+            progress(f"{name} pose {k + 1}/{len(planned.index)}: joint error {np.median(c.joint_error_deg):.1f} deg,"
+                     f" links {c.links_agree.mean():.2f}, planner closure {c.planner_closure} / Drake held "
+                     f"{drake.held} ({drake.wall_time:.1f} s)")
+    return {"name": name, "planned": planned, "rows": rows, "planner_s": t_planner,
+            "drake_s": sum(r.drake.wall_time for r in rows), "sim_s": sum(r.drake.sim_time for r in rows)}
+
+
+def _summary(rows: list[PoseComparison]) -> dict:
+    if not rows:
+        return {"poses": 0}
+    err = np.concatenate([r.joint_error_deg for r in rows])
+    both = [r.joint_error_deg[2 * i:2 * i + 2] for r in rows for i, f in enumerate(FINGERS)
+            if (r.planner_touching[f"f{f}_proximal"] or r.planner_touching[f"f{f}_distal"])
+            and (r.drake.touching[f"f{f}_proximal"] or r.drake.touching[f"f{f}_distal"])]
+    first = np.concatenate([r.first_touch_error_deg for r in rows])
+    first = first[np.isfinite(first)]
+    links = np.stack([r.links_agree for r in rows])
+    planner_c = np.array([r.planner_closure for r in rows])
+    held = np.array([bool(r.drake.held) for r in rows])
+    return {
+        "poses": len(rows),
+        "median_joint_error_deg": round(float(np.median(err)), 2),
+        "mean_joint_error_deg": round(float(err.mean()), 2),
+        "median_joint_error_deg_fingers_touching_in_both": round(float(np.median(np.concatenate(both))), 2)
+        if both else None,
+        # Drake's fingers squeeze on after they touch: the angles when each finger first touched
+        # separate where the planner puts the contact from how far the driver then pushes.
+        "median_joint_error_deg_at_drake_first_touch": round(float(np.median(first)), 2) if len(first) else None,
+        "link_agreement": round(float(links.mean()), 3),
+        "link_agreement_per_link": {l: round(float(links[:, i].mean()), 3) for i, l in enumerate(LINKS)},
+        "closure_agreement": round(float((planner_c == held).mean()), 3),
+        "closure_confusion": {"planner_yes_drake_held": int((planner_c & held).sum()),
+                              "planner_yes_drake_dropped": int((planner_c & ~held).sum()),
+                              "planner_no_drake_held": int((~planner_c & held).sum()),
+                              "planner_no_drake_dropped": int((~planner_c & ~held).sum())},
+        "pushed_away_fraction": round(float(np.mean([r.drake.pushed > PUSHED_AWAY for r in rows])), 3),
+        "palm_sinks_fraction": round(float(np.mean([r.sink_open.get("palm", 0) > SINK_REPORTED for r in rows])), 3),
+        "knuckle_touch_fraction": round(float(np.mean([r.drake.touching["f1_knuckle"] or r.drake.touching["f2_knuckle"]
+                                                       for r in rows])), 3),
+    }
+
+
+def _reason_counts(rows: list[PoseComparison]) -> dict[str, int]:
+    """How often each kind of diagnosis appears (the text up to its numbers)."""
+    import re
+
+    counts: dict[str, int] = {}
+    for r in rows:
+        for kind in {re.sub(r"f\d|[\d.]+ ?(mm|cm|deg)|\(.*?\)|eps [\d.]+", "", d).strip() for d in r.diagnosis}:
+            counts[kind] = counts.get(kind, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def _row_json(r: PoseComparison) -> dict:
+    return {"object": r.object, "candidate": r.candidate, "spread": round(r.spread, 4),
+            "joint_error_deg": dict(zip(JOINT_NAMES, np.round(r.joint_error_deg, 1).tolist())),
+            "planner_joints_deg": np.round(np.rad2deg(r.planner_joints), 1).tolist(),
+            "drake_joints_deg": np.round(np.rad2deg(r.drake_joints), 1).tolist(),
+            "drake_first_touch_deg": [None if not np.isfinite(v) else round(float(v), 1)
+                                      for v in np.rad2deg(r.drake.first_touch)],
+            "planner_links": [l for l in LINKS if r.planner_touching[l]],
+            "drake_links": [p for p in HAND_PARTS if r.drake.touching[p]],
+            "drake_initial_contacts": r.drake.initial_touching,
+            "planner_epsilon": round(r.planner_epsilon, 5), "drake_held": r.drake.held,
+            "drake_failed_direction": r.drake.failed_direction,
+            "drake_pushed_cm": round(100 * r.drake.pushed, 2),
+            "sink_open_mm": {p: round(1000 * d, 1) for p, d in r.sink_open.items() if d > 0},
+            "sink_planned_mm": {p: round(1000 * d, 1) for p, d in r.sink_planned.items() if d > 0},
+            "diagnosis": r.diagnosis}
+
+
+def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFAULT_POSES, mu: float = 1.0,
+                   worst: int = 15, progress=None) -> dict:
+    """Planner vs Drake closure on ``objects`` x ``poses``: the JSON of ``usn-drake bench fidelity``."""
+    from usn_drake.app.machine import machine_info
+    from usn_drake.data import catalog
+
+    t0 = time.perf_counter()
+    per_object, rows, timings = {}, [], {}
+    for name in objects:
+        result = compare_object(name, catalog.load_object(name), poses, mu, progress)
+        p = result["planned"]
+        per_object[name] = {**_summary(result["rows"]), "candidates": p.candidates, "reached": p.reached,
+                            "reached_with_closure_fraction": round(p.closure_fraction, 3)}
+        timings[name] = {"planner_s": round(result["planner_s"], 2), "drake_s": round(result["drake_s"], 2),
+                         "simulated_s": round(result["sim_s"], 2)}
+        rows += result["rows"]
+    overall = _summary(rows)
+    met = {"joint_error": overall.get("median_joint_error_deg", np.inf) <= TARGET_JOINT_ERROR_DEG,
+           "link_agreement": overall.get("link_agreement", 0) >= TARGET_LINK_AGREEMENT,
+           "closure_agreement": overall.get("closure_agreement", 0) >= TARGET_CLOSURE_AGREEMENT}
+    worst_rows = sorted(rows, key=lambda r: -r.badness)[:worst]
+    total = time.perf_counter() - t0
+    return {"benchmark": "fidelity", "objects": list(objects), "poses_per_object": poses, "mu": mu,
+            "setup": {"hold_directions": list(HOLD_DIRECTIONS), "hold_duration_s": HOLD_DURATION,
+                      "hold_tolerance_m": HOLD_TOLERANCE, "contact_force_min_N": CONTACT_FORCE_MIN,
+                      "close": "flexion motors ramped to the trial's finger_close_angle over close_duration, "
+                               "then settle_duration; gravity off; palm welded at the planner's X_WP"},
+            "overall": overall,
+            "targets": {"median_joint_error_deg": TARGET_JOINT_ERROR_DEG, "link_agreement": TARGET_LINK_AGREEMENT,
+                        "closure_agreement": TARGET_CLOSURE_AGREEMENT},
+            "targets_met": met, "per_object": per_object, "reasons": _reason_counts(rows),
+            "biggest_disagreements": [_row_json(r) for r in worst_rows],
+            "poses": [_row_json(r) for r in rows],
+            "timings": {**timings, "total_s": round(total, 1),
+                        "drake_s_per_pose": round(sum(r.drake.wall_time for r in rows) / max(len(rows), 1), 2)},
+            "machine": machine_info()}
