@@ -146,9 +146,10 @@ def test_completion_of_a_cloud_gives_meshes_in_its_frame():
     assert completion.variance.shape == (40, 40, 40)
     mean_mesh, samples = completion_meshes(completion, view.points_W)
     assert len(samples) == 3
-    # Observed points are trusted: the mean mesh covers them, in the world frame.
-    lo, hi = mean_mesh.bounds
-    assert np.all(view.points_W.min(0) >= lo - 0.01) and np.all(view.points_W.max(0) <= hi + 0.01)
+    # Observed points are trusted: every one lies inside the mean mesh, in the world frame, even
+    # where this untrained network predicts nothing.
+    assert mean_mesh.is_watertight and mean_mesh.contains(view.points_W).all()
+    assert all(m.contains(view.points_W).all() for m in samples)
 
 
 def test_short_training_run_lowers_the_loss(tmp_path):

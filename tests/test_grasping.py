@@ -30,19 +30,58 @@ def test_kinematics_come_from_the_model_file():
         np.testing.assert_allclose(X[f"bh_finger{f}_tip"][:3, 3], expected[f - 1], atol=1e-9)
 
 
+# Signed distances of a mesh (sdf_from_mesh, 2 mm voxels): within 3 voxels of the surface they
+# come from mesh samples h/5 apart (measured error 0.18 mm; the icosphere's faces lie 0.06 mm
+# inside the sphere), which must stay well under the 1 mm contact tolerance; further out the
+# distance transform of voxel centres is good to half a voxel (measured 1.01 mm with the faces).
+SDF_NEAR_TOL = 0.0003       # m, |d| < 4 mm
+SDF_FAR_TOL = 0.0011        # m, elsewhere: half a 2 mm voxel + the faces' 0.06 mm
+NORMAL_NEAR_COS = 0.99      # normals within 8 deg of the true ones near the surface (measured 4 deg)
+
+
 def test_signed_distance_of_a_sphere():
+    from usn_drake.grasping.closure import CONTACT_TOL
+
+    assert SDF_NEAR_TOL < CONTACT_TOL / 3
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
     sdf = sdf_from_mesh(sphere, voxel_size=0.002)
     rng = np.random.default_rng(0)
-    dirs = rng.normal(size=(500, 3))
+    dirs = rng.normal(size=(2000, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    pts = dirs * rng.uniform(0.02, 0.08, (500, 1))
+    pts = dirs * rng.uniform(0.02, 0.08, (2000, 1))
     d, n = sdf.query(pts[None])
+    d, n = d[0].numpy(), n[0].numpy()
     true = np.linalg.norm(pts, axis=1) - 0.05
-    assert np.abs(d[0].numpy() - true).max() < 0.003  # within about a voxel
-    assert np.median((n[0].numpy() * dirs).sum(1)) > 0.99  # outward normals
+    near = np.abs(true) < 0.004
+    assert near.sum() > 200
+    assert np.abs(d - true)[near].max() < SDF_NEAR_TOL
+    assert np.abs(d - true).max() < SDF_FAR_TOL
+    assert np.all((n * dirs).sum(1)[near] > NORMAL_NEAR_COS)  # outward normals
+    # Outside the grid: the way to the grid's outermost voxel centres, a safe lower bound of the true 0.45.
+    f = sdf.frame
+    to_box = 0.5 - (f.origin_W[0] + (f.size - 0.5) * f.voxel_size)
     far = float(sdf.query(np.array([[[0.5, 0.0, 0.0]]]))[0])
-    assert 0.4 < far <= 0.45  # outside the grid: a safe lower bound of the true 0.45
+    assert far == pytest.approx(to_box, abs=1e-6) and far < 0.45
+
+
+def test_compiled_distance_is_the_batch_query():
+    """The closure kernels' compiled distance and ``SignedDistanceBatch.query`` (used to measure
+    penetration) are the same function, inside and outside the grid, to float32 rounding."""
+    from usn_drake.grasping import closure_kernels as kernels
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    sphere.apply_translation([0.3, -0.1, 0.2])
+    sdf = sdf_from_mesh(sphere, voxel_size=0.003)
+    rng = np.random.default_rng(1)
+    pts = [0.3, -0.1, 0.2] + rng.uniform(-0.11, 0.11, (500, 3))
+    d_query = sdf.query(pts[None])[0][0].numpy()
+    grid = sdf.volume[0, 0].numpy()
+    f = sdf.frame
+    d_kernel = np.array([kernels.grid_distance(grid, np.asarray(f.origin_W, float), np.asarray(f.R_WG, float),
+                                               float(f.voxel_size), *p) for p in pts])
+    outside = np.any(np.abs(pts - f.origin_W - f.size * f.voxel_size / 2) > f.size * f.voxel_size / 2, axis=1)
+    assert 50 < outside.sum() < 450          # both kinds are exercised
+    np.testing.assert_allclose(d_kernel, d_query, atol=2e-6)   # float32 grids, float64 kernel
 
 
 def test_two_opposed_frictionless_contacts_have_zero_epsilon():
@@ -110,7 +149,11 @@ def test_closed_fingers_wrap_without_penetrating(cylinder):
         assert ic[1 + 2 * f] or ic[2 + 2 * f], LINKS[1 + 2 * f]
     pts = r.contact_points[0, 0][ic]
     radial = np.linalg.norm(pts[:, :2] - [0.5, 0.0], axis=1)
-    assert np.all(np.abs(radial - 0.035) < 0.003)  # contacts on the surface, no penetration beyond 3 mm
+    # Contacts lie on the surface: on the distance field's zero level, good to SDF_NEAR_TOL (the
+    # 96-gon's faces are within 0.02 mm of the circle); measured 0.18 mm. A link touches anywhere
+    # within 2 x CONTACT_TOL (2 mm) of the surface, so a contact point that were not brought down
+    # onto the surface would be off by up to that.
+    assert np.all(np.abs(radial - 0.035) < SDF_NEAR_TOL + 2e-5)
     scores = score_closures(r, sdf)
     assert scores.epsilon[0, 0] > 0.05
 
@@ -138,16 +181,27 @@ def test_ranking_is_by_mean_with_deterministic_ties():
 
 
 def test_probability_grid_shapes(cylinder):
+    """Distances on shapes known only through a 40^3 grid (4.7 mm voxels here): right to within
+    one of those voxels (measured 3.5 mm at the centre, where the staircase is worst)."""
     from usn_drake.geometry.grids import varley_fit, solid_voxelize
 
     mesh, _ = cylinder
     frame = varley_fit(mesh.vertices, np.eye(3))
     grid = solid_voxelize(mesh, frame).astype(np.float32)
     batch = sdf_from_probability_grids(np.stack([grid, grid]), frame)
-    assert len(batch) == 2
-    d, _ = batch.query(np.array([[[0.5, 0.0, 0.075]], [[0.5, 0.0, 0.2]]]))
-    assert float(d[0, 0]) < -0.02 and float(d[1, 0]) > 0.0
-    assert batch.stats[0].max_radius == pytest.approx(np.hypot(0.035, 0.075), rel=0.1)
+    assert len(batch) == 2 and batch.frame.voxel_size == frame.voxel_size / 2
+    # The cylinder (radius 35 mm, height 150 mm, axis x = 0.5, y = 0): its centre, 5 mm in from the
+    # side, 25 mm out from it, 10 mm above the top.
+    pts = np.array([[0.5, 0.0, 0.075], [0.53, 0.0, 0.075], [0.56, 0.0, 0.075], [0.5, 0.0, 0.16]])
+    true = np.array([-0.035, -0.005, 0.025, 0.01])
+    d, _ = batch.query(np.stack([pts, pts]))
+    np.testing.assert_array_equal(d[0].numpy(), d[1].numpy())
+    np.testing.assert_allclose(d[0].numpy(), true, atol=frame.voxel_size)
+    # Above the grid's box: a lower bound, positive and short of the true 50 mm.
+    above = float(batch.query(np.array([[[0.5, 0.0, 0.2]]] * 2))[0][0, 0])
+    assert 0 < above <= 0.05
+    assert batch.stats[0].max_radius == pytest.approx(np.hypot(0.035, 0.075), abs=batch.frame.voxel_size)
+    np.testing.assert_allclose(batch.stats[0].centroid, [0.5, 0.0, 0.075], atol=batch.frame.voxel_size)
 
 
 # The annealed chains must beat where they started by a clear margin: over 8 chains from seed 1 on

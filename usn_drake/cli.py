@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -25,6 +26,18 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def friction_coefficient(text: str) -> float:
+    """argparse type: a friction coefficient, a finite number >= 0 (NaN, inf and negatives refused:
+    NaN would silently score every grasp 0, inf makes the friction cones meaningless)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
     return value
 
 
@@ -148,8 +161,6 @@ def _cmd_complete(args: argparse.Namespace) -> int:
 def _cmd_grasp(args: argparse.Namespace) -> int:
     from usn_drake.app.grasp_files import plan_from_cloud
 
-    if args.mu < 0:
-        raise UserError(f"--mu must be >= 0, got {args.mu}")
     out = Path(args.out)
     doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples, candidates=args.candidates,
                           metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
@@ -241,6 +252,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_completion(repeats=args.repeats)
     elif args.what == "grasping":
         result = bench.bench_grasping()
+    elif args.what == "fidelity":
+        from usn_drake.app.fidelity import DEFAULT_OBJECTS, DEFAULT_POSES, bench_fidelity
+
+        from usn_drake.data import catalog
+
+        objects = tuple(o for o in (args.objects or ",".join(DEFAULT_OBJECTS)).split(",") if o)
+        for name in objects:
+            try:
+                catalog.load_object(name)
+            except (KeyError, ValueError) as exc:
+                raise UserError(f"--objects: {exc}") from None
+        progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
+        result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
+                                progress=progress)
     elif args.what == "trial":
         result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
                                    out_dir=Path(args.keep) if args.keep else None)
@@ -320,7 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--metric", choices=["epsilon", "volume"], default="epsilon")
     gr.add_argument("--method", choices=["usn", "sn", "va"], default="usn")
     gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform")
-    gr.add_argument("--mu", type=float, default=1.0, help="friction coefficient (GraspIt's rubber: 1.0)")
+    gr.add_argument("--mu", type=friction_coefficient, default=1.0,
+                    help="friction coefficient, finite and >= 0 (GraspIt's rubber: 1.0)")
     gr.add_argument("--seed", type=int, default=0)
     gr.add_argument("--top", type=positive_int, default=20,
                     help="keep the best N grasps, with their wrench-space volumes (default 20)")
@@ -334,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     qu = sub.add_parser("quality", help="score given grasps on a mesh (e.g. the ground truth) with the same closure")
     qu.add_argument("--mesh", required=True)
     qu.add_argument("--grasps", required=True)
-    qu.add_argument("--mu", type=float, default=1.0)
+    qu.add_argument("--mu", type=friction_coefficient, default=1.0, help="friction coefficient, finite and >= 0")
     qu.add_argument("--out", help="write the scores as JSON")
     qu.add_argument("--show", type=positive_int, default=10)
     qu.set_defaults(func=_cmd_quality)
@@ -368,13 +394,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_evaluate)
 
     bench = sub.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
-    bench.add_argument("what", choices=["station", "data", "meshing", "completion", "grasping", "trial"])
+    bench.add_argument("what", choices=["station", "data", "meshing", "completion", "grasping", "trial", "fidelity"])
     bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"))
     bench.add_argument("--repeats", type=positive_int, default=5)
     bench.add_argument("--out", help="also write the JSON here")
     bench.add_argument("--no-sweep", action="store_true",
                        help="trial: only the default trial (not the 5 yaws x 2 viewpoints x usn/oracle sweep)")
     bench.add_argument("--keep", help="trial: keep every run's files under this folder")
+    bench.add_argument("--objects", help="fidelity: comma-separated object names (default: five YCB objects)")
+    bench.add_argument("--poses", type=positive_int, help="fidelity: palm poses per object (default 20)")
+    bench.add_argument("--workers", type=positive_int, help="fidelity: processes, one object each (default 1)")
+    bench.add_argument("--quiet", action="store_true", help="fidelity: no progress lines on stderr")
     bench.set_defaults(func=_cmd_bench)
     return parser
 

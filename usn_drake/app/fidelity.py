@@ -215,10 +215,12 @@ def _hold_settings():
 class DrakeHandJudge:
     """Closes the simulated BH8-282 on one object at given palm poses."""
 
-    def __init__(self, name: str, mesh: trimesh.Trimesh, hold: bool = True):
+    def __init__(self, name: str, mesh: trimesh.Trimesh, hold: bool = True, object_fixed: bool = False):
+        """``object_fixed`` welds the object where it is (no hold test then): the fingers close on
+        it without pushing it, which separates the closure's geometry from the object's motion."""
         from usn_drake.data.object_model import build_object_model
 
-        self.name, self.mesh, self.hold = name, mesh, hold
+        self.name, self.mesh, self.hold, self.object_fixed = name, mesh, hold and not object_fixed, object_fixed
         self.model = build_object_model(name, mesh)
         self.plant_config, self.driver, self.trial = _hold_settings()
 
@@ -239,6 +241,8 @@ class DrakeHandJudge:
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("bh_palm", hand), RigidTransform(X_WP))
         (obj,) = parser.AddModels(str(self.model.sdf_path))
         body = plant.GetBodyByName("object", obj)
+        if self.object_fixed:
+            plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform())
         joints = _actuated_joint_names(plant, hand)
         _set_gains(plant, hand, *_barrett_gains(self.driver, joints))
         motors = BarrettMotorsToDesiredState(joints)
@@ -247,7 +251,8 @@ class DrakeHandJudge:
         plant.GetJointByName("bh_finger2_spread", hand).set_default_angle(spread)
         plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
         plant.Finalize()
-        plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform())  # the mesh is in world coordinates
+        if not self.object_fixed:
+            plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform())  # the mesh is in world coordinates
 
         motors = builder.AddSystem(BarrettMotorsToDesiredState(joints))
         a, T = self.trial.finger_close_angle, self.trial.close_duration
@@ -412,48 +417,59 @@ class PoseComparison:
 
 
 def diagnose(c: PoseComparison) -> list[str]:
-    """Short reasons for where the planner and Drake part ways on one pose."""
+    """Short reasons, ``"kind: detail"``, for where the planner and Drake part ways on one pose."""
     out = []
     sunk = {p: d for p, d in c.sink_open.items() if d > SINK_REPORTED}
-    if sunk.get("palm"):
-        out.append(f"planner palm sinks {1000 * sunk['palm']:.1f} mm into the object at the planned pose")
-    knuckles = [p for p in ("f1_knuckle", "f2_knuckle") if sunk.get(p) or c.drake.touching.get(p)]
+    if "palm" in sunk:
+        out.append(f"palm sinks: the planner's palm is {1000 * sunk['palm']:.1f} mm inside the object at X_WP")
+    knuckles = [p for p in ("f1_knuckle", "f2_knuckle") if p in sunk or c.drake.touching.get(p)]
     if knuckles:
-        out.append(f"knuckle {'/'.join(k[:2] for k in knuckles)} (not in the planner's hand) "
-                   + ("sinks into" if any(sunk.get(k) for k in knuckles) else "touches") + " the object")
+        depth = max(c.sink_open.get(k, 0.0) for k in knuckles)
+        out.append(f"knuckle in the way: {'/'.join(knuckles)} (not in the planner's hand) "
+                   + (f"{1000 * depth:.1f} mm inside the object at X_WP" if depth > SINK_REPORTED
+                      else "touches the object in Drake"))
     sunk_links = [p for p, d in c.sink_planned.items() if d > SINK_REPORTED and p in LINKS and p != "palm"]
     if sunk_links:
-        out.append("planner closes " + ", ".join(f"{p} {1000 * c.sink_planned[p]:.1f} mm" for p in sunk_links)
-                   + " into the object")
+        out.append("link sinks: the planner closes " + ", ".join(f"{p} {1000 * c.sink_planned[p]:.1f} mm"
+                                                               for p in sunk_links) + " into the object")
     if c.drake.pushed > PUSHED_AWAY:
-        out.append(f"Drake object pushed away {100 * c.drake.pushed:.1f} cm during closing")
-    err = c.joint_error_deg
+        out.append(f"object pushed away: Drake's free object moved {100 * c.drake.pushed:.1f} cm while closing")
+    err, first = c.joint_error_deg, c.first_touch_error_deg
     for i, f in enumerate(FINGERS):
         prox, dist = err[2 * i], err[2 * i + 1]
         link_p, link_d = f"f{f}_proximal", f"f{f}_distal"
         planner_free = not (c.planner_touching[link_p] or c.planner_touching[link_d])
         drake_free = not (c.drake.touching[link_p] or c.drake.touching[link_d])
-        if planner_free and drake_free and max(prox, dist) > TARGET_JOINT_ERROR_DEG:
-            out.append(f"f{f} free in both: planner closes to the joint limit, Drake's motor stops at "
-                       f"{np.rad2deg(c.drake_joints[2 * i]):.0f} deg")
-        elif prox <= TARGET_JOINT_ERROR_DEG < dist:
-            out.append(f"f{f} distal breakaway differs ({dist:.0f} deg)")
+        if planner_free and drake_free:
+            if max(prox, dist) > TARGET_JOINT_ERROR_DEG:
+                out.append(f"free finger: f{f} touches nothing; the planner closes it to the joint limit, "
+                           f"Drake's motor to {np.rad2deg(c.drake_joints[2 * i]):.0f} deg")
         elif prox > TARGET_JOINT_ERROR_DEG:
-            out.append(f"f{f} proximal differs {prox:.0f} deg")
+            at_touch = first[2 * i]
+            out.append(f"finger stops elsewhere: f{f} proximal {prox:.0f} deg off"
+                       + (f" ({at_touch:.0f} deg off when Drake's finger first touched: squeezed on after)"
+                          if np.isfinite(at_touch) and at_touch < prox - TARGET_JOINT_ERROR_DEG else ""))
+        elif dist > TARGET_JOINT_ERROR_DEG:
+            out.append(f"distal breakaway differs: f{f} distal {dist:.0f} deg off")
     for l, agree in zip(LINKS, c.links_agree):
         if not agree:
-            if c.planner_touching[l]:
-                out.append(f"{l}: planner contact, none in Drake")
-            else:
-                out.append(f"{l}: Drake contact ({c.drake.force[l]:.2f} N) the planner misses")
+            out.append(f"planner contact Drake lacks: {l}" if c.planner_touching[l] else
+                       f"Drake contact the planner misses: {l} ({c.drake.force[l]:.1f} N)")
     if not c.closure_agrees:
-        if c.planner_closure:
-            out.append(f"planner force closure (eps {c.planner_epsilon:.3f}) but Drake drops it "
-                       f"({c.drake.failed_direction})")
-        else:
-            out.append("planner no force closure but Drake holds in all six directions"
-                       " (contact patches and finger squeeze resist more than point contacts)")
+        out.append(f"closure: planner force closure (eps {c.planner_epsilon:.3f}), Drake drops it "
+                   f"({c.drake.failed_direction})" if c.planner_closure else
+                   "closure: planner no force closure, Drake holds in all six directions")
     return out
+
+
+def _reason_counts(rows: list[PoseComparison]) -> dict[str, int]:
+    """On how many poses each kind of reason appears."""
+    counts: dict[str, int] = {}
+    for r in rows:
+        for kind in {d.split(":", 1)[0] if not d.startswith("closure") else d.split("(")[0].strip()
+                     for d in r.diagnosis}:
+            counts[kind] = counts.get(kind, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
 def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0, progress=None) -> dict:
@@ -515,17 +531,6 @@ def _summary(rows: list[PoseComparison]) -> dict:
     }
 
 
-def _reason_counts(rows: list[PoseComparison]) -> dict[str, int]:
-    """How often each kind of diagnosis appears (the text up to its numbers)."""
-    import re
-
-    counts: dict[str, int] = {}
-    for r in rows:
-        for kind in {re.sub(r"f\d|[\d.]+ ?(mm|cm|deg)|\(.*?\)|eps [\d.]+", "", d).strip() for d in r.diagnosis}:
-            counts[kind] = counts.get(kind, 0) + 1
-    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
-
-
 def _row_json(r: PoseComparison) -> dict:
     return {"object": r.object, "candidate": r.candidate, "spread": round(r.spread, 4),
             "joint_error_deg": dict(zip(JOINT_NAMES, np.round(r.joint_error_deg, 1).tolist())),
@@ -544,16 +549,36 @@ def _row_json(r: PoseComparison) -> dict:
             "diagnosis": r.diagnosis}
 
 
+def _compare_named(name: str, poses: int, mu: float) -> dict:
+    from usn_drake.data import catalog
+
+    return compare_object(name, catalog.load_object(name), poses, mu)
+
+
 def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFAULT_POSES, mu: float = 1.0,
-                   worst: int = 15, progress=None) -> dict:
-    """Planner vs Drake closure on ``objects`` x ``poses``: the JSON of ``usn-drake bench fidelity``."""
+                   worst: int = 15, workers: int = 1, progress=None) -> dict:
+    """Planner vs Drake closure on ``objects`` x ``poses``: the JSON of ``usn-drake bench fidelity``.
+
+    ``workers`` > 1 closes the objects in that many processes (one object each at a time)."""
     from usn_drake.app.machine import machine_info
     from usn_drake.data import catalog
 
     t0 = time.perf_counter()
     per_object, rows, timings = {}, [], {}
-    for name in objects:
-        result = compare_object(name, catalog.load_object(name), poses, mu, progress)
+    if workers > 1 and len(objects) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # Build each object model once up front (CoACD), so workers never race to write the cache.
+        for name in objects:
+            from usn_drake.data.object_model import build_object_model
+
+            build_object_model(name, catalog.load_object(name))
+        with ProcessPoolExecutor(min(workers, len(objects)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            results = list(pool.map(_compare_named, objects, [poses] * len(objects), [mu] * len(objects)))
+    else:
+        results = (compare_object(name, catalog.load_object(name), poses, mu, progress) for name in objects)
+    for name, result in zip(objects, results):
         p = result["planned"]
         per_object[name] = {**_summary(result["rows"]), "candidates": p.candidates, "reached": p.reached,
                             "reached_with_closure_fraction": round(p.closure_fraction, 3)}
@@ -567,6 +592,7 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
     worst_rows = sorted(rows, key=lambda r: -r.badness)[:worst]
     total = time.perf_counter() - t0
     return {"benchmark": "fidelity", "objects": list(objects), "poses_per_object": poses, "mu": mu,
+            "workers": workers,
             "setup": {"hold_directions": list(HOLD_DIRECTIONS), "hold_duration_s": HOLD_DURATION,
                       "hold_tolerance_m": HOLD_TOLERANCE, "contact_force_min_N": CONTACT_FORCE_MIN,
                       "close": "flexion motors ramped to the trial's finger_close_angle over close_duration, "

@@ -9,7 +9,9 @@ def machine_info() -> dict:
     import os
 
     info = {"platform": platform.platform(), "python": platform.python_version(),
-            "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()}
+            "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+            # Shared machines: a load above the core count slows every timing in the same result.
+            "load_average_1m": round(os.getloadavg()[0], 2)}
     try:
         import pydrake
 

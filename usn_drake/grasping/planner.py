@@ -9,6 +9,7 @@ kept. Ties break by candidate index, so the ranking is deterministic.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -21,6 +22,8 @@ from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
 from usn_drake.grasping.quality import CONE_EDGES, grasp_quality
 from usn_drake.grasping.sdf import SignedDistanceBatch
 
+log = logging.getLogger(__name__)
+
 METRICS = ("epsilon", "volume")
 DEFAULT_TOP = 20  # grasps kept (and given volumes) by default
 
@@ -29,6 +32,7 @@ DEFAULT_TOP = 20  # grasps kept (and given volumes) by default
 class Scores:
     epsilon: np.ndarray   # C x S
     volume: np.ndarray    # C x S (NaN where not computed)
+    epsilon_status: dict = field(default_factory=dict)   # pairs per way epsilon was found (see ``_measure``)
 
 
 def _pair_arrays(result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndarray):
@@ -39,18 +43,33 @@ def _pair_arrays(result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndar
 
 
 def _measure(quantity: str, result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndarray,
-             mu: float) -> np.ndarray:
+             mu: float) -> tuple[np.ndarray, dict[str, int]]:
     """epsilon or volume of the (candidate, shape) ``pairs``: the compiled kernel for all, qhull for
-    those it hands back. (Wrenches spanning < 6 dimensions have both 0.)"""
+    every pair it does not answer itself (DEGENERATE: e.g. too many wrenches for its tables, or no
+    first simplex; FAILED: numerically awkward). Wrenches spanning < 6 dimensions have both 0.
+
+    Also returns how many pairs went each way (``STATUS_KEYS``); qhull failures are logged."""
+    if not np.isfinite(mu) or mu < 0:
+        raise ValueError(f"friction coefficient mu must be finite and >= 0, got {mu}")
     points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
     kernel = wrench_space.epsilon_batch if quantity == "epsilon" else wrench_space.volume_batch
     out, status = kernel(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact, centroids, radii,
                          float(mu), CONE_EDGES)
-    for i in np.flatnonzero(status == wrench_space.FAILED):
+    counts = {"kernel_ok": int((status == wrench_space.OK).sum()),
+              "kernel_no_closure": int((status == wrench_space.NO_CLOSURE).sum()),
+              "degenerate_to_qhull": int((status == wrench_space.DEGENERATE).sum()),
+              "failed_to_qhull": int((status == wrench_space.FAILED).sum()),
+              "qhull_positive": 0, "qhull_zero": 0, "qhull_failed": 0}
+    for i in np.flatnonzero((status == wrench_space.FAILED) | (status == wrench_space.DEGENERATE)):
         mask = in_contact[i]
-        out[i] = getattr(grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu), quantity) \
-            if mask.sum() >= 2 else 0.0
-    return out
+        q = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu) if mask.sum() >= 2 else None
+        out[i] = getattr(q, quantity) if q is not None else 0.0
+        counts["qhull_failed" if q is not None and q.failed else "qhull_positive" if out[i] > 0 else "qhull_zero"] += 1
+    if counts["qhull_failed"]:
+        log.warning("%s: qhull failed on %d of %d pairs handed back by the kernel (scored 0)", quantity,
+                    counts["qhull_failed"], counts["degenerate_to_qhull"] + counts["failed_to_qhull"])
+    log.debug("%s of %d pairs: %s", quantity, len(pairs), counts)
+    return out, counts
 
 
 def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0,
@@ -62,9 +81,9 @@ def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 
     ~0.1 ms a pair), with qhull for the rare pairs it hands back; volume needs each
     pair's whole hull, about 15x dearer (see ``wrench_volumes``)."""
     C, S = result.touched.shape
-    eps = _measure("epsilon", result, sdf, np.argwhere(np.ones((C, S), bool)), mu)
+    eps, counts = _measure("epsilon", result, sdf, np.argwhere(np.ones((C, S), bool)), mu)
     wanted = np.ones(C, bool) if volume is True else np.zeros(C, bool) if volume is False else np.asarray(volume)
-    return Scores(eps.reshape(C, S), wrench_volumes(result, sdf, wanted, mu))
+    return Scores(eps.reshape(C, S), wrench_volumes(result, sdf, wanted, mu), counts)
 
 
 def wrench_volumes(result: ClosureResult, sdf: SignedDistanceBatch, candidates: np.ndarray,
@@ -79,7 +98,7 @@ def wrench_volumes(result: ClosureResult, sdf: SignedDistanceBatch, candidates: 
     pairs = np.argwhere(np.asarray(candidates, bool)[:, None] & np.ones((1, S), bool))
     if len(pairs) == 0:
         return vol
-    vol[pairs[:, 0], pairs[:, 1]] = _measure("volume", result, sdf, pairs, mu)
+    vol[pairs[:, 0], pairs[:, 1]] = _measure("volume", result, sdf, pairs, mu)[0]
     return vol
 
 

@@ -14,6 +14,7 @@ score thousands of grasps with the same wrenches and agree with it to ~1e-6.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,10 +23,14 @@ from scipy.spatial import ConvexHull, QhullError
 CONE_EDGES = 8
 
 
+log = logging.getLogger(__name__)
+
+
 @dataclass(frozen=True)
 class Quality:
     epsilon: float
     volume: float
+    failed: bool = False   # qhull could not build the hull (logged); epsilon and volume are then 0
 
 
 def friction_cone(normal_out: np.ndarray, mu: float, edges: int = CONE_EDGES,
@@ -78,8 +83,10 @@ def grasp_quality(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndar
         # about 40 % faster on that degenerate input when it may perturb it
         # (by ~1e-11, far below what changes epsilon or v).
         hull = ConvexHull(w, qhull_options="QJ")
-    except QhullError:
-        return Quality(0.0, 0.0)
+    except QhullError as exc:
+        log.warning("qhull failed on %d wrenches of %d contacts (scored 0): %s", len(w), len(points),
+                    str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
+        return Quality(0.0, 0.0, failed=True)
     # Facets: normal . x + offset <= 0 inside; the origin's distance to a facet is -offset.
     distances = -hull.equations[:, -1]
     epsilon = float(distances.min()) if np.all(distances > 1e-12) else 0.0

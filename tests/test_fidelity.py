@@ -1,0 +1,176 @@
+"""The planner's closure against Drake's (issue 10, item 6), and failures made visible (item 5).
+
+A 6 x 8 x 12 cm box, closed top-down and from the side by the planner and by
+the simulated BH8-282 (the station's hand, driver and object model). With the
+box welded in place, Drake's fingers first touch where the planner says they
+stop, and then squeeze on into the compliant box; with the box free, as in
+``bench fidelity``, the knuckles (which the planner's hand lacks) push it away
+first: that disagreement is kept as a strict xfail until issue 10 items 1-3
+land.
+"""
+
+from __future__ import annotations
+
+import logging
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+
+from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
+from usn_drake.grasping.candidates import palm_pose
+from usn_drake.grasping.sdf import ShapeStats, sdf_from_mesh
+
+BOX = (0.06, 0.08, 0.12)
+POSES = {  # name: (palm position on the approach line, approach, roll about it); spread 0
+    "top": ([0.0, 0.0, 0.15], [0.0, 0.0, -1.0], 0.0),
+    "side": ([0.0, 0.15, 0.0], [0.0, -1.0, 0.0], np.pi / 2),
+}
+# Drake's first touch is sampled every FIRST_TOUCH_EVERY (10 ms) while the motors ramp at
+# 2.2 rad/s: up to 1.3 deg late; the planner's 1 mm contact tolerance is 0.4-0.8 deg at the
+# links' 7-13 cm levers. Measured: within 0.7 deg on both poses.
+FIRST_TOUCH_TOL_DEG = 2.0
+# After the first touch Drake's fingers squeeze on into the compliant box (hydroelastic
+# modulus 5e5 Pa, up to 5 N m per proximal joint): measured 2-6 deg proximal, 0.3-8 deg
+# distal on these poses. Never less than the planner's angle (less the first-touch tolerance).
+SQUEEZE_MAX_DEG = 10.0
+FINGER_LINKS = [l for l in LINKS if l != "palm"]
+
+
+@pytest.fixture(scope="module")
+def box_closures():
+    from usn_drake.app.fidelity import DrakeHandJudge
+
+    mesh = trimesh.creation.box(extents=BOX)
+    sdf = sdf_from_mesh(mesh)
+    X = np.stack([palm_pose(np.array(p), np.array(a), r) for p, a, r in POSES.values()])
+    planner = close_hand(X, np.zeros(len(X)), sdf)
+    judge = DrakeHandJudge("fidelity_box_6x8x12", mesh, object_fixed=True)
+    drake = {name: judge.close(planner.X_WP[k, 0], 0.0) for k, name in enumerate(POSES)}
+    return SimpleNamespace(mesh=mesh, sdf=sdf, planner=planner, drake=drake)
+
+
+@pytest.mark.parametrize("pose", list(POSES))
+def test_planner_and_drake_touch_the_same_finger_links(box_closures, pose):
+    k = list(POSES).index(pose)
+    planner = {l for l, c in zip(LINKS, box_closures.planner.in_contact[k, 0]) if c and l != "palm"}
+    drake = {l for l in FINGER_LINKS if box_closures.drake[pose].touching[l]}
+    assert box_closures.planner.touched[k, 0]
+    assert planner == drake, f"{pose}: planner {sorted(planner)}, Drake {sorted(drake)}"
+    assert planner, "the pose must close on the box"
+
+
+@pytest.mark.parametrize("pose", list(POSES))
+def test_drake_fingers_first_touch_where_the_planner_stops(box_closures, pose):
+    k = list(POSES).index(pose)
+    planned = np.rad2deg(box_closures.planner.joints[k, 0, 1:])
+    d = box_closures.drake[pose]
+    first, closed = np.rad2deg(d.first_touch), np.rad2deg(d.joints)
+    assert np.all(np.isfinite(first)), f"{pose}: a finger never touched in Drake"
+    np.testing.assert_allclose(first, planned, atol=FIRST_TOUCH_TOL_DEG, err_msg=f"{pose}: at first touch")
+    squeeze = closed - planned
+    assert np.all(squeeze > -FIRST_TOUCH_TOL_DEG), f"{pose}: Drake stopped short of the planner: {squeeze}"
+    assert np.all(squeeze < SQUEEZE_MAX_DEG), f"{pose}: Drake closed on by {squeeze} deg"
+
+
+@pytest.mark.xfail(strict=True, reason="issue 10 item 1: the knuckles stand 1 cm proud of the palm in "
+                   "bh282.sdf but not in the planner's hand; at the planner's contact pose they sit ~9 mm "
+                   "inside the box and push the free box away, so the closures part ways")
+def test_free_box_closes_as_planned(box_closures):
+    from usn_drake.app.fidelity import DrakeHandJudge
+
+    judge = DrakeHandJudge("fidelity_box_6x8x12", box_closures.mesh, hold=False)
+    d = judge.close(box_closures.planner.X_WP[0, 0], 0.0)
+    planner = {l for l, c in zip(LINKS, box_closures.planner.in_contact[0, 0]) if c and l != "palm"}
+    assert planner == {l for l in FINGER_LINKS if d.touching[l]}
+    np.testing.assert_allclose(np.rad2deg(d.joints), np.rad2deg(box_closures.planner.joints[0, 0, 1:]), atol=3.0)
+
+
+def test_penetration_finds_the_knuckles_inside_the_box(box_closures):
+    """The diagnosis the bench reports: at the planner's top-down contact pose the palm face lies on
+    the box (within the closure's 1 mm tolerance) and the knuckles, 1 cm proud, lie inside it."""
+    from usn_drake.app.fidelity import penetration
+    from usn_drake.robots.barrett import DISTAL_COUPLING_OFFSET
+
+    open_hand = np.array([0.0] + [0.0, DISTAL_COUPLING_OFFSET] * 3)
+    depth = penetration(box_closures.sdf, box_closures.planner.X_WP[0, 0], open_hand)
+    assert depth["palm"] < 0.0015
+    assert 0.008 < depth["f1_knuckle"] < 0.0105 and 0.008 < depth["f2_knuckle"] < 0.0105
+
+
+# --------------------------------------------------------------------------- item 5
+
+
+def _sphere_grasp(contacts: int, radius: float = 0.05):
+    """A ClosureResult of one pair with ``contacts`` point contacts spread over a sphere (force
+    closure), and the matching shape statistics."""
+    golden = np.pi * (3 - np.sqrt(5))
+    i = np.arange(contacts) + 0.5
+    z = 1 - 2 * i / contacts
+    p = np.stack([np.sqrt(1 - z ** 2) * np.cos(golden * i), np.sqrt(1 - z ** 2) * np.sin(golden * i), z], 1)
+    result = ClosureResult(np.eye(4)[None, None], np.zeros((1, 1, 7)), np.ones((1, 1), bool),
+                           (radius * p)[None, None], p[None, None], np.ones((1, 1, contacts), bool))
+    return result, SimpleNamespace(stats=[ShapeStats(np.zeros(3), radius)])
+
+
+def test_degenerate_kernel_status_goes_to_qhull():
+    """17 contacts are 136 cone-edge wrenches, more than the kernel's tables take: it answers
+    DEGENERATE, and the planner must score the pair with qhull, not as no closure."""
+    from usn_drake.grasping import planner, wrench_space
+    from usn_drake.grasping.quality import grasp_quality
+
+    result, sdf = _sphere_grasp(17)
+    _, status = wrench_space.epsilon_batch(result.contact_points[0], result.contact_normals[0],
+                                           result.in_contact[0], np.zeros((1, 3)), np.array([0.05]), 1.0, 8)
+    assert status[0] == wrench_space.DEGENERATE
+    scores = planner.score_closures(result, sdf, volume=True)
+    reference = grasp_quality(result.contact_points[0, 0], result.contact_normals[0, 0], np.zeros(3), 0.05)
+    assert reference.epsilon > 0
+    assert scores.epsilon[0, 0] == pytest.approx(reference.epsilon, rel=1e-9)
+    assert scores.volume[0, 0] == pytest.approx(reference.volume, rel=1e-9)
+    assert scores.epsilon_status["degenerate_to_qhull"] == 1 and scores.epsilon_status["qhull_positive"] == 1
+
+
+def test_qhull_failure_is_logged_not_silent(monkeypatch, caplog):
+    from scipy.spatial import QhullError
+
+    from usn_drake.grasping import planner, quality
+
+    def broken(*args, **kwargs):
+        raise QhullError("QH6154 qhull precision error: initial simplex is flat")
+
+    monkeypatch.setattr(quality, "ConvexHull", broken)
+    result, sdf = _sphere_grasp(17)
+    with caplog.at_level(logging.WARNING):
+        scores = planner.score_closures(result, sdf, volume=False)
+    assert scores.epsilon[0, 0] == 0.0 and scores.epsilon_status["qhull_failed"] == 1
+    messages = [r.getMessage() for r in caplog.records]
+    assert any("qhull failed" in m and "QH6154" in m for m in messages), messages
+    assert any(r.name == "usn_drake.grasping.planner" for r in caplog.records)
+
+
+@pytest.mark.parametrize("command", [["grasp", "--cloud", "c.npy"], ["quality", "--mesh", "m.obj", "--grasps", "g.json"]])
+@pytest.mark.parametrize("mu", ["nan", "NaN", "-0.5", "inf", "-inf", "1e400", "rubber"])
+def test_bad_mu_is_refused_with_exit_status_2(command, mu, capsys):
+    from usn_drake.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(command + ["--mu", mu])
+    assert exc.value.code == 2
+    assert "--mu" in capsys.readouterr().err
+
+
+def test_good_mu_is_accepted():
+    from usn_drake.cli import build_parser
+
+    for mu in ("0", "0.5", "1", "2.5"):
+        assert build_parser().parse_args(["quality", "--mesh", "m", "--grasps", "g", "--mu", mu]).mu == float(mu)
+
+
+def test_core_refuses_nan_mu():
+    from usn_drake.grasping import planner
+
+    result, sdf = _sphere_grasp(4)
+    with pytest.raises(ValueError, match="mu"):
+        planner.score_closures(result, sdf, mu=float("nan"), volume=False)
