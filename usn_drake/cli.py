@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError
+from usn_drake.fileio import OutputError
 from usn_drake.station.yaml_check import ScenarioError
 
 
@@ -414,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ScenarioError, UserError, DatasetError, CloudError, CheckpointError, GraspFileError) as exc:
+    except (ScenarioError, UserError, DatasetError, CloudError, CheckpointError, GraspFileError, OutputError) as exc:
         print(f"usn-drake: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

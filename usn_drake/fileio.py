@@ -47,3 +47,54 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+class OutputError(ValueError):
+    """An output path that cannot be used (a file where a folder must go, not writable, ...)."""
+
+
+def check_output_folder(out_dir: str | Path) -> Path:
+    """Fail before any work if ``out_dir`` cannot become a result folder."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"{out_dir}: exists and is not a folder")
+    parent = out_dir.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{out_dir}: cannot write in {parent}")
+    return out_dir
+
+
+class ResultFolder:
+    """Build a result folder beside its final place and swap it in at the end.
+
+    ``with ResultFolder(out) as tmp:`` — write everything under ``tmp``; on success the
+    folder replaces ``out`` (an old result is moved aside first and then deleted), so a
+    killed run leaves either the old complete result or nothing new, never a mix."""
+
+    def __init__(self, out_dir: str | Path):
+        self.out_dir = check_output_folder(out_dir)
+        self.tmp: Path | None = None
+
+    def __enter__(self) -> Path:
+        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(tempfile.mkdtemp(dir=self.out_dir.parent, prefix=f".{self.out_dir.name}.", suffix=".tmp"))
+        os.chmod(self.tmp, 0o777 & ~_umask())
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        import shutil
+
+        if exc_type is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return False
+        old = None
+        if self.out_dir.exists():
+            old = Path(tempfile.mkdtemp(dir=self.out_dir.parent, prefix=f".{self.out_dir.name}.", suffix=".old"))
+            os.rmdir(old)
+            os.replace(self.out_dir, old)
+        os.replace(self.tmp, self.out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return False

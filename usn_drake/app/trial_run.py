@@ -28,7 +28,8 @@ import trimesh
 
 from usn_drake.app.machine import machine_info
 from usn_drake.app.plots import save_perception_figure
-from usn_drake.fileio import write_atomically, write_json, write_with
+from usn_drake.fileio import (OutputError, ResultFolder, check_output_folder, write_atomically, write_json,
+                              write_with)
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
 
 STAGES = ("perception", "completion", "grasp_selection", "motion_planning", "execution")
@@ -82,6 +83,13 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
     say = progress or (lambda message: None)
+    out_dir = check_output_folder(out_dir)
+    if html is not None:
+        html = Path(html)
+        if html.exists() and html.is_dir():
+            raise OutputError(f"--html {html}: is a folder, not a file")
+        if html.suffix.lower() != ".html":
+            raise OutputError(f"--html {html}: must end in .html")
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     if html is not None and meshcat is None:
@@ -136,46 +144,57 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         timings["hold"] = time.perf_counter() - t
 
     say("writing results")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    X_WC = station.X_WC[p.camera].GetAsMatrix4()
-    files = _cloud_files(out_dir, points_W, X_WC)
-    t = time.perf_counter()
-    object_name = _object_name(station, scenario)
-    save_perception_figure(out_dir / "perception.png", color, depth, points_W, f"{object_name} seen by {p.camera}")
-    files["figure"] = "perception.png"
-    if full:
-        files.update(_trial_files(out_dir, trial, context, scenario, result))
-    timings["figures"] = time.perf_counter() - t
-    if meshcat is not None and html is not None:
-        meshcat.StopRecording()
-        meshcat.PublishRecording()
-        write_atomically(html, meshcat.StaticHtml())
-        files["html"] = str(html)
-    timings["total"] = time.perf_counter() - t_start
-    summary = {
-        "scenario": str(scenario_path) if scenario_path else None,
-        "stages_run": ["perception"] if not full else list(STAGES[:-1]) if until == "planning" else list(STAGES),
-        "hardware": hardware,
-        "object": _object_summary(station, scenario, context),
-        "perception": {
-            "camera": p.camera,
-            "X_WC": X_WC.tolist(),
-            "point_count": int(len(points_W)),
-            "cloud_bounds_world": [points_W.min(0).tolist(), points_W.max(0).tolist()],
-        },
-        "files": files,
-        "sim_time": simulator.get_context().get_time(),
-        "random_seed": scenario.random_seed,
-        "machine": machine_info(),
-        "timings": {k: round(v, 4) for k, v in timings.items()},
-    }
-    if result is not None:
-        result["timings"] = summary["timings"]
-        result["machine"] = summary["machine"]
-        write_json(out_dir / "result.json", result)
-        summary["outcome"] = {k: result[k] for k in ("status", "reason", "stage")}
-    write_json(out_dir / "summary.json", summary)
+    # Everything goes to a sibling folder that replaces out_dir at the end: a killed run leaves
+    # the old result whole, or nothing new.
+    with ResultFolder(out_dir) as work:
+        X_WC = station.X_WC[p.camera].GetAsMatrix4()
+        files = _cloud_files(work, points_W, X_WC)
+        t = time.perf_counter()
+        object_name = _object_name(station, scenario)
+        save_perception_figure(work / "perception.png", color, depth, points_W, f"{object_name} seen by {p.camera}")
+        files["figure"] = "perception.png"
+        if full:
+            files.update(_trial_files(work, trial, context, scenario, result))
+        timings["figures"] = time.perf_counter() - t
+        if meshcat is not None and html is not None:
+            meshcat.StopRecording()
+            meshcat.PublishRecording()
+            inside = _inside(html, out_dir)
+            write_atomically(work / inside if inside else html, meshcat.StaticHtml())
+            files["html"] = str(html)
+        timings["total"] = time.perf_counter() - t_start
+        summary = {
+            "scenario": str(scenario_path) if scenario_path else None,
+            "stages_run": ["perception"] if not full else list(STAGES[:-1]) if until == "planning" else list(STAGES),
+            "hardware": hardware,
+            "object": _object_summary(station, scenario, context),
+            "perception": {
+                "camera": p.camera,
+                "X_WC": X_WC.tolist(),
+                "point_count": int(len(points_W)),
+                "cloud_bounds_world": [points_W.min(0).tolist(), points_W.max(0).tolist()],
+            },
+            "files": files,
+            "sim_time": simulator.get_context().get_time(),
+            "random_seed": scenario.random_seed,
+            "machine": machine_info(),
+            "timings": {k: round(v, 4) for k, v in timings.items()},
+        }
+        if result is not None:
+            result["timings"] = summary["timings"]
+            result["machine"] = summary["machine"]
+            write_json(work / "result.json", result)
+            summary["outcome"] = {k: result[k] for k in ("status", "reason", "stage")}
+        write_json(work / "summary.json", summary)
     return RunResult(out_dir=out_dir, object_cloud_W=points_W, summary=summary, timings=timings, result=result)
+
+
+def _inside(path: Path, folder: Path) -> Path | None:
+    """``path`` relative to ``folder`` when it lies inside it (then it is written with the folder)."""
+    try:
+        return Path(path).resolve().relative_to(Path(folder).resolve())
+    except ValueError:
+        return None
 
 
 def _object_name(station, scenario: Scenario) -> str:
