@@ -5,8 +5,7 @@ import pytest
 import torch
 
 from usn_drake.completion.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
-from usn_drake.completion.networks import (PAPER_USN, USN, VA, USNConfig, VAConfig, count_parameters,
-                                           set_mc_dropout)
+from usn_drake.completion.networks import PAPER_USN, USN, VA, USNConfig, VAConfig, count_parameters
 from usn_drake.completion.sampler import ShapeCompleter, completion_meshes
 
 SMALL = USNConfig(width=0.125)

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 from usn_drake.geometry.grids import (CloudError, GridFrame, check_cloud, occupancy_from_points, solid_voxelize,
                                       varley_fit)
 from usn_drake.geometry.jaccard import jaccard_grids, jaccard_meshes
-from usn_drake.geometry.meshing import grid_to_mesh, mean_grid, upsample2_linear
+from usn_drake.geometry.meshing import grid_to_mesh, upsample2_linear
 
 
 def _rotation(seed=0):
@@ -37,6 +37,10 @@ def test_varley_fit_centres_box_on_voxel_20_20_18():
     np.testing.assert_allclose(frame.R_WG, R)
 
 
+MESH_JACCARD_MIN = 0.96    # a mean surface error of ~0.7 mm on a 5 cm sphere (3.1 mm voxels)
+MESH_VOLUME_RTOL = 0.02    # a uniform 0.3 mm shrink or swell
+
+
 def test_sphere_grid_mesh_jaccard():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
     sphere.apply_translation([0.4, 0.1, 0.3])
@@ -46,9 +50,11 @@ def test_sphere_grid_mesh_jaccard():
     assert np.mean(grid.ravel() != inside) < 0.001
     mesh = grid_to_mesh(grid.astype(float), frame)
     assert mesh.is_watertight and mesh.volume > 0
-    assert jaccard_meshes(mesh, sphere, 40) >= 0.9
-    assert jaccard_meshes(mesh, sphere, 80) >= 0.9
-    assert mesh.volume == pytest.approx(sphere.volume, rel=0.05)  # Taubin keeps the volume
+    # A surface off by d everywhere costs the sphere about 3 d / r of its Jaccard and volume: half a
+    # voxel (1.6 mm) would score 0.90. Measured 0.978 and 0.6 % of the volume.
+    assert jaccard_meshes(mesh, sphere, 40) >= MESH_JACCARD_MIN
+    assert jaccard_meshes(mesh, sphere, 80) >= MESH_JACCARD_MIN
+    assert mesh.volume == pytest.approx(sphere.volume, rel=MESH_VOLUME_RTOL)  # Taubin keeps the volume
 
 
 def test_observed_points_are_trusted():
@@ -68,7 +74,7 @@ def test_upsample_matches_scipy_zoom():
     np.testing.assert_allclose(upsample2_linear(a), expected, atol=1e-6)
 
 
-def test_mean_grid_and_grid_jaccard():
+def test_grid_jaccard():
     a = np.zeros((4, 4, 4), bool)
     b = np.zeros((4, 4, 4), bool)
     a[:2] = True
@@ -76,7 +82,6 @@ def test_mean_grid_and_grid_jaccard():
     assert jaccard_grids(a, b) == pytest.approx(16 / 48)
     assert jaccard_grids(a, a) == 1.0
     assert jaccard_grids(np.zeros((2, 2, 2)), np.zeros((2, 2, 2))) == 1.0
-    np.testing.assert_allclose(mean_grid(np.stack([a, b]).astype(float))[1], 1.0)
     with pytest.raises(ValueError, match="shapes differ"):
         jaccard_grids(a, np.zeros((3, 3, 3)))
 
@@ -85,7 +90,9 @@ def test_jaccard_of_shifted_boxes():
     a = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
     b = a.copy()
     b.apply_translation([0.05, 0, 0])
-    assert jaccard_meshes(a, b, 80) == pytest.approx(1 / 3, abs=0.03)
+    # 80 voxels over the 15 cm the two boxes span (1.9 mm): a one-voxel error in the 5 cm overlap
+    # moves the Jaccard by ~0.017; measured 0.329.
+    assert jaccard_meshes(a, b, 80) == pytest.approx(1 / 3, abs=0.01)
 
 
 @pytest.mark.parametrize("bad,match", [

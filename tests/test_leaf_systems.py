@@ -6,6 +6,7 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import MultibodyForces
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -72,7 +73,9 @@ def test_gravity_compensation_is_inverse_dynamics_at_rest():
     rng = np.random.default_rng(0)
     q = rng.uniform(-1.0, 1.0, plant.num_positions())
     plant.SetPositions(context, q)
-    hold = plant.CalcInverseDynamics(context, np.zeros(plant.num_velocities()), plant.MakeMultibodyForces(plant))
+    forces = MultibodyForces(plant)
+    plant.CalcForceElementsContribution(context, forces)     # gravity (at rest: no damping)
+    hold = plant.CalcInverseDynamics(context, np.zeros(plant.num_velocities()), forces)
     for instance, n in ((arm, 7), (hand, 7)):
         system = GravityCompensation(plant, instance)
         sys_context = system.CreateDefaultContext()
@@ -81,12 +84,13 @@ def test_gravity_compensation_is_inverse_dynamics_at_rest():
         joints = [plant.get_joint_actuator(i).joint() for i in plant.GetJointActuatorIndices(instance)]
         assert len(u) == len(joints) == n
         expected = [hold[j.velocity_start()] for j in joints]
-        assert np.abs(expected).max() > 1.0 if instance == arm else True   # a real load on the arm
+        if instance == arm:
+            assert np.abs(expected).max() > 1.0              # a real load: N m
         np.testing.assert_allclose(u, expected, atol=TORQUE_TOL)
 
 
-# Held by gravity compensation alone, the arm must not move: only the discrete solver's rounding
-# remains (measured < 1e-12 rad). Without it the arm falls about 1 rad in the same 0.5 s.
+# Held by gravity compensation alone, the arm must not move: only rounding remains (measured
+# 3e-16 rad). Without it the arm falls 1.6 rad in the same 0.5 s.
 STILL_TOL = 1e-8   # rad
 
 
@@ -142,8 +146,10 @@ def test_barrett_motors_to_desired_state_through_its_ports():
 
 # --- ObjectCloudSegmenter -----------------------------------------------------------------------
 
-TABLE_Z, MARGIN = 0.1, 0.004
-BOX_MIN, BOX_MAX = np.array([0.3, -0.2, 0.0]), np.array([0.8, 0.2, 0.5])
+# Dyadic numbers: a PointCloud holds float32, and these (and the points below) are exact in it,
+# so points on a face or at the margin test the comparisons themselves, not rounding.
+TABLE_Z, MARGIN = 0.125, 2.0 ** -8          # m (a 3.9 mm margin)
+BOX_MIN, BOX_MAX = np.array([0.25, -0.25, 0.0]), np.array([0.75, 0.25, 0.5])
 
 
 def _segment(points: np.ndarray) -> np.ndarray:
@@ -156,15 +162,16 @@ def _segment(points: np.ndarray) -> np.ndarray:
 
 
 def test_segmenter_keeps_the_points_on_the_table_inside_the_box():
-    kept = [[0.5, 0.0, 0.15], [0.3, -0.2, 0.2], [0.8, 0.2, 0.5],          # inside, and on the box's faces
-            [0.6, 0.1, TABLE_Z + MARGIN + 1e-4]]                          # just above the margin
-    dropped = [[0.5, 0.0, TABLE_Z + 0.002],                               # the table's surface, within the margin
-               [0.5, 0.0, TABLE_Z + MARGIN],                              # exactly at the margin: still table
-               [0.5, 0.0, 0.05],                                          # below the table top
-               [0.29, 0.0, 0.2], [0.81, 0.0, 0.2],                        # out of the box in x
-               [0.5, -0.21, 0.2], [0.5, 0.21, 0.2],                       # in y
-               [0.5, 0.0, 0.51],                                          # above it
-               [np.nan, 0.0, 0.2], [0.5, np.inf, 0.2], [0.5, 0.0, -np.inf]]   # depth-camera misses
+    top = TABLE_Z + MARGIN                                                # 0.12890625, exact
+    kept = [[0.5, 0.0, 0.25], [0.25, -0.25, 0.25], [0.75, 0.25, 0.5],     # inside, and on the box's faces
+            [0.625, 0.125, top + 2.0 ** -12]]                             # 0.24 mm above the margin
+    dropped = [[0.5, 0.0, TABLE_Z + 2.0 ** -9],                           # the table's surface, within the margin
+               [0.5, 0.0, top],                                           # exactly at the margin: still table
+               [0.5, 0.0, 0.0625],                                        # below the table top
+               [0.25 - 2.0 ** -10, 0.0, 0.25], [0.75 + 2.0 ** -10, 0.0, 0.25],   # 1 mm out of the box in x
+               [0.5, -0.25 - 2.0 ** -10, 0.25], [0.5, 0.25 + 2.0 ** -10, 0.25],  # in y
+               [0.5, 0.0, 0.5 + 2.0 ** -10],                              # above it
+               [np.nan, 0.0, 0.25], [0.5, np.inf, 0.25], [0.5, 0.0, -np.inf]]   # depth-camera misses
     rng = np.random.default_rng(0)
     order = rng.permutation(len(kept) + len(dropped))
     points = np.array(kept + dropped, float)[order]

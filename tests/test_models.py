@@ -92,7 +92,9 @@ def test_barrett_fingertips_match_published_dimensions(spread, prox, dist):
     expected = bh.fingertip_positions(spread, np.array(prox), np.array(dist))
     for f in (1, 2, 3):
         tip = plant.GetFrameByName(f"bh_finger{f}_tip").CalcPose(context, palm).translation()
-        np.testing.assert_allclose(tip, expected[f - 1], atol=1e-3)
+        # The same dimensions; the SDF file keeps 9 significant digits (angles to ~3e-9 rad, times
+        # 0.18 m of finger: 6e-10 m, as measured).
+        np.testing.assert_allclose(tip, expected[f - 1], atol=1e-8)
 
 
 def test_barrett_open_hand_reach():

@@ -93,11 +93,3 @@ def upsample2_linear(a: np.ndarray) -> np.ndarray:
         a = np.stack([lower, upper], axis=axis + 1).reshape(
             a.shape[:axis] + (2 * a.shape[axis],) + a.shape[axis + 1:])
     return a
-
-
-def mean_grid(grids: np.ndarray) -> np.ndarray:
-    """The mean shape of N sampled probability grids (N x n x n x n)."""
-    grids = np.asarray(grids, dtype=np.float32)
-    if grids.ndim != 4:
-        raise ValueError(f"expected N x n x n x n grids, got shape {grids.shape}")
-    return grids.mean(axis=0)
