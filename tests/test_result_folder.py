@@ -48,3 +48,25 @@ def test_output_paths_are_checked_before_any_work(tmp_path, capsys):
     assert "must end in .html" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
     assert a_file.read_text() == "not a folder"
+
+
+def test_ply_clouds_carry_their_frame(tmp_path):
+    """A world-frame cloud written as .ply reads back as world-frame with its camera pose; a plain
+    .ply (no usn_drake comments) is still a camera-frame cloud."""
+    import numpy as np
+    import trimesh
+
+    from usn_drake.geometry.cloud_io import ply_with_frame, read_cloud
+
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.05, 0.05, (200, 3)) + [0.55, 0.0, 0.05]
+    X_WC = np.eye(4)
+    X_WC[:3, 3] = [0.55, 0.65, 0.4]
+    plain = trimesh.PointCloud(points).export(file_type="ply")
+    (tmp_path / "world.ply").write_bytes(ply_with_frame(plain, "world", X_WC))
+    (tmp_path / "plain.ply").write_bytes(plain)
+    world = read_cloud(tmp_path / "world.ply")
+    assert world.frame == "world"
+    np.testing.assert_array_equal(world.X_WC, X_WC)
+    np.testing.assert_allclose(world.points, points, atol=1e-6)     # float32 in the file
+    assert read_cloud(tmp_path / "plain.ply").frame == "camera"

@@ -28,6 +28,7 @@ import trimesh
 
 from usn_drake.app.machine import machine_info
 from usn_drake.app.plots import save_perception_figure
+from usn_drake.geometry.cloud_io import ply_with_frame
 from usn_drake.fileio import (OutputError, ResultFolder, check_output_folder, write_atomically, write_json,
                               write_with)
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
@@ -50,7 +51,7 @@ def _cloud_files(out_dir: Path, points_W: np.ndarray, X_WC: np.ndarray) -> dict[
     npz = out_dir / "object_cloud.npz"
     write_with(npz, lambda f: np.savez_compressed(f, points=points_W.astype(np.float64), X_WC=X_WC, frame="world"))
     ply = out_dir / "object_cloud.ply"
-    write_atomically(ply, trimesh.PointCloud(points_W).export(file_type="ply"))
+    write_atomically(ply, ply_with_frame(trimesh.PointCloud(points_W).export(file_type="ply"), "world", X_WC))
     return {"npz": npz.name, "ply": ply.name}
 
 

@@ -2,7 +2,10 @@
 
 - ``.npy``: N x 3 float, metres, in the camera frame (z along the view).
 - ``.npz``: ``points`` (N x 3) and ``X_WC`` (4 x 4 camera pose); points in the world.
-- ``.ply``: a point cloud (or a mesh's vertices), camera frame like ``.npy``.
+- ``.ply``: a point cloud (or a mesh's vertices), camera frame like ``.npy`` --
+  unless its header says otherwise: the ``.ply`` files this project writes carry
+  ``comment usn_drake frame world`` and ``comment usn_drake X_WC <16 numbers>``
+  (``ply_with_frame``), so a world-frame cloud is never read as a camera-frame one.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ def read_cloud(path: str | Path) -> CloudFile:
 
             loaded = trimesh.load(path, process=False)
             raw = np.asarray(loaded.vertices)
+            X_WC, frame = _ply_frame(path)
         else:
             raise CloudError(f"{path}: unknown cloud format {suffix!r} (use .npy, .npz or .ply)")
     except CloudError:
@@ -59,3 +63,37 @@ def read_cloud(path: str | Path) -> CloudFile:
     raw = np.asarray(raw)
     points = check_cloud(raw, name=str(path))
     return CloudFile(points, X_WC, frame, path, int(len(raw.reshape(-1, 3)) - len(points)))
+
+
+PLY_FRAME = b"comment usn_drake frame "
+PLY_POSE = b"comment usn_drake X_WC "
+
+
+def ply_with_frame(ply: bytes, frame: str, X_WC: np.ndarray) -> bytes:
+    """A PLY file's bytes with the frame of its points and the camera pose in its header comments."""
+    if frame not in ("world", "camera"):
+        raise ValueError(f"frame must be 'world' or 'camera', got {frame!r}")
+    first = ply.index(b"\n", ply.index(b"format")) + 1       # after the "format ..." line
+    pose = " ".join(repr(float(v)) for v in np.asarray(X_WC, float).ravel()).encode()
+    return ply[:first] + PLY_FRAME + frame.encode() + b"\n" + PLY_POSE + pose + b"\n" + ply[first:]
+
+
+def _ply_frame(path: Path) -> tuple[np.ndarray, str]:
+    """(X_WC, frame) from a PLY header's usn_drake comments; a PLY without them is camera frame."""
+    with open(path, "rb") as f:
+        header = f.read(4096)
+    header = header[: header.find(b"end_header")] if b"end_header" in header else header
+    X_WC, frame = np.eye(4), "camera"
+    for line in header.splitlines():
+        if line.startswith(PLY_FRAME):
+            frame = line[len(PLY_FRAME):].decode(errors="replace").strip()
+            if frame not in ("world", "camera"):
+                raise CloudError(f"{path}: header says frame {frame!r} (expected world or camera)")
+        elif line.startswith(PLY_POSE):
+            try:
+                X_WC = np.array([float(v) for v in line[len(PLY_POSE):].split()]).reshape(4, 4)
+            except ValueError:
+                raise CloudError(f"{path}: header's X_WC is not 16 numbers") from None
+    if frame == "camera":
+        X_WC = np.eye(4)     # camera-frame points: the camera is the frame itself
+    return X_WC, frame
