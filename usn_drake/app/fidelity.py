@@ -192,7 +192,7 @@ class DrakeClosure:
     joints: np.ndarray                 # 6: prox1, dist1, prox2, dist2, prox3, dist3 (rad)
     touching: dict[str, bool]          # HAND_PARTS -> touching after closing
     force: dict[str, float]            # HAND_PARTS -> contact force (N)
-    initial_touching: list[str]        # parts already in contact with the open hand at t = 0
+    initial_touching: list[str]        # parts in contact after the first step (the open hand at X_WP)
     pushed: float                      # m: the object's centre of mass moved while closing
     X_WO: np.ndarray                   # 4 x 4: the object's pose after closing (it started at identity)
     held: bool | None                  # None when the hold test did not run
@@ -309,12 +309,15 @@ class DrakeHandJudge:
 
         force_port.FixValue(context, object_force(np.zeros(3)))
         simulator.Initialize()
-        initial = [p for p, f in self._contacts(plant, scene_graph, plant_context).items() if f > CONTACT_FORCE_MIN]
 
         def com_W() -> np.ndarray:
             return np.asarray(plant.EvalBodyPoseInWorld(plant_context, body).multiply(com_B))
 
         start = com_W()
+        # A discrete plant's contact results come from its steps: the first one shows what the
+        # open hand at X_WP already touches (or lies inside).
+        simulator.AdvanceTo(plant.time_step())
+        initial = [p for p, f in self._contacts(plant, scene_graph, plant_context).items() if f > CONTACT_FORCE_MIN]
         finger_joints = [plant.GetJointByName(f"bh_finger{f}_{part}_joint", hand)
                          for f in FINGERS for part in ("proximal", "distal")]
 
@@ -575,7 +578,13 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
 
             build_object_model(name, catalog.load_object(name))
         with ProcessPoolExecutor(min(workers, len(objects)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            results = list(pool.map(_compare_named, objects, [poses] * len(objects), [mu] * len(objects)))
+            futures = [pool.submit(_compare_named, name, poses, mu) for name in objects]
+            results = []
+            for name, future in zip(objects, futures):
+                results.append(future.result())
+                if progress:
+                    progress(f"{name}: {len(results[-1]['rows'])} poses closed in Drake "
+                             f"({results[-1]['drake_s']:.0f} s), {time.perf_counter() - t0:.0f} s so far")
     else:
         results = (compare_object(name, catalog.load_object(name), poses, mu, progress) for name in objects)
     for name, result in zip(objects, results):

@@ -12,10 +12,11 @@ def machine_info() -> dict:
             "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
             # Shared machines: a load above the core count slows every timing in the same result.
             "load_average_1m": round(os.getloadavg()[0], 2)}
-    try:
-        import pydrake
+    from importlib import metadata
 
-        info["drake"] = getattr(pydrake, "__version__", "unknown")
-    except ImportError:
-        pass
+    for package in ("drake", "torch", "numpy"):
+        try:
+            info[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            pass
     return info

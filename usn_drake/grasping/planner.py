@@ -48,7 +48,9 @@ def _measure(quantity: str, result: ClosureResult, sdf: SignedDistanceBatch, pai
     every pair it does not answer itself (DEGENERATE: e.g. too many wrenches for its tables, or no
     first simplex; FAILED: numerically awkward). Wrenches spanning < 6 dimensions have both 0.
 
-    Also returns how many pairs went each way (``STATUS_KEYS``); qhull failures are logged."""
+    Also returns how many pairs went each way: the kernel's own answers (``kernel_ok``,
+    ``kernel_no_closure``), those handed to qhull (``degenerate_to_qhull``, ``failed_to_qhull``)
+    and what qhull made of them (``qhull_positive``, ``qhull_zero``, ``qhull_failed``: logged)."""
     if not np.isfinite(mu) or mu < 0:
         raise ValueError(f"friction coefficient mu must be finite and >= 0, got {mu}")
     points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
