@@ -88,9 +88,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if r["plan_failure"]:
             verdict += f"; {r['plan_failure']}"
         chosen = r["chosen_grasp"]
-        print(f"{r['method']} ({r['samples']} sample(s)): {r['grasps_ranked']} ranked grasps, "
-              f"{r['rejected']['count']} rejected before execution {r['rejected']['by_reason'] or ''}; "
-              + (f"executed #{chosen['rank']} (mean epsilon {chosen['mean_epsilon']:.4f})" if chosen else "none executed"))
+        why = ", ".join(f"{k} {v}" for k, v in r["rejected"]["by_reason"].items())
+        print(f"{r['method']} ({r['samples']} sample(s)): {r['grasps_ranked']} of {r['candidates']} candidates "
+              f"reached the mean shape and were ranked; the table check drops "
+              f"{r['table_check_rejections_in_whole_ranking']} of them")
+        if chosen:
+            print(f"executed #{chosen['rank']} (mean epsilon {chosen['mean_epsilon']:.4f})"
+                  + (f"; the {r['rejected']['count']} ranked above it were rejected: {why}" if why else ""))
+        else:
+            print(f"none executed: {why}")
         print(verdict)
     print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in s["timings"].items()))
     if meshcat is not None and sys.stdin.isatty():

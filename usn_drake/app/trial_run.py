@@ -270,7 +270,12 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
             TrialOutcome("failure", "plan_failed", "planning", 0.0, 0.0, 0.0, None)
     if not execute and plan.ok:
         outcome = TrialOutcome("planned", None, None, 0.0, 0.0, 0.0, None)
-    rejected = [{"rank": int(r), "reason": why} for r, why in plan.rejected]
+    # The ranking is Algorithm 1's over every grasp that reached the mean shape. What the user
+    # needs is why the better-ranked grasps were not executed; the table check's verdicts on
+    # the rest of the ranking are only counted.
+    everything = sorted(((int(r), why) for r, why in plan.rejected), key=lambda x: x[0])
+    cut = plan.chosen_rank if plan.chosen_rank is not None else np.inf
+    rejected = [{"rank": r, "reason": why} for r, why in everything if r < cut]
     return {
         "status": outcome.status, "reason": outcome.reason, "stage": outcome.stage,
         "success": outcome.status == "success",
@@ -281,10 +286,12 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
             "rank": plan.chosen_rank, **{k: v for k, v in plan.grasp.to_json().items()
                                          if k in ("X_WP", "X_WP_start", "spread", "joints", "mean_epsilon",
                                                   "mean_volume", "epsilon", "volume")}},
-        "grasps_ranked": len(selection.grasps) + len(selection.rejected),
-        "grasps_reaching_the_mean_shape": selection.reached, "candidates": selection.candidates,
+        "candidates": selection.candidates, "grasps_ranked": selection.reached,
+        "grasps_tried_by_the_motion_planner": len(selection.grasps),
         "rejected": {"count": len(rejected), "by_reason": dict(Counter(r["reason"] for r in rejected)),
-                     "grasps": rejected},
+                     "grasps": rejected,
+                     "note": "grasps ranked above the executed one, and why each was not executed"},
+        "table_check_rejections_in_whole_ranking": sum(why.endswith("below_table") for _, why in everything),
         "plan_failure": plan.failure,
         "stages": [] if plan.motion is None else [
             {"name": st.name, "start": round(plan.start_time + st.start, 4), "end": round(plan.start_time + st.end, 4)}
