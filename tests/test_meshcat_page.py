@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from usn_drake.app import meshcat_views as mv
+from usn_drake.app import page_check
 from usn_drake.app.page_check import PageCheckError, chromium_path, scene_is_drawn, screenshot_page
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,6 +74,15 @@ def _save_page(meshcat, path: Path) -> Path:
     return path
 
 
+def _shoot(meshcat, tmp_path: Path, name: str, caplog) -> tuple[bool, dict]:
+    """Save ``meshcat``'s page, screenshot it and judge it. Also checks that Chromium's GPU
+    process came up first time: its failing at start-up was what made screenshots stall."""
+    with caplog.at_level(logging.WARNING, logger=page_check.__name__):
+        png = screenshot_page(_save_page(meshcat, tmp_path / f"{name}.html"), tmp_path / f"{name}.png")
+    assert not [r for r in caplog.records if "GPU process" in r.getMessage()], caplog.text
+    return scene_is_drawn(png)
+
+
 def test_draw_functions_fill_the_planning_layer(meshcat_factory):
     from pydrake.geometry import Sphere
 
@@ -112,7 +123,7 @@ def test_score_colours_put_the_best_at_the_bright_end():
 
 
 @needs_chromium
-def test_recorded_planning_page_is_drawn(tmp_path, meshcat_factory):
+def test_recorded_planning_page_is_drawn(tmp_path, meshcat_factory, caplog):
     """Objects set while recording are in the saved page, and Chromium draws them."""
     from pydrake.geometry import Box, Rgba
     from pydrake.math import RigidTransform
@@ -125,29 +136,27 @@ def test_recorded_planning_page_is_drawn(tmp_path, meshcat_factory):
     _draw_all(meshcat)
     meshcat.StopRecording()
     meshcat.PublishRecording()
-    png = screenshot_page(_save_page(meshcat, tmp_path / "planning.html"), tmp_path / "planning.png")
-    drawn, m = scene_is_drawn(png)
+    drawn, m = _shoot(meshcat, tmp_path, "planning", caplog)
     assert drawn, m
     assert m["solid_fraction"] > 10 * m["min_fraction"], m  # measured 1.33e-2 against 5e-4
 
 
 @needs_chromium
 @pytest.mark.parametrize("case", ["empty", "planning hidden"])
-def test_a_page_without_a_scene_is_not_drawn(tmp_path, meshcat_factory, case):
+def test_a_page_without_a_scene_is_not_drawn(tmp_path, meshcat_factory, case, caplog):
     """The check that can fail: an empty Meshcat (gradient, grid, axes only) and the
     planning layer hidden (framed close, so the grid and triad fill the view)."""
     meshcat = meshcat_factory()
     if case == "planning hidden":
         _draw_all(meshcat)
         mv.set_planning_visible(meshcat, False)
-    png = screenshot_page(_save_page(meshcat, tmp_path / "page.html"), tmp_path / "page.png")
-    drawn, m = scene_is_drawn(png)
+    drawn, m = _shoot(meshcat, tmp_path, "page", caplog)
     assert not drawn, m
     assert m["distinct_colours"] > 100, m  # WebGL ran: Meshcat's gradient, not a blank white page
 
 
 @needs_chromium
-def test_hidden_keyframe_applies_in_the_page(tmp_path, meshcat_factory):
+def test_hidden_keyframe_applies_in_the_page(tmp_path, meshcat_factory, caplog):
     """show_planning_in_recording's keyframes reach the page (full /drake/... path): with
     the animation clamped at its end the planning layer is gone from the last frame."""
     from pydrake.geometry import Box
@@ -163,8 +172,7 @@ def test_hidden_keyframe_applies_in_the_page(tmp_path, meshcat_factory):
     meshcat.get_mutable_recording().set_clamp_when_finished(True)
     mv.show_planning_in_recording(meshcat, shown_from=0.0, hidden_from=0.5)
     meshcat.PublishRecording()
-    png = screenshot_page(_save_page(meshcat, tmp_path / "hide.html"), tmp_path / "hide.png")
-    drawn, m = scene_is_drawn(png)
+    drawn, m = _shoot(meshcat, tmp_path, "hide", caplog)
     assert not drawn, m
 
 
@@ -176,6 +184,36 @@ def test_screenshot_errors_are_clear(tmp_path, monkeypatch):
     (tmp_path / "p.html").write_text("<html></html>")
     with pytest.raises(PageCheckError, match="setup.sh"):
         screenshot_page(tmp_path / "p.html", tmp_path / "x.png")
+
+
+def test_a_stalled_screenshot_is_retried_once(tmp_path, monkeypatch):
+    """No browser: a first run past its (shorter) limit is retried once with the longer one;
+    two failures raise with both; attempts=1 does not retry."""
+    html = tmp_path / "p.html"
+    html.write_text("<html></html>")
+    monkeypatch.setattr(page_check, "chromium_path", lambda: "/bin/true")
+    limits = []
+
+    def once(exe, page, png, size, budget_ms, timeout_s, fail=1):
+        limits.append(timeout_s)
+        if len(limits) <= fail:
+            raise PageCheckError(f"chromium ran past {timeout_s:.0f} s on {page}")
+        png.write_bytes(b"png")
+
+    monkeypatch.setattr(page_check, "_screenshot_once", once)
+    assert screenshot_page(html, tmp_path / "a.png") == (tmp_path / "a.png").resolve()
+    assert limits == [page_check.FIRST_TIMEOUT_S, page_check.RETRY_TIMEOUT_S]
+    assert page_check.FIRST_TIMEOUT_S + page_check.RETRY_TIMEOUT_S <= 120
+    limits.clear()
+    monkeypatch.setattr(page_check, "_screenshot_once", lambda *a: once(*a, fail=2))
+    first, retry = page_check.FIRST_TIMEOUT_S, page_check.RETRY_TIMEOUT_S
+    with pytest.raises(PageCheckError, match=rf"(?s)attempt 1: .*past {first:.0f} s.*attempt 2: .*past {retry:.0f} s"):
+        screenshot_page(html, tmp_path / "b.png")
+    limits.clear()
+    with pytest.raises(PageCheckError, match="attempt 1"):
+        screenshot_page(html, tmp_path / "c.png", attempts=1)
+    assert limits == [page_check.FIRST_TIMEOUT_S]
+    assert "--use-gl=swiftshader" not in page_check._FLAGS and "--use-angle=swiftshader" in page_check._FLAGS
 
 
 def test_scene_is_drawn_on_synthetic_pictures(tmp_path):
@@ -203,13 +241,15 @@ def test_scene_is_drawn_on_synthetic_pictures(tmp_path):
 
 @needs_chromium
 @pytest.mark.slow
-def test_station_page_from_the_cli_is_drawn(tmp_path):
+def test_station_page_from_the_cli_is_drawn(tmp_path, caplog):
     from usn_drake.cli import main
 
     html = tmp_path / "x.html"
     assert main(["run", str(REPO / "scenarios" / "default.yaml"), "--until", "perception",
                  "--out", str(tmp_path / "run"), "--html", str(html)]) == 0
-    png = screenshot_page(html, tmp_path / "x.png")
+    with caplog.at_level(logging.WARNING, logger=page_check.__name__):
+        png = screenshot_page(html, tmp_path / "x.png")
+    assert "GPU process" not in caplog.text, caplog.text
     drawn, m = scene_is_drawn(png)
     assert drawn, m
     assert m["solid_fraction"] > 10 * m["min_fraction"], m  # measured 1.26e-2 against 5e-4
