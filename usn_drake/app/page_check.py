@@ -46,9 +46,11 @@ empty one (7 px) is well under ``min_thickness``. A planning layer alone seen fr
 Meshcat's default camera (a 0.1 m object 5 m away: 237 solid px, 2.3e-4) or
 from 7 m is judged not drawn: frame the camera for such pages.
 
-Wall time of ``screenshot_page`` on this 2-core machine with other work
-running: 1.2-3.4 s for an empty page, 1.8-17 s for the station page (4 MB);
-``scene_is_drawn`` takes ~0.2 s.
+Wall time of ``screenshot_page`` on this 2-core machine: 1.2-2 s per page
+with no load; with two busy loops and other work running, 2.3-11.7 s for
+the 2-4 MB pages (median ~4.5 s) and 7-19 s for a 20 MB full-trial
+recording (see ``screenshot_page`` for the stall that the flags fix and the
+retry); ``scene_is_drawn`` takes ~0.2 s.
 """
 
 from __future__ import annotations
@@ -85,19 +87,21 @@ def chromium_path() -> str | None:
 
 
 # The flags of every run. ``--use-angle=swiftshader`` is the one that matters: the older
-# ``--use-gl=swiftshader`` is no longer an implementation Chromium 156 knows, so with it the
-# first GPU process exits during initialisation ("Requested GL implementation (gl=none,
-# angle=none) not found"), the browser starts another one (sometimes twice) in a fallback
-# mode while the page's renderers retry their contexts ("kTransientFailure: Failed to send
-# GpuControl.CreateCommandBuffer"), and in some runs that restart leaves the browser waiting
-# for a frame that never comes: every process idle, no screenshot, until the timeout.
+# ``--use-gl=swiftshader`` names no GL implementation Chromium 156 has, so with it the first
+# GPU process exits during initialisation ("Requested GL implementation (gl=none,angle=none)
+# not found"), the browser starts another (sometimes two) and falls back to software
+# compositing, where each WebGL frame is read back to the renderer ("GPU stall due to
+# ReadPixels"); in that mode a page whose animation is playing sometimes never delivers the
+# frame the screenshot waits for: every process idle, no picture, until the timeout.
+# ``--disable-gpu-rasterization`` (the Debian launcher turns GPU rasterization on) rasterises
+# the page's 2-D parts on the CPU and keeps GPU (SwiftShader) compositing: a little faster.
 _FLAGS = ("--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-          "--hide-scrollbars", "--mute-audio", "--no-first-run", "--no-default-browser-check",
-          "--disable-background-networking", "--disable-component-update", "--disable-sync",
-          "--disable-extensions", "--disable-dev-shm-usage")
+          "--disable-gpu-rasterization", "--hide-scrollbars", "--mute-audio", "--no-first-run",
+          "--no-default-browser-check", "--disable-background-networking", "--disable-component-update",
+          "--disable-sync", "--disable-extensions", "--disable-dev-shm-usage")
 
 # Limits of screenshot_page's attempts (s): the first, and the one retry (see its docstring).
-FIRST_TIMEOUT_S = 40.0
+FIRST_TIMEOUT_S = 45.0
 RETRY_TIMEOUT_S = 60.0
 
 
@@ -106,22 +110,33 @@ def screenshot_page(html: Path, png: Path, size: tuple[int, int] = (1280, 800), 
     """Render ``html`` in headless Chromium and write a ``size`` (width, height) screenshot to ``png``.
 
     ``budget_ms`` is Chromium's virtual time budget: page time (loading the
-    ~2-4 MB page, playing its animation) that runs as fast as the CPU allows,
+    2-20 MB page, playing its animation) that runs as fast as the CPU allows,
     after which the screenshot is taken; 15 s covers a Meshcat recording's
-    load here with room to spare (the wall time hardly depends on it: 1000 to
-    15000 ms measured the same).
+    load here with room to spare, and costs no more wall time than a short
+    one (1000-15000 ms all took 1.2-3 s with no load, 5000 and 15000 ms
+    2.6 and 2.4 s median under load).
 
-    Reliability: with the old ``--use-gl=swiftshader`` flag, Chromium 156's
-    GPU process failed at start-up and some runs stalled until the timeout:
-    2-25 MB Meshcat pages, 2 busy loops on this 2-core machine, 14 of 212 runs
-    stalled (6.6%), the others took 1.1-17 s. With ``--use-angle=swiftshader``
-    (``_FLAGS``) the GPU process starts first time: 0 stalls in NNN runs under
-    the same load, 1.2-10 s each. As insurance against a stall that this does
-    not prevent, a run that passes ``timeout_s`` (default ``FIRST_TIMEOUT_S``,
-    40 s, 4x the slowest good run measured) is killed and retried once with
-    ``RETRY_TIMEOUT_S`` (60 s), so a call returns or raises within ~100 s;
-    ``attempts=1`` turns the retry off. A run that exits without a picture is
-    retried the same way.
+    Reliability, measured on this 2-core machine with two busy loops and
+    other users' work running (load average 5-9), on saved pages of 2.2-4.4 MB
+    (empty, planning hidden, recorded planning, hidden keyframe, the station
+    after perception) and a 19.7 MB full-trial recording: with the old
+    ``--use-gl=swiftshader`` 14 of 165 runs of the small pages stalled (8.5%,
+    all of them pages with an animation; 11 of 60 at the heaviest load) and
+    10 of 11 of the full trial; the good runs took 1.1-16.7 s (median 4.6 s),
+    20.5 s for the full trial. ``--headless=old`` is no different (2 of 12),
+    ``--single-process`` always stalls (12 of 12), and software compositing
+    stalls even with a GPU process that starts (``--disable-gpu-compositing``:
+    2 of 15). With ``_FLAGS``: 0 stalls in 340 runs with GPU compositing
+    (small pages 1.6-11.7 s, median 4.2-4.7 s; the full trial 7.3-19.1 s,
+    median 11.4 s), 1.2-2 s each with no load.
+
+    As insurance against a stall that the flags do not prevent, a run past
+    ``timeout_s`` (default ``FIRST_TIMEOUT_S``, 45 s: 2.4x the slowest good run
+    measured) is killed and retried once with ``RETRY_TIMEOUT_S`` (60 s; or
+    ``timeout_s`` if longer), so with the defaults a call returns or raises
+    within 45 + 60 s (and two kills of a few seconds); a run that exits
+    without a picture is retried the same way.
+    ``attempts=1`` turns the retry off.
 
     Raises PageCheckError if Chromium is missing, or every attempt exits
     non-zero, runs past its limit or writes no picture."""
@@ -162,9 +177,10 @@ def _screenshot_once(exe: str, html: Path, png: Path, size: tuple[int, int], bud
         try:
             _, stderr = proc.communicate(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            _kill_group(proc)
+            stderr = _kill_group(proc)
+            tail = "\n".join(stderr.strip().splitlines()[-4:])
             raise PageCheckError(f"chromium ran past {timeout_s:.0f} s on {html} "
-                                 f"(virtual time budget {budget_ms} ms)") from None
+                                 f"(virtual time budget {budget_ms} ms):\n{tail}") from None
         finally:
             _kill_group(proc)  # leftovers of a finished run (a stray renderer)
         wall = time.perf_counter() - t
@@ -177,15 +193,16 @@ def _screenshot_once(exe: str, html: Path, png: Path, size: tuple[int, int], bud
         shutil.move(str(shot), png)
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
+def _kill_group(proc: subprocess.Popen) -> str:
+    """SIGKILL ``proc``'s process group; returns what is left of its stderr."""
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
     try:
-        proc.communicate(timeout=5)
+        return proc.communicate(timeout=5)[1] or ""
     except (subprocess.TimeoutExpired, ValueError):
-        pass
+        return ""
 
 
 def _background_fit(img: np.ndarray, block: int = 8, degree: int = 4, rounds: int = 4) -> np.ndarray:
