@@ -128,10 +128,11 @@ def screenshot_page(html: Path, png: Path, size: tuple[int, int] = (1280, 800), 
     stalls even with a GPU process that starts (``--disable-gpu-compositing``:
     2 of 15). With ``_FLAGS``: 0 stalls in 340 runs with GPU compositing
     (small pages 1.6-11.7 s, median 4.2-4.7 s; the full trial 7.3-19.1 s,
-    median 11.4 s), 1.2-2 s each with no load.
+    median 11.4 s), 1.2-2 s each with no load; and through this function,
+    0 stalls in 32 runs of 4 of those pages (5.4-23.2 s, median 7.6 s).
 
     As insurance against a stall that the flags do not prevent, a run past
-    ``timeout_s`` (default ``FIRST_TIMEOUT_S``, 45 s: 2.4x the slowest good run
+    ``timeout_s`` (default ``FIRST_TIMEOUT_S``, 45 s: twice the slowest good run
     measured) is killed and retried once with ``RETRY_TIMEOUT_S`` (60 s; or
     ``timeout_s`` if longer), so with the defaults a call returns or raises
     within 45 + 60 s (and two kills of a few seconds); a run that exits
