@@ -207,7 +207,8 @@ def test_a_stalled_screenshot_is_retried_once(tmp_path, monkeypatch):
     limits.clear()
     monkeypatch.setattr(page_check, "_screenshot_once", lambda *a: once(*a, fail=2))
     first, retry = page_check.FIRST_TIMEOUT_S, page_check.RETRY_TIMEOUT_S
-    with pytest.raises(PageCheckError, match=rf"(?s)attempt 1: .*past {first:.0f} s.*attempt 2: .*past {retry:.0f} s"):
+    both = rf"(?s)attempt 1: .*past {first:.0f} s.*attempt 2: .*past {retry:.0f} s"
+    with pytest.raises(PageCheckError, match=both):
         screenshot_page(html, tmp_path / "b.png")
     limits.clear()
     with pytest.raises(PageCheckError, match="attempt 1"):
