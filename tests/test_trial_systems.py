@@ -240,7 +240,6 @@ def test_grasp_selector_ranks_grasps_clear_of_the_table():
     context = system.CreateDefaultContext()
     system.GetInputPort("shape_estimate").FixValue(context, AbstractValue.Make(_oracle_estimate()))
     assert system.GetOutputPort("grasps").Eval(context) is None
-    state = context.Clone()
     # Run the system's own event, as the simulator would.
     simulator = Simulator(system, context)
     simulator.AdvanceTo(0.02)
@@ -251,7 +250,6 @@ def test_grasp_selector_ranks_grasps_clear_of_the_table():
     best = system.GetOutputPort("X_WP").Eval(context).GetAsMatrix4()
     np.testing.assert_allclose(best, selection.grasps[0].X_WP)
     assert system.GetOutputPort("spread").Eval(context)[0] == selection.grasps[0].spread
-    del state
 
 
 def test_grasp_under_the_table_is_rejected_before_planning():

@@ -243,8 +243,7 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         simulator.AdvanceTo(context.get_time() + 0.01)
         plan = diagram.GetOutputPort("plan").Eval(context)
     wall_planning = time.perf_counter() - t
-    estimate = trial.completion.GetOutputPort("shape_estimate").Eval(trial.completion.GetMyContextFromRoot(context))
-    selection = trial.selector.GetOutputPort("grasps").Eval(trial.selector.GetMyContextFromRoot(context))
+    estimate, selection = _planning_results(trial, context)
     if plan is None:
         raise RuntimeError("the planning events did not produce a plan (see the log above)")
     timings["completion"] = estimate.timings["completion"]
@@ -315,12 +314,18 @@ def _draw_planning(meshcat, points_W, estimate, selection, plan) -> None:
         views.draw_grasps(meshcat, X, scores, chosen=chosen)
 
 
+def _planning_results(trial, context):
+    """The completion's and the selector's stored results (what their ports read)."""
+    estimate = trial.completion.GetOutputPort("shape_estimate").Eval(trial.completion.GetMyContextFromRoot(context))
+    selection = trial.selector.GetOutputPort("grasps").Eval(trial.selector.GetMyContextFromRoot(context))
+    return estimate, selection
+
+
 def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict) -> dict:
     from usn_drake.app.trial_plots import save_trial_figure
 
     files = {}
-    estimate = trial.completion.GetOutputPort("shape_estimate").Eval(trial.completion.GetMyContextFromRoot(context))
-    selection = trial.selector.GetOutputPort("grasps").Eval(trial.selector.GetMyContextFromRoot(context))
+    estimate, selection = _planning_results(trial, context)
     write_atomically(out_dir / "mean.obj", estimate.mean_mesh.export(file_type="obj"))
     files["mean_mesh"] = "mean.obj"
     write_json(out_dir / "grasps.json", {

@@ -2,9 +2,9 @@
 
 Signed distances of the mean and of every sample, the uniform candidates
 around the mean (approaching from above the table, never from under it),
-Algorithm 1 over the samples, then the table check of ``clearance``: a grasp
-whose open hand at the pre-grasp, on the way in, or whose closed hand at the
-grasp would cut the table is dropped and the next ranked one moves up.
+Algorithm 1 over the samples, filtered by the table check of ``clearance``: a
+grasp whose open hand at the pre-grasp, on the way in, or whose closed hand at
+the grasp would cut the table is dropped and the next ranked one moves up.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ import numpy as np
 import trimesh
 
 from usn_drake.geometry.grids import GridFrame
-from usn_drake.grasping.candidates import Candidates
 from usn_drake.grasping.planner import default_candidates, plan_grasps
 from usn_drake.grasping.sdf import SignedDistanceBatch, occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
 
@@ -64,10 +63,9 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
     timings = {}
     t = time.perf_counter()
     bounds = occupied_bounds(mean_sdf)
-    cands: Candidates = default_candidates(bounds, settings.candidates, min_height=table_z + CANDIDATE_FLOOR,
+    cands = default_candidates(bounds, settings.candidates, min_height=table_z + CANDIDATE_FLOOR,
                                            up=(0.0, 0.0, 1.0))
     timings["candidates"] = time.perf_counter() - t
-    t = time.perf_counter()
 
     def clear_of_table(X_WP, joints, spread):
         check = check_table_clearance(X_WP, joints, spread, table_z, settings.table_clearance,

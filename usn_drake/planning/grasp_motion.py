@@ -92,6 +92,10 @@ class GraspMotionPlanner:
         self.lower = np.array([lim.lower for lim in PANDA_LIMITS])
         self.upper = np.array([lim.upper for lim in PANDA_LIMITS])
         self.solves = 0
+        plant = robot.plant
+        # Where each model's joint angles sit in the plant's position vector (fixed for the plant).
+        self._arm_idx, self._hand_idx = ([plant.get_joint(j).position_start() for j in plant.GetJointIndices(m)
+                                          if plant.get_joint(j).num_positions() == 1] for m in (robot.arm, robot.hand))
         rng = np.random.default_rng(seed)
         self.extra_seeds = rng.uniform(self.lower, self.upper, size=(IK_SEEDS - 1, 7))
 
@@ -125,10 +129,7 @@ class GraspMotionPlanner:
         ik.AddOrientationConstraint(plant.world_frame(), X.rotation(), robot.palm_frame, RotationMatrix(),
                                     ORIENTATION_TOLERANCE)
         q = ik.q()
-        arm_idx = [plant.get_joint(j).position_start() for j in plant.GetJointIndices(robot.arm)
-                   if plant.get_joint(j).num_positions() == 1]
-        hand_idx = [plant.get_joint(j).position_start() for j in plant.GetJointIndices(robot.hand)
-                    if plant.get_joint(j).num_positions() == 1]
+        arm_idx, hand_idx = self._arm_idx, self._hand_idx
         prog = ik.get_mutable_prog()
         prog.AddBoundingBoxConstraint(hand_q, hand_q, q[hand_idx])
         if q7_margin > 0:
