@@ -268,3 +268,16 @@ def test_grasp_under_the_table_is_rejected_before_planning():
     for g in ranked.grasps:
         ok = check_table_clearance(g.X_WP[None], g.joints[None], np.array([g.spread]), 0.0, 0.01, 0.2).ok
         assert ok.all()
+
+
+def test_monitor_takes_the_in_hand_reference_when_the_fingers_have_closed():
+    """Pushed 4 cm by the approach (before the close ends), then held: a success, with the push
+    reported as moved_before_grasp, not as a slip in the hand."""
+    def pushed_then_held(t):
+        palm = _translation([0.5, 0.0, _palm_height(t)])
+        push = 0.04 * np.clip(t - 1.0, 0, 1)            # during the approach stage (1-2 s)
+        return palm, _translation([0.5 + push, 0.0, _palm_height(t) - 0.05])
+    outcome = _run_monitor(pushed_then_held)
+    assert outcome.status == "success", outcome
+    assert outcome.moved_before_grasp == pytest.approx(0.04, abs=1e-3)
+    assert outcome.max_shift_in_hand < POSE_TOLERANCE
