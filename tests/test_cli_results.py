@@ -10,8 +10,8 @@ import trimesh
 
 from usn_drake.cli import main
 
-# Keys of the JSON results that measure the machine, not the result.
-TIMING_KEYS = ("timings", "pairs_scored_per_s")
+# Keys of the JSON results that measure or name the machine, not the result.
+TIMING_KEYS = ("timings", "pairs_scored_per_s", "machine")
 
 DATA_MAKE = ["--procedural", "1", "--procedural-holdout", "1", "--no-ycb", "--views", "1",
              "--views-holdout-view", "1", "--views-holdout-model", "1", "--workers", "1"]
@@ -146,7 +146,7 @@ def test_data_show_writes_a_png(tmp_path, dataset, monkeypatch, capsys):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--split", "holdout_model", "--index", "13"], "--index 13: split 'holdout_model' has 13 examples"),
+    (["--split", "holdout_model", "--index", "999"], "--index 999: split 'holdout_model' has "),
     (["--split", "nope"], "no split 'nope'"),
 ])
 def test_data_show_rejects_a_bad_example(tmp_path, dataset, capsys, args, message):
@@ -200,14 +200,16 @@ def test_evaluate_measures_known_jaccards(tmp_path, dataset, capsys):
             assert cell["examples"] == len(data)
             assert cell["jaccard"] == pytest.approx(expected.mean(), abs=1e-12), (method, split)
         if split == "holdout_model":
-            # 11 new seeds of training families and the 2 families never trained on.
+            # New seeds of the training families and the families never trained on, one each.
             from usn_drake.data.procedural import HOLDOUT_FAMILIES
 
             unseen = np.array([any(n.startswith(f"proc_{f}_") for f in HOLDOUT_FAMILIES) for n in data.object_names])
             groups = result["holdout_model_groups"]
             assert set(groups["sn"]) == {"seen_family", "unseen_family"}
-            assert groups["va"]["unseen_family"]["examples"] == unseen.sum() == 2
-            assert groups["va"]["seen_family"]["examples"] == 11
+            from usn_drake.data.procedural import TRAINING_FAMILIES
+
+            assert groups["va"]["unseen_family"]["examples"] == unseen.sum() == len(HOLDOUT_FAMILIES)
+            assert groups["va"]["seen_family"]["examples"] == len(TRAINING_FAMILIES)
             assert groups["va"]["unseen_family"]["jaccard"] == pytest.approx(halves[unseen].mean(), abs=1e-12)
             assert groups["usn"]["seen_family"]["jaccard"] == pytest.approx(occupied[~unseen].mean(), abs=1e-12)
     assert 0.05 < occupied.mean() < 0.5 and 0 < halves.mean() < 1    # not degenerate answers

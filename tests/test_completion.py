@@ -170,3 +170,45 @@ def test_short_training_run_lowers_the_loss(tmp_path):
     assert [r["epoch"] for r in more["log"]] == [1, 2, 3, 4]
     model, _ = load_checkpoint(tmp_path / "run" / "best.pt", expect_kind="usn")
     assert isinstance(model, USN)
+
+
+def test_input_dropout_only_removes_observed_voxels():
+    from usn_drake.completion.training import augment_inputs
+
+    x = torch.from_numpy(np.stack([_input(s) for s in range(8)])[:, None].astype(np.float32))
+    out = augment_inputs(x, 0.5, torch.Generator().manual_seed(0))
+    assert out.shape == x.shape
+    assert torch.all(out <= x)                      # never adds a voxel
+    kept = out.sum(dim=(1, 2, 3, 4)) / x.sum(dim=(1, 2, 3, 4))
+    assert kept.min() > 0.45 and kept.max() < 1.0   # each example loses up to half, at its own rate
+    assert kept.std() > 0.02
+    assert torch.equal(augment_inputs(x, 0.0, torch.Generator()), x)
+
+
+@pytest.mark.slow
+def test_fine_tuning_starts_from_the_checkpoint_and_drops_inputs(tmp_path, monkeypatch):
+    """``init`` loads the given weights (and config) before the first step; ``input_dropout``
+    reaches every training batch."""
+    from usn_drake.completion import training
+    from usn_drake.completion.training import TrainConfig, train
+    from usn_drake.data.dataset import DatasetSpec, build_dataset
+
+    spec = DatasetSpec(procedural_per_family=1, procedural_holdout_per_family=1, use_ycb=False, views_train=1,
+                       views_holdout_view=1, views_holdout_model=1, shard_size=64)
+    build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
+    torch.manual_seed(5)
+    start = USN(USNConfig(width=0.125, dropout=0.1))
+    save_checkpoint(tmp_path / "init.pt", start)
+    seen = []
+    real = training.augment_inputs
+    monkeypatch.setattr(training, "augment_inputs", lambda x, f, g: seen.append(f) or real(x, f, g))
+    config = TrainConfig(data=str(tmp_path / "ds"), out=str(tmp_path / "run"), model="usn", epochs=1,
+                         batch_size=8, lr=0.0, val_examples=4, threads=2, init=str(tmp_path / "init.pt"),
+                         network={"dropout": 0.3}, input_dropout=0.1)
+    train(config, progress=False)
+    assert seen and set(seen) == {0.1}
+    model, _ = load_checkpoint(tmp_path / "run" / "last.pt", expect_kind="usn")
+    assert model.config.width == 0.125 and model.config.dropout == 0.3   # init's config, override applied
+    # lr 0: Adam leaves the weights where init put them (BatchNorm's running statistics move).
+    for (name, a), b in zip(model.named_parameters(), start.parameters()):
+        assert torch.equal(a, b), name

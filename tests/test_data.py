@@ -200,3 +200,133 @@ def test_convex_pieces_are_simplified_without_growing():
     assert outside.max() < 0.002
     box = trimesh.creation.box([0.1, 0.2, 0.3])
     assert simplify_hull(box, 64) is box          # small hulls are kept as they are
+
+
+# --- issue 11: families of thin, long, angular and hollow shapes; randomised training views ---
+
+HOLLOW = ("mug", "bowl", "tube", "cup", "open_box", "mug_round")
+
+
+def test_families_cover_thin_long_angular_and_hollow_shapes():
+    for family in ("plate", "flat_box", "tube", "stick", "wedge", "l_profile", "t_profile", "cup", "open_box",
+                   "mug_round", "union_blob", "shampoo"):
+        assert family in procedural.FAMILIES
+    assert set(procedural.HOLDOUT_FAMILIES) == {"spray_bottle", "bracket", "t_profile", "shampoo"}
+    # Thin: a plate's smallest side is at most 2 cm; long: a stick is at least 5x longer than thick.
+    for seed in range(5):
+        assert procedural.make_procedural("plate", seed).bounding_box_oriented.primitive.extents.min() <= 0.02 + 1e-6
+        stick = procedural.make_procedural("stick", seed)
+        ext = np.sort(stick.bounding_box_oriented.primitive.extents)
+        assert ext[2] >= 5 * ext[0]
+
+
+@pytest.mark.parametrize("family", HOLLOW)
+def test_hollow_families_have_real_walls_and_an_opening(family):
+    """A hollow shape fills well under its convex hull, and its cavity is open: a point
+    in the middle of the hull (the cavity of a cup, the bore of a tube) is outside the solid."""
+    for seed in (0, 7):
+        mesh = procedural.make_procedural(family, seed)
+        assert mesh.volume < 0.6 * mesh.convex_hull.volume
+        if family != "bowl":  # a shallow bowl's hull centre can sit in its floor
+            centre = mesh.convex_hull.center_mass
+            assert not mesh.contains([centre])[0]
+
+
+def test_new_families_did_not_change_older_ones():
+    """A family's random stream is keyed by its place in FAMILIES: appending families keeps
+    every older shape (here the holdout-only spray bottle, drawn from a fixed-size range)."""
+    mesh = procedural.make_procedural("spray_bottle", 3)
+    rng = np.random.default_rng([3, 11])  # spray_bottle is family 11
+    assert list(procedural.FAMILIES).index("spray_bottle") == 11
+    r, h = rng.uniform(0.03, 0.045), rng.uniform(0.14, 0.2)
+    assert mesh.bounds[1][2] == pytest.approx(h + 0.012 + 0.0175, abs=1e-7)  # manifold3d rounds to ~1e-8 m
+
+
+def test_view_augmentation_draws_every_camera_effect():
+    from usn_drake.data.views import ViewAugmentation, sample_viewpoint
+
+    aug = ViewAugmentation()
+    rng = np.random.default_rng(0)
+    noises = [aug.noise(rng) for _ in range(200)]
+    sig = np.array([n.sigma_a for n in noises])
+    assert sig.min() < 0.8 * DepthNoise().sigma_a and sig.max() > 2.5 * DepthNoise().sigma_a
+    assert max(n.dropout for n in noises) > 0.1 and min(n.dropout for n in noises) < 0.02
+    scales = np.array([aug.object_scale(rng) for _ in range(200)])
+    assert scales.min() < 0.8 and scales.max() > 1.25 and np.ptp(scales[:, 0] / scales[:, 1]) > 0.2
+    target = np.zeros(3)
+    poses = [aug.viewpoint(rng, target) for _ in range(200)]
+    dist = np.array([np.linalg.norm(X[:3, 3]) for X in poses])
+    assert dist.min() < 0.5 and dist.max() > 0.8
+    elev = np.rad2deg(np.arcsin([X[2, 3] / np.linalg.norm(X[:3, 3]) for X in poses]))
+    assert elev.min() < 10 and elev.max() > 60
+    # Roll: the plain camera's x axis is horizontal; the augmented one's is tilted.
+    assert max(abs(X[2, 0]) for X in poses) > 0.15
+    assert max(abs(sample_viewpoint(rng, target)[2, 0]) for _ in range(50)) < 1e-9
+
+
+@pytest.mark.parametrize("band", [False, True])
+def test_occlusion_hides_a_contiguous_part_of_the_view(band):
+    from usn_drake.data.views import occlude_view
+
+    mesh = trimesh.creation.box(extents=[0.06, 0.12, 0.12])
+    centre = mesh.bounds.mean(axis=0)
+    view = render_partial_view(mesh, look_at(centre + [0.6, 0.0, 0.0], centre))
+    # Draw until the wanted kind (edge or band) comes up; the first uniform decides it.
+    for seed in range(50):
+        rng = np.random.default_rng(seed)
+        rng.uniform(0, 2 * np.pi)
+        if (rng.random() >= 0.5) == band:
+            break
+    hidden = occlude_view(view, np.random.default_rng(seed), 0.3)
+    assert len(hidden.points_W) == pytest.approx(0.7 * len(view.points_W), rel=0.02)
+    kept = {tuple(p) for p in hidden.pixels}
+    lost = np.array([p for p in view.pixels if tuple(p) not in kept])
+    # The hidden pixels form one region separated by straight lines: a linear classifier
+    # on the projection direction splits them exactly (edge: one threshold; band: two).
+    angle = np.random.default_rng(seed).uniform(0, 2 * np.pi)
+    d = np.array([np.cos(angle), np.sin(angle)])
+    s_lost, s_kept = lost @ d, hidden.pixels @ d
+    inside = (s_kept >= s_lost.min()) & (s_kept <= s_lost.max())
+    assert not inside.any()
+    if band:
+        assert (s_kept < s_lost.min()).any() or (s_kept > s_lost.max()).any()
+
+
+def test_augmented_dataset_randomises_training_views_only(tmp_path):
+    """``augment`` changes the train split (scaled objects, other cameras) and leaves the
+    holdout splits, which keep the station's camera model, exactly as they were."""
+    kw = dict(procedural_per_family=1, procedural_holdout_per_family=1, use_ycb=False, views_train=1,
+              views_holdout_view=1, views_holdout_model=1, shard_size=64)
+    plain = build_dataset(tmp_path / "plain", DatasetSpec(**kw), workers=1, progress=False)
+    build_dataset(tmp_path / "aug", DatasetSpec(**kw, augment=True), workers=1, progress=False)
+    assert plain["complete"]
+    for split in ("holdout_view", "holdout_model"):
+        a, b = load_split(tmp_path / "plain", split), load_split(tmp_path / "aug", split)
+        assert np.array_equal(a.inputs, b.inputs) and np.array_equal(a.X_WC, b.X_WC)
+    a, b = load_split(tmp_path / "plain", "train"), load_split(tmp_path / "aug", "train")
+    assert len(a) == len(b)
+    assert not np.array_equal(a.X_WC, b.X_WC)
+    # The targets are the rescaled object: its solid volume in the grid changes with the scale.
+    vol = lambda d: np.array([d.unpack("targets", i).sum() * d.frame(i).voxel_size ** 3 for i in range(len(d))])
+    ratio = vol(b) / vol(a)
+    assert np.ptp(ratio) > 0.2
+
+
+@pytest.mark.parametrize("effect, expected", [("occlusion", 0.7), ("dropout", 0.5)])
+def test_make_example_applies_the_augmentation_to_the_view(effect, expected):
+    """A neutral augmentation (the plain camera band, no scale, no roll) with one effect on:
+    hiding 30 % of the view, or losing half the pixels, leaves that share of the points."""
+    from usn_drake.data.views import ViewAugmentation
+
+    neutral = dict(noise_scale=(1.0, 1.0), dropout=(0.0, 0.0), grazing_cos=(0.15, 0.15), occlusion_probability=0.0,
+                   distance=(0.6, 0.6), elevation_deg=(30.0, 30.0), target_jitter=0.0, roll_deg=0.0,
+                   scale=(1.0, 1.0), anisotropy=0.0)
+    on = {"occlusion": dict(occlusion_probability=1.0, occlusion_fraction=(0.3, 0.3)),
+          "dropout": dict(dropout=(0.5, 0.5))}[effect]
+    mesh = catalog.load_object("proc_box_0")
+    spec = DatasetSpec()
+    counts = {}
+    for name, aug in (("plain", ViewAugmentation(**neutral)), ("on", ViewAugmentation(**{**neutral, **on}))):
+        counts[name] = np.mean([len(make_example(mesh, np.random.default_rng(s), spec, augmentation=aug).points_W)
+                                for s in range(6)])
+    assert counts["on"] / counts["plain"] == pytest.approx(expected, abs=0.1)

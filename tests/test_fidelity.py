@@ -4,9 +4,9 @@ A 6 x 8 x 12 cm box, closed top-down and from the side by the planner and by
 the simulated BH8-282 (the station's hand, driver and object model). With the
 box welded in place, Drake's fingers first touch where the planner says they
 stop, and then squeeze on into the compliant box; with the box free, as in
-``bench fidelity``, the knuckles (which the planner's hand lacks) push it away
-first: that disagreement is kept as a strict xfail until issue 10 items 1-3
-land.
+``bench fidelity``, the first finger to touch pushes it away before the others
+arrive, which the planner's static-object closure does not model: kept as a
+strict xfail.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def box_closures():
 @pytest.mark.parametrize("pose", list(POSES))
 def test_planner_and_drake_touch_the_same_finger_links(box_closures, pose):
     k = list(POSES).index(pose)
-    planner = {l for l, c in zip(LINKS, box_closures.planner.in_contact[k, 0]) if c and l != "palm"}
+    planner = {l for l, c in zip(LINKS, box_closures.planner.link_touching[k, 0]) if c and l != "palm"}
     drake = {l for l in FINGER_LINKS if box_closures.drake[pose].touching[l]}
     assert box_closures.planner.touched[k, 0]
     assert planner == drake, f"{pose}: planner {sorted(planner)}, Drake {sorted(drake)}"
@@ -74,29 +74,35 @@ def test_drake_fingers_first_touch_where_the_planner_stops(box_closures, pose):
     assert np.all(squeeze < SQUEEZE_MAX_DEG), f"{pose}: Drake closed on by {squeeze} deg"
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10 item 1: the knuckles stand 1 cm proud of the palm in "
-                   "bh282.sdf but not in the planner's hand; at the planner's contact pose they sit ~9 mm "
-                   "inside the box and push the free box away, so the closures part ways")
+@pytest.mark.xfail(strict=True, reason="the planner closes on a static object (as GraspIt does); Drake's free "
+                   "box, gravity off, is pushed by whichever finger touches first before the others arrive, "
+                   "so the closed angles part ways (bench fidelity: object pushed away on most poses)")
 def test_free_box_closes_as_planned(box_closures):
     from usn_drake.app.fidelity import DrakeHandJudge
 
     judge = DrakeHandJudge("fidelity_box_6x8x12", box_closures.mesh, hold=False)
     d = judge.close(box_closures.planner.X_WP[0, 0], 0.0)
-    planner = {l for l, c in zip(LINKS, box_closures.planner.in_contact[0, 0]) if c and l != "palm"}
+    planner = {l for l, c in zip(LINKS, box_closures.planner.link_touching[0, 0]) if c and l != "palm"}
     assert planner == {l for l in FINGER_LINKS if d.touching[l]}
     np.testing.assert_allclose(np.rad2deg(d.joints), np.rad2deg(box_closures.planner.joints[0, 0, 1:]), atol=3.0)
 
 
-def test_penetration_finds_the_knuckles_inside_the_box(box_closures):
-    """The diagnosis the bench reports: at the planner's top-down contact pose the palm face lies on
-    the box (within the closure's 1 mm tolerance) and the knuckles, 1 cm proud, lie inside it."""
+def test_planned_palm_pose_puts_no_hand_part_inside_the_box(box_closures):
+    """Items 1-2: the planner's hand has the knuckles and the thumb housing (1 cm proud of the palm),
+    densely sampled: at its top-down contact pose the open hand rests on the box with no part more
+    than 0.5 mm inside it, and the knuckles, not the palm face, are what touch."""
     from usn_drake.app.fidelity import penetration
+    from usn_drake.grasping.closure import CONTACT_TOL
+    from usn_drake.grasping.hand_spheres import CONTACT_SAG
     from usn_drake.robots.barrett import DISTAL_COUPLING_OFFSET
 
     open_hand = np.array([0.0] + [0.0, DISTAL_COUPLING_OFFSET] * 3)
-    depth = penetration(box_closures.sdf, box_closures.planner.X_WP[0, 0], open_hand)
-    assert depth["palm"] < 0.0015
-    assert 0.008 < depth["f1_knuckle"] < 0.0105 and 0.008 < depth["f2_knuckle"] < 0.0105
+    X = box_closures.planner.X_WP[0, 0]
+    depth = penetration(box_closures.sdf, X, open_hand)
+    assert max(depth.values()) <= CONTACT_SAG + 0.0002, depth   # the box's faces are exact to 0.2 mm here
+    # The knuckles' tops stop within the contact tolerance above the box top; the palm face 1 cm higher.
+    gap = X[2, 3] - BOX[2] / 2
+    assert 0.01 - 0.0002 <= gap <= 0.01 + CONTACT_TOL + 0.0002, gap
 
 
 # --------------------------------------------------------------------------- item 5
@@ -115,12 +121,12 @@ def _sphere_grasp(contacts: int, radius: float = 0.05):
 
 
 def test_degenerate_kernel_status_goes_to_qhull():
-    """17 contacts are 136 cone-edge wrenches, more than the kernel's tables take: it answers
+    """33 contacts are 264 cone-edge wrenches, more than the kernel's tables take (255): it answers
     DEGENERATE, and the planner must score the pair with qhull, not as no closure."""
     from usn_drake.grasping import planner, wrench_space
     from usn_drake.grasping.quality import grasp_quality
 
-    result, sdf = _sphere_grasp(17)
+    result, sdf = _sphere_grasp(33)
     _, status = wrench_space.epsilon_batch(result.contact_points[0], result.contact_normals[0],
                                            result.in_contact[0], np.zeros((1, 3)), np.array([0.05]), 1.0, 8)
     assert status[0] == wrench_space.DEGENERATE
@@ -141,7 +147,7 @@ def test_qhull_failure_is_logged_not_silent(monkeypatch, caplog):
         raise QhullError("QH6154 qhull precision error: initial simplex is flat")
 
     monkeypatch.setattr(quality, "ConvexHull", broken)
-    result, sdf = _sphere_grasp(17)
+    result, sdf = _sphere_grasp(33)
     with caplog.at_level(logging.WARNING):
         scores = planner.score_closures(result, sdf, volume=False)
     assert scores.epsilon[0, 0] == 0.0 and scores.epsilon_status["qhull_failed"] == 1

@@ -32,9 +32,9 @@ def test_kinematics_come_from_the_model_file():
 
 # Signed distances of a mesh (sdf_from_mesh, 2 mm voxels): within 3 voxels of the surface they
 # come from mesh samples h/5 apart (measured error 0.18 mm; the icosphere's faces lie 0.06 mm
-# inside the sphere), which must stay well under the 1 mm contact tolerance; further out the
+# inside the sphere), which must stay well under the 0.5 mm contact tolerance; further out the
 # distance transform of voxel centres is good to half a voxel (measured 1.01 mm with the faces).
-SDF_NEAR_TOL = 0.0003       # m, |d| < 4 mm
+SDF_NEAR_TOL = 0.00024      # m, |d| < 4 mm
 SDF_FAR_TOL = 0.0011        # m, elsewhere: half a 2 mm voxel + the faces' 0.06 mm
 NORMAL_NEAR_COS = 0.99      # normals within 8 deg of the true ones near the surface (measured 4 deg)
 
@@ -42,7 +42,7 @@ NORMAL_NEAR_COS = 0.99      # normals within 8 deg of the true ones near the sur
 def test_signed_distance_of_a_sphere():
     from usn_drake.grasping.closure import CONTACT_TOL
 
-    assert SDF_NEAR_TOL < CONTACT_TOL / 3
+    assert SDF_NEAR_TOL < CONTACT_TOL / 2
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
     sdf = sdf_from_mesh(sphere, voxel_size=0.002)
     rng = np.random.default_rng(0)
@@ -77,11 +77,22 @@ def test_compiled_distance_is_the_batch_query():
     d_query = sdf.query(pts[None])[0][0].numpy()
     grid = sdf.volume[0, 0].numpy()
     f = sdf.frame
-    d_kernel = np.array([kernels.grid_distance(grid, np.asarray(f.origin_W, float), np.asarray(f.R_WG, float),
-                                               float(f.voxel_size), *p) for p in pts])
+    frame = (np.asarray(f.origin_W, float), np.asarray(f.R_WG, float), float(f.voxel_size))
+    d_kernel = np.array([kernels.grid_distance(grid, 0.0, *frame, *p) for p in pts])
     outside = np.any(np.abs(pts - f.origin_W - f.size * f.voxel_size / 2) > f.size * f.voxel_size / 2, axis=1)
     assert 50 < outside.sum() < 450          # both kinds are exercised
     np.testing.assert_allclose(d_kernel, d_query, atol=2e-6)   # float32 grids, float64 kernel
+    # With the grid border's least distance as the floor (what the closure passes), the bound
+    # outside is tighter and still a lower bound: a sphere centred outside cannot "touch".
+    from usn_drake.grasping.closure import _grid_args
+
+    floor = float(_grid_args(sdf)[1][0])
+    assert floor > 0.02                      # sdf_from_mesh leaves a 3 cm margin
+    d_floor = np.array([kernels.grid_distance(grid, floor, *frame, *p) for p in pts])
+    true = np.linalg.norm(pts - [0.3, -0.1, 0.2], axis=1) - 0.05
+    assert np.all(d_floor[outside] >= d_kernel[outside]) and np.all(d_floor[outside] <= true[outside] + 1e-4)
+    assert np.mean(d_floor[outside] - d_kernel[outside]) > 0.01
+    np.testing.assert_array_equal(d_floor[~outside], d_kernel[~outside])
 
 
 def test_two_opposed_frictionless_contacts_have_zero_epsilon():
@@ -144,14 +155,14 @@ def test_closed_fingers_wrap_without_penetrating(cylinder):
     mesh, sdf = cylinder
     X = palm_pose(np.array([0.3, 0.0, 0.075]), np.array([1.0, 0.0, 0.0]), np.pi / 2)
     r = close_hand(X[None], np.array([0.0]), sdf)
-    ic = r.in_contact[0, 0]
+    links = r.link_touching[0, 0]
     for f in range(3):  # every finger touches with its proximal or distal link
-        assert ic[1 + 2 * f] or ic[2 + 2 * f], LINKS[1 + 2 * f]
-    pts = r.contact_points[0, 0][ic]
+        assert links[1 + 2 * f] or links[2 + 2 * f], LINKS[1 + 2 * f]
+    pts = r.contact_points[0, 0][r.in_contact[0, 0]]
     radial = np.linalg.norm(pts[:, :2] - [0.5, 0.0], axis=1)
     # Contacts lie on the surface: on the distance field's zero level, good to SDF_NEAR_TOL (the
     # 96-gon's faces are within 0.02 mm of the circle); measured 0.18 mm. A link touches anywhere
-    # within 2 x CONTACT_TOL (2 mm) of the surface, so a contact point that were not brought down
+    # within CONTACT_TOL (0.5 mm) of the surface, so a contact point that were not brought down
     # onto the surface would be off by up to that.
     assert np.all(np.abs(radial - 0.035) < SDF_NEAR_TOL + 2e-5)
     scores = score_closures(r, sdf)
@@ -225,7 +236,9 @@ def test_annealing_improves_on_its_starting_states(cylinder):
     annealed = anneal_candidates(sdf, mesh.bounds, chains=8, steps=6, seed=1, min_height=0.02)
     assert len(annealed) == 8
     e0, e1 = epsilon(start), epsilon(annealed)
-    assert np.all(e1 >= e0)                    # each chain returns its best state, never worse than its start
+    # Each chain returns its best state, never worse than its start (to rounding: the closure's
+    # sphere clusters follow the batch it is called with, which can move a stop by ~1e-9 m).
+    assert np.all(e1 >= e0 - 1e-6)
     assert (e1 > e0).sum() >= 6                # most chains moved to a better grasp
     assert e1.mean() - e0.mean() >= ANNEAL_MIN_GAIN, (e0.mean(), e1.mean())
     assert e1.min() > 0.05                     # every chain ends in force closure
@@ -667,3 +680,26 @@ def test_table_clearance_known_answers():
               np.array([0.0, 0.0, np.pi / 2]))
     assert r.ok.tolist() == [True, False, False]
     assert r.reason == [None, "approach_below_table", "closed_hand_below_table"]
+
+
+def test_contacts_on_a_mesh_take_its_faces_normals():
+    """Issue 10 item 3: with the mesh given, contacts move onto its faces and take their normals.
+    On a box the grid's normals near edges are averages (measured up to ~20 deg off); the mesh's are
+    exact axis directions, and every point lies on the box's surface."""
+    from usn_drake.grasping.mesh_contacts import contacts_on_mesh
+
+    half = np.array([0.03, 0.04, 0.06])
+    box = trimesh.creation.box(extents=2 * half)
+    sdf = sdf_from_mesh(box)
+    c = uniform_candidates(box.bounds, n_azimuth=8, elevations_deg=(0.0, 40.0, 80.0))
+    grid = close_hand(c.X_WP, c.spread, sdf)
+    snapped = contacts_on_mesh(grid, box)
+    m = snapped.in_contact[:, 0]
+    assert m.sum() > 100
+    n, p = snapped.contact_normals[:, 0][m], snapped.contact_points[:, 0][m]
+    assert np.all(np.isclose(np.abs(n).max(axis=1), 1.0, atol=1e-9))          # axis directions
+    on_face = np.isclose(np.abs(p), half, atol=1e-9)
+    assert np.all(on_face.any(axis=1)) and np.all(np.abs(p) <= half + 1e-9)   # on the surface
+    grid_n = grid.contact_normals[:, 0][m]
+    assert np.degrees(np.arccos(np.clip((grid_n * n).sum(1), -1, 1))).max() > 5.0   # the grid's are not
+    np.testing.assert_array_equal(snapped.in_contact, grid.in_contact)

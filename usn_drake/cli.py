@@ -10,8 +10,8 @@ import sys
 import time
 from pathlib import Path
 
-from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError
-from usn_drake.fileio import OutputError
+from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
+from usn_drake.fileio import OutputError, check_output_file, check_output_folder
 from usn_drake.station.yaml_check import ScenarioError
 
 
@@ -42,6 +42,17 @@ def friction_coefficient(text: str) -> float:
     return value
 
 
+MAX_SEED = 2 ** 32 - 1
+
+
+def seed_value(text: str) -> int:
+    """argparse type: a seed in [0, 2^32 - 1], the range numpy's and torch's generators all take."""
+    value = int(text) if text.lstrip("-").isdigit() else None
+    if value is None or not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected a whole number in [0, {MAX_SEED}], got {text!r}")
+    return value
+
+
 def non_negative_int(text: str) -> int:
     value = int(text) if text.lstrip("-").isdigit() else None
     if value is None or value < 0:
@@ -56,6 +67,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scenario_path = Path(args.scenario)
     scenario = load_scenario(scenario_path, *args.overlays)
     out_dir = Path(args.out) if args.out else Path("runs") / scenario_path.stem
+    check_output_folder(out_dir, "run", inputs=[scenario_path, *args.overlays, *(
+        f for f in (scenario.object.mesh_file, scenario.completion.checkpoint) if f)])
+    if args.until != "perception":
+        from usn_drake.app.complete_files import check_request
+
+        c = scenario.completion
+        try:
+            check_request(c.samples if c.method == "usn" else 1, scenario.random_seed, scenario.grasping.candidates,
+                          names=("completion.samples", "random_seed", "grasping.candidates"))
+        except RequestError as exc:
+            raise UserError(f"{args.overlays[-1] if args.overlays else scenario_path}: {exc}") from None
     meshcat = None
     if args.meshcat:
         from pydrake.geometry import Meshcat
@@ -123,11 +145,12 @@ def _cmd_data_make(args: argparse.Namespace) -> int:
     spec = DatasetSpec(procedural_per_family=args.procedural, procedural_holdout_per_family=args.procedural_holdout,
                        use_ycb=not args.no_ycb, views_train=args.views, views_holdout_view=args.views_holdout_view,
                        views_holdout_model=args.views_holdout_model, noise=not args.no_noise, seed=args.seed,
-                       shard_size=args.shard_size)
+                       shard_size=args.shard_size, augment=args.augment)
     splits = args.splits.split(",") if args.splits else list(SPLITS)
     for s in splits:
         if s not in SPLITS:
             raise UserError(f"--splits: unknown split {s!r} (splits: {', '.join(SPLITS)})")
+    check_output_folder(args.out, "data make")    # resumable in place: new, empty or a dataset
     t = time.perf_counter()
     manifest = build_dataset(Path(args.out), spec, splits=splits, workers=args.workers)
     total = sum(v["examples"] for v in manifest["splits"].values())
@@ -140,12 +163,15 @@ def _cmd_data_show(args: argparse.Namespace) -> int:
     from usn_drake.data.dataset import load_split
     from usn_drake.app.plots import save_grid_pair_figure
 
+    out = check_output_file(args.out or f"{args.split}-{args.index}.png", ".png")
     data = load_split(Path(args.data), args.split)
     if not 0 <= args.index < len(data):
         raise UserError(f"--index {args.index}: split {args.split!r} has {len(data)} examples")
-    out = Path(args.out or f"{args.split}-{args.index}.png")
-    save_grid_pair_figure(out, data.unpack("inputs", args.index), data.unpack("targets", args.index),
-                          f"{args.split} #{args.index}: {data.object_names[args.index]}")
+    from usn_drake.fileio import write_figure
+
+    write_figure(out, lambda tmp: save_grid_pair_figure(
+        tmp, data.unpack("inputs", args.index), data.unpack("targets", args.index),
+        f"{args.split} #{args.index}: {data.object_names[args.index]}"))
     print(f"wrote {out}")
     return 0
 
@@ -215,10 +241,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
         network["hidden"] = tuple(int(h) for h in args.va_hidden.split(","))
     if args.va_filters:
         network["filters"] = args.va_filters
+    if args.dropout is not None:
+        if args.model != "usn" or not 0 <= args.dropout < 1:
+            raise UserError(f"--dropout applies to --model usn and must be in [0, 1), got {args.dropout}")
+        network["dropout"] = args.dropout
+    if not 0 <= args.input_dropout < 1:
+        raise UserError(f"--input-dropout must be in [0, 1), got {args.input_dropout}")
     out = args.out or f"runs/train_{args.model}"
+    _check_train(args, out, network or None)
     config = TrainConfig(data=args.data, out=out, model=args.model, network=network or None, epochs=args.epochs,
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed, val_examples=args.val_examples,
-                         max_steps_per_epoch=args.max_steps, threads=args.threads, device=args.device)
+                         max_steps_per_epoch=args.max_steps, threads=args.threads, device=args.device,
+                         init=args.init, input_dropout=args.input_dropout)
     result = train(config)
     print(f"{out}: {result['epochs']} epochs, best holdout-model Jaccard {result['best_holdout_model_jaccard']:.3f}"
           f" ({result['parameters']:,} parameters, {result['device']}); log in {out}/log.csv")
@@ -232,14 +266,40 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_train(args: argparse.Namespace, out: str, network: dict | None) -> None:
+    """Everything `train` can refuse, before it loads data or builds a network."""
+    from usn_drake.completion.checkpoints import check_device, check_resume
+    from usn_drake.data.dataset import read_manifest
+
+    if not math.isfinite(args.lr):
+        raise UserError(f"--lr must be a finite number > 0, got {args.lr}")
+    read_manifest(Path(args.data))
+    check_device(args.device)
+    init = getattr(args, "init", None)
+    check_output_folder(out, "train", inputs=[args.data, *([init] if init else [])])
+    check_resume(out, args.model, network)
+    if args.export:
+        check_output_file(args.export, ".pt", "--export", inputs=[args.data, *([init] if init else [])])
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from usn_drake.completion.sampler import DEFAULT_CHECKPOINTS
     from usn_drake.app.completion_eval import evaluate_completion, table_markdown
+    from usn_drake.data.dataset import read_manifest
     from usn_drake.fileio import write_json
 
     va = None if args.no_va else Path(args.va or DEFAULT_CHECKPOINTS["va"])
+    usn = Path(args.usn or DEFAULT_CHECKPOINTS["usn"])
+    if args.out:
+        check_output_file(args.out, ".json", inputs=[args.data, usn, *([va] if va else [])])
+    read_manifest(Path(args.data))
+    if args.test_dropout is not None and not 0 <= args.test_dropout < 1:
+        raise UserError(f"--test-dropout must be in [0, 1), got {args.test_dropout}")
     result = evaluate_completion(Path(args.data), Path(args.usn or DEFAULT_CHECKPOINTS["usn"]), va,
-                                 samples=args.samples, limit=args.limit or None)
+                                 samples=args.samples, limit=args.limit or None,
+                                 compare_usn=Path(args.compare) if args.compare else None,
+                                 meshes=not args.no_meshes, test_dropout=args.test_dropout,
+                                 grid_limit=args.limit or None if args.grid_limit is None else args.grid_limit or None)
     print(table_markdown(result))
     if args.out:
         write_json(args.out, result)
@@ -249,7 +309,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from usn_drake.app import bench
 
-    if args.what == "station":
+    if args.out:
+        check_output_file(args.out, ".json", inputs=[args.scenario])
+    if args.what in ("station", "trial", None):
+        from usn_drake.station.scenario import load_scenario
+
+        load_scenario(Path(args.scenario))    # a bad scenario fails here, naming its file and key
+    if args.what is None:   # every benchmark, one JSON
+        result = bench.bench_all(Path(args.scenario), repeats=args.repeats, sweep=not args.no_sweep,
+                                 fidelity_objects=tuple(o for o in (args.objects or "").split(",") if o) or None,
+                                 fidelity_poses=args.poses, workers=args.workers or 1,
+                                 progress=None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True)))
+    elif args.what == "station":
         result = bench.bench_station(Path(args.scenario), repeats=args.repeats)
     elif args.what == "data":
         result = bench.bench_data()
@@ -322,8 +393,10 @@ def build_parser() -> argparse.ArgumentParser:
     make.add_argument("--views-holdout-view", type=non_negative_int, default=2, help="new views per training model")
     make.add_argument("--views-holdout-model", type=non_negative_int, default=8, help="views per holdout model")
     make.add_argument("--no-noise", action="store_true", help="perfect depth (no sensor noise model)")
+    make.add_argument("--augment", action="store_true",
+                      help="randomise training views: noise, dropout, occlusion, viewpoint, scale (ViewAugmentation)")
     make.add_argument("--splits", help="comma-separated subset of train,holdout_view,holdout_model")
-    make.add_argument("--seed", type=int, default=0)
+    make.add_argument("--seed", type=seed_value, default=0)
     make.add_argument("--shard-size", type=positive_int, default=256)
     make.add_argument("--workers", type=positive_int, default=None, help="processes (default: all cores)")
     make.set_defaults(func=_cmd_data_make)
@@ -338,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--cloud", required=True, help=".npy (camera frame), .npz (points + X_WC) or .ply")
     co.add_argument("--samples", type=positive_int, default=20)
     co.add_argument("--method", choices=["usn", "sn", "va"], default="usn")
-    co.add_argument("--seed", type=int, default=0)
+    co.add_argument("--seed", type=seed_value, default=0)
     co.add_argument("--checkpoint", help="network file (default: the shipped models/completion/<usn|va>.pt)")
     co.add_argument("--out", help="output folder (default: runs/complete_<cloud name>)")
     co.add_argument("--no-sample-meshes", action="store_true", help="mesh only the mean shape")
@@ -354,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform")
     gr.add_argument("--mu", type=friction_coefficient, default=1.0,
                     help="friction coefficient, finite and >= 0 (GraspIt's rubber: 1.0)")
-    gr.add_argument("--seed", type=int, default=0)
+    gr.add_argument("--seed", type=seed_value, default=0)
     gr.add_argument("--top", type=positive_int, default=20,
                     help="keep the best N grasps, with their wrench-space volumes (default 20)")
     gr.add_argument("--keep-all", action="store_true",
@@ -379,7 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--epochs", type=positive_int, default=5)
     tr.add_argument("--batch-size", type=positive_int, default=32)
     tr.add_argument("--lr", type=float, default=1e-3)
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=seed_value, default=0)
     tr.add_argument("--width", type=float, help="USN width multiplier (1.0 = the paper's 35.5 M parameters)")
     tr.add_argument("--va-filters", type=positive_int, help="VA convolution filters")
     tr.add_argument("--va-hidden", help="VA dense widths, comma-separated, e.g. 1000,128")
@@ -388,6 +461,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--threads", type=positive_int, help="torch CPU threads")
     tr.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     tr.add_argument("--export", help="after training, write best.pt in half precision to this file")
+    tr.add_argument("--init", help="fine-tune: start from this checkpoint's weights and network config")
+    tr.add_argument("--dropout", type=float, help="USN training dropout rate (default: the config's, 0.2)")
+    tr.add_argument("--input-dropout", type=float, default=0.0,
+                    help="drop up to this fraction of occupied input voxels per example and step (augmentation)")
     tr.set_defaults(func=_cmd_train)
 
     ev = sub.add_parser("evaluate", help="completion Jaccard table (VA, SN, USN) on a dataset's three splits")
@@ -397,11 +474,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--no-va", action="store_true")
     ev.add_argument("--samples", type=positive_int, default=10, help="MC-dropout samples for USN's mean")
     ev.add_argument("--limit", type=non_negative_int, default=512, help="examples per split (0: all)")
+    ev.add_argument("--compare", help="a second USN checkpoint, scored on the same examples (e.g. the old one)")
+    ev.add_argument("--no-meshes", action="store_true", help="skip mesh Jaccard and the visible-hull baseline")
+    ev.add_argument("--grid-limit", type=non_negative_int,
+                    help="examples of the train and holdout-view grid table (default: --limit; 0: all)")
+    ev.add_argument("--test-dropout", type=float, help="USN dropout rate at test time (default: the checkpoint's)")
     ev.add_argument("--out", help="write the result as JSON")
     ev.set_defaults(func=_cmd_evaluate)
 
     bench = sub.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
-    bench.add_argument("what", choices=["station", "data", "meshing", "completion", "grasping", "trial", "fidelity"])
+    bench.add_argument("what", nargs="?", choices=["station", "data", "meshing", "completion", "grasping", "trial",
+                                                   "fidelity"], help="which benchmark (none: all of them, one JSON)")
     bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"))
     bench.add_argument("--repeats", type=positive_int, default=5)
     bench.add_argument("--out", help="also write the JSON here")
@@ -413,6 +496,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--workers", type=positive_int, help="fidelity: processes, one object each (default 1)")
     bench.add_argument("--quiet", action="store_true", help="fidelity: no progress lines on stderr")
     bench.set_defaults(func=_cmd_bench)
+
+    from usn_drake.experiments.command import add_experiment_parser
+
+    add_experiment_parser(sub)
     return parser
 
 
@@ -421,7 +508,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ScenarioError, UserError, DatasetError, CloudError, CheckpointError, GraspFileError, OutputError) as exc:
+    except (ScenarioError, UserError, DatasetError, CloudError, CheckpointError, GraspFileError, OutputError,
+            RequestError) as exc:
         print(f"usn-drake: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -22,3 +22,8 @@ class CloudError(ValueError):
 
 class GraspFileError(ValueError):
     """A grasps or mesh file that cannot be read (``app.grasp_files``)."""
+
+
+class RequestError(ValueError):
+    """A request out of range or too large for this machine: a seed, or samples and candidates
+    whose memory estimate is over the limit (``app.complete_files``); the message says how much."""

@@ -309,3 +309,63 @@ def bench_trial(scenario: Path, sweep: bool = True, methods: tuple[str, ...] = (
             "default_trial": default, "meets_target_60s": (default["total"] or 1e9) <= 60.0,
             "sweep": rows[1:], "success": summary, "wall_s": round(time.perf_counter() - t0, 1),
             "machine": machine_info()}
+
+
+BENCHMARKS = ("station", "data", "meshing", "completion", "grasping", "trial", "fidelity")
+
+
+def versions() -> dict:
+    """Versions of the packages the figures depend on, and the source commit."""
+    from importlib import metadata
+
+    out = {}
+    for package in ("usn_drake", "drake", "torch", "numpy", "scipy", "numba", "trimesh", "ray"):
+        try:
+            out[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            out[package] = None
+    try:
+        repo = Path(__file__).resolve().parents[2]
+        out["git_commit"] = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
+                                           text=True, check=True).stdout.strip()
+        out["git_dirty"] = bool(subprocess.run(["git", "-C", str(repo), "status", "--porcelain"],
+                                               capture_output=True, text=True, check=True).stdout.strip())
+    except (OSError, subprocess.CalledProcessError):
+        out["git_commit"] = None
+    return out
+
+
+def bench_all(scenario: Path, repeats: int = 5, sweep: bool = True, fidelity_objects: tuple[str, ...] | None = None,
+              fidelity_poses: int | None = None, workers: int = 1, progress=None) -> dict:
+    """Every benchmark in turn (``usn-drake bench`` with no name), into one JSON: the machine, the
+    versions, each benchmark's figures and wall time. One that fails is recorded with its error and
+    the others still run."""
+    say = progress or (lambda message: None)
+    runs = {
+        "station": lambda: bench_station(scenario, repeats=repeats),
+        "data": bench_data,
+        "meshing": lambda: bench_meshing(repeats=repeats),
+        "completion": lambda: bench_completion(repeats=repeats),
+        "grasping": bench_grasping,
+        "trial": lambda: bench_trial(scenario, sweep=sweep, progress=progress is not None),
+    }
+
+    def fidelity():
+        from usn_drake.app.fidelity import DEFAULT_OBJECTS, DEFAULT_POSES, bench_fidelity
+
+        return bench_fidelity(fidelity_objects or DEFAULT_OBJECTS, poses=fidelity_poses or DEFAULT_POSES,
+                              workers=workers, progress=progress)
+
+    runs["fidelity"] = fidelity
+    results, walls, t0 = {}, {}, time.perf_counter()
+    for name in BENCHMARKS:
+        say(f"bench {name} ...")
+        t = time.perf_counter()
+        try:
+            results[name] = runs[name]()
+        except Exception as exc:   # recorded; the other benchmarks still run
+            results[name] = {"benchmark": name, "error": f"{type(exc).__name__}: {exc}"}
+        walls[name] = round(time.perf_counter() - t, 1)
+        say(f"bench {name}: {walls[name]} s")
+    return {"benchmark": "all", "benchmarks": list(BENCHMARKS), "results": results, "wall_s": walls,
+            "total_wall_s": round(time.perf_counter() - t0, 1), "versions": versions(), "machine": machine_info()}

@@ -26,12 +26,12 @@ those that reach it, half with force closure and half without where the
 object has both, spread evenly over the candidate list.
 
 What Drake finds that the planner does not model is named for each
-disagreement (``diagnose``): the palm or a link sinking into the object at the
-planned pose (the planner samples the palm at 5 x 5 points and counts a link
-as touching within a tolerance), the knuckles standing 1 cm proud of the palm,
-a free finger stopping at the motor's close angle instead of the joint limit,
-breakaway of the distal link, and the free object being pushed away while the
-fingers close.
+disagreement (``diagnose``): the palm, a knuckle or a link sinking into the
+object at the planned pose (more than 1 mm: the planner's spheres leave at most
+0.5 mm, the object's distance grid adds its own error), a free finger stopping
+at the motor's close angle instead of the joint limit, breakaway of the distal
+link, and the free object being pushed away while the fingers close. The
+planner's palm link is the palm face, the thumb housing and both knuckles.
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ class PlannerPoses:
     X_WP: np.ndarray           # K x 4 x 4 palm poses at contact
     spread: np.ndarray         # K
     joints: np.ndarray         # K x 7 (spread, prox1, dist1, ...)
-    in_contact: np.ndarray     # K x 7 (LINKS order)
+    in_contact: np.ndarray     # K x 7: which links touch (LINKS order)
     epsilon: np.ndarray        # K, on the true shape
     candidates: int = 0
     reached: int = 0
@@ -121,14 +121,16 @@ def planner_poses(mesh: trimesh.Trimesh, count: int, mu: float = 1.0) -> tuple[P
     from usn_drake.grasping.planner import default_candidates, score_closures
     from usn_drake.grasping.sdf import sdf_from_mesh
 
+    from usn_drake.grasping.mesh_contacts import contacts_on_mesh
+
     sdf = sdf_from_mesh(mesh)
     cands = default_candidates(np.asarray(mesh.bounds))
-    closure = close_hand(cands.X_WP, cands.spread, sdf)
+    closure = contacts_on_mesh(close_hand(cands.X_WP, cands.spread, sdf), mesh)
     eps = score_closures(closure, sdf, mu, volume=False).epsilon[:, 0]
     pick = choose_poses(closure, eps, count)
     reached = closure.touched[:, 0]
     return PlannerPoses(pick, closure.X_WP[pick, 0], cands.spread[pick], closure.joints[pick, 0],
-                        closure.in_contact[pick, 0], eps[pick], len(cands), int(reached.sum()),
+                        closure.link_touching[pick, 0], eps[pick], len(cands), int(reached.sum()),
                         float((eps[reached] > 0).mean()) if reached.any() else 0.0), sdf
 
 
@@ -403,7 +405,12 @@ class PoseComparison:
 
     @property
     def links_agree(self) -> np.ndarray:
-        return np.array([self.planner_touching[l] == self.drake.touching[l] for l in LINKS])
+        """Per planner link: do both touch? The planner's palm link is everything rigid with the
+        palm while the fingers close (palm face, thumb housing, knuckles), so Drake's palm counts
+        as touching when any of those bodies does."""
+        drake = dict(self.drake.touching)
+        drake["palm"] = drake["palm"] or drake["f1_knuckle"] or drake["f2_knuckle"]
+        return np.array([self.planner_touching[l] == drake[l] for l in LINKS])
 
     @property
     def planner_closure(self) -> bool:
@@ -425,12 +432,10 @@ def diagnose(c: PoseComparison) -> list[str]:
     sunk = {p: d for p, d in c.sink_open.items() if d > SINK_REPORTED}
     if "palm" in sunk:
         out.append(f"palm sinks: the planner's palm is {1000 * sunk['palm']:.1f} mm inside the object at X_WP")
-    knuckles = [p for p in ("f1_knuckle", "f2_knuckle") if p in sunk or c.drake.touching.get(p)]
+    knuckles = [p for p in ("f1_knuckle", "f2_knuckle") if p in sunk]
     if knuckles:
-        depth = max(c.sink_open.get(k, 0.0) for k in knuckles)
-        out.append(f"knuckle in the way: {'/'.join(knuckles)} (not in the planner's hand) "
-                   + (f"{1000 * depth:.1f} mm inside the object at X_WP" if depth > SINK_REPORTED
-                      else "touches the object in Drake"))
+        out.append(f"knuckle sinks: {'/'.join(knuckles)} {1000 * max(sunk[k] for k in knuckles):.1f} mm inside "
+                   "the object at X_WP")
     sunk_links = [p for p, d in c.sink_planned.items() if d > SINK_REPORTED and p in LINKS and p != "palm"]
     if sunk_links:
         out.append("link sinks: the planner closes " + ", ".join(f"{p} {1000 * c.sink_planned[p]:.1f} mm"

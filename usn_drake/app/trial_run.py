@@ -84,7 +84,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
     say = progress or (lambda message: None)
-    out_dir = check_output_folder(out_dir)
+    out_dir = check_output_folder(out_dir, "run")
     if html is not None:
         html = Path(html)
         if html.exists() and html.is_dir():
@@ -147,7 +147,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     say("writing results")
     # Everything goes to a sibling folder that replaces out_dir at the end: a killed run leaves
     # the old result whole, or nothing new.
-    with ResultFolder(out_dir) as work:
+    with ResultFolder(out_dir, command="run") as work:
         X_WC = station.X_WC[p.camera].GetAsMatrix4()
         files = _cloud_files(work, points_W, X_WC)
         t = time.perf_counter()

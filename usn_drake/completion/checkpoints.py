@@ -47,7 +47,8 @@ def read_checkpoint(path: str | Path) -> dict:
     try:
         record = torch.load(path, map_location="cpu", weights_only=True)  # never runs pickled code
     except Exception as exc:
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""     # torch's run on for lines
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {first[:200]})") from None
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a usn_drake completion checkpoint")
     if record.get("version") != VERSION:
@@ -74,3 +75,42 @@ def load_checkpoint(path: str | Path, expect_kind: str | None = None) -> tuple[n
         raise CheckpointError(f"{path}: weights do not match the {kind} config {record['config']}: "
                               f"{' '.join(first)}") from None
     return model, record.get("meta", {})
+
+
+def check_device(name: str) -> torch.device:
+    """The torch device ``name`` (auto, cpu, cuda, cuda:N), refused with a clear message when this
+    machine has no such device (torch would fail only once the network is built)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise CheckpointError(f"--device {name!r}: not a device (use auto, cpu, cuda or cuda:N)") from None
+    if device.type == "cpu":
+        return device
+    if device.type != "cuda":
+        raise CheckpointError(f"--device {name!r}: only auto, cpu and cuda are supported")
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if count == 0:
+        raise CheckpointError(f"--device {name!r}: this machine has no CUDA device (use cpu or auto)")
+    if device.index is not None and device.index >= count:
+        raise CheckpointError(f"--device {name!r}: this machine has {count} CUDA device(s)")
+    return device
+
+
+def check_resume(out: str | Path, model: str, network: dict | None) -> None:
+    """A training folder with ``last.pt`` resumes only the same network: refuse another ``--model``
+    or network options before any work (and a corrupt ``last.pt``, naming it)."""
+    last = Path(out) / "last.pt"
+    if not last.exists():
+        return
+    record = read_checkpoint(last)
+    config = record.get("train_config")
+    if not isinstance(config, dict):
+        raise CheckpointError(f"{last}: not a training checkpoint (no train_config); use another --out")
+    if config.get("model") != model:
+        raise CheckpointError(f"{last}: {out} holds a {config.get('model')!r} training run; --model {model} "
+                              "cannot resume it (use another --out)")
+    if (config.get("network") or None) != (network or None):
+        raise CheckpointError(f"{last}: {out} was trained with network options {config.get('network')}, not "
+                              f"{network}; use the same options to resume, or another --out")

@@ -5,6 +5,14 @@ written atomically every ``checkpoint_every`` steps and at each epoch's end),
 ``best.pt`` (the best holdout-model Jaccard so far) and ``log.csv`` (one row per
 epoch: losses, validation Jaccard on holdout views and holdout models, time,
 throughput). Rerunning the same command resumes.
+
+``init`` starts from the weights of an existing checkpoint (fine-tuning; its
+network config is kept, with ``network`` overrides such as the dropout rate).
+``input_dropout`` removes a random fraction (up to that value) of each
+example's occupied input voxels at every step, so across epochs the network
+never sees the same input twice; the camera effects that change the grid frame
+(occlusion, viewpoint, scale) are rendered into the dataset (``data make
+--augment``), since they cannot be applied to a fitted grid.
 """
 
 from __future__ import annotations
@@ -18,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from usn_drake.completion.checkpoints import read_checkpoint, save_checkpoint
+from usn_drake.completion.checkpoints import CheckpointError, read_checkpoint, save_checkpoint
 from usn_drake.completion.networks import build_network, count_parameters, set_mc_dropout
 from usn_drake.data.dataset import SplitData, load_split
 from usn_drake.fileio import write_atomically
@@ -42,6 +50,8 @@ class TrainConfig:
     max_steps_per_epoch: int | None = None
     threads: int | None = None
     device: str = "auto"
+    init: str | None = None            # checkpoint to fine-tune from (weights and network config)
+    input_dropout: float = 0.0         # up to this fraction of occupied input voxels dropped per example
 
 
 def _device(name: str) -> torch.device:
@@ -55,6 +65,18 @@ def batch_tensor(data: SplitData, which: str, index: np.ndarray, device: torch.d
     x = torch.from_numpy(grids).to(device=device, dtype=torch.float32).unsqueeze(1)
     # channels-last 3D lets oneDNN pick faster convolution kernels on the CPU (~15 %).
     return x.contiguous(memory_format=torch.channels_last_3d)
+
+
+def augment_inputs(x: torch.Tensor, max_fraction: float, generator: torch.Generator) -> torch.Tensor:
+    """Drop a random fraction in [0, ``max_fraction``) of every example's occupied voxels.
+
+    Missing pixels thin the observed surface in the same way; occupied voxels
+    are only ever removed, never added. ``x``: B x 1 x n^3 float occupancy."""
+    if max_fraction <= 0:
+        return x
+    rate = torch.rand(x.shape[0], *([1] * (x.dim() - 1)), generator=generator) * max_fraction
+    keep = (torch.rand(x.shape, generator=generator) >= rate).to(device=x.device, dtype=x.dtype)
+    return (x * keep).contiguous(memory_format=torch.channels_last_3d)
 
 
 def bce_clamped(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -92,6 +114,16 @@ def evaluate_split(model, data: SplitData, device: torch.device, limit: int | No
     return {"jaccard": float(np.mean(jaccards)), "bce": float(np.sum(losses) / n), "examples": n}
 
 
+def holdout_subsets(names: list[str]) -> dict[str, np.ndarray]:
+    """Holdout-model example indices of the YCB objects and of the holdout-only families."""
+    from usn_drake.data.procedural import HOLDOUT_FAMILIES, parse_procedural_name
+
+    ycb = [i for i, n in enumerate(names) if not n.startswith("proc_")]
+    unseen = [i for i, n in enumerate(names) if n.startswith("proc_")
+              and parse_procedural_name(n).family in HOLDOUT_FAMILIES]
+    return {k: np.array(v) for k, v in (("holdout_ycb", ycb), ("holdout_unseen_family", unseen)) if v}
+
+
 def _write_log(path: Path, rows: list[dict]) -> None:
     if not rows:
         return
@@ -115,7 +147,18 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     val = {s: load_split(Path(config.data), s) for s in ("holdout_view", "holdout_model")}
 
     torch.manual_seed(config.seed)
-    model = build_network(config.model, config.network).to(device, memory_format=torch.channels_last_3d)
+    network = dict(config.network or {})
+    init_state = None
+    if config.init:
+        init_record = read_checkpoint(config.init)
+        if init_record.get("kind") != config.model:
+            raise CheckpointError(f"{config.init}: holds a {init_record.get('kind')!r} network, not {config.model!r}")
+        network = {**init_record["config"], **network}
+        init_state = {k: v.float() if v.is_floating_point() else v for k, v in init_record["state_dict"].items()}
+    model = build_network(config.model, network)
+    if init_state is not None:
+        model.load_state_dict(init_state)
+    model = model.to(device, memory_format=torch.channels_last_3d)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
     epoch, step_in_epoch, rows, best = 0, 0, [], -1.0
     last = out / "last.pt"
@@ -142,13 +185,15 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
 
     while epoch < config.epochs:
         order = np.random.default_rng([config.seed, epoch]).permutation(len(train_data))
+        # Its own stream per epoch, from the seed (a resumed epoch draws its masks afresh).
+        aug_gen = torch.Generator().manual_seed(config.seed * 1_000_003 + epoch)
         model.train()
         t0, seen, loss_sum = time.perf_counter(), 0, 0.0
         bar = tqdm(total=steps_per_epoch, initial=step_in_epoch, desc=f"{config.model} epoch {epoch + 1}",
                    unit="step", disable=not progress)
         for step in range(step_in_epoch, steps_per_epoch):
             idx = np.sort(order[step * config.batch_size:(step + 1) * config.batch_size])
-            x = batch_tensor(train_data, "inputs", idx, device)
+            x = augment_inputs(batch_tensor(train_data, "inputs", idx, device), config.input_dropout, aug_gen)
             y = batch_tensor(train_data, "targets", idx, device)
             loss = bce_clamped(model(x), y)
             optimiser.zero_grad(set_to_none=True)
@@ -163,11 +208,16 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         bar.close()
         wall = time.perf_counter() - t0
         metrics = {s: evaluate_split(model, d, device, limit=config.val_examples) for s, d in val.items()}
+        # The holdout objects the station meets and the shapes never trained on, each in full.
+        for group, idx in holdout_subsets(val["holdout_model"].object_names).items():
+            metrics[group] = evaluate_split(model, val["holdout_model"], device, indices=idx)
         row = {"epoch": epoch + 1, "train_bce": round(loss_sum / max(seen, 1), 5),
                "holdout_view_bce": round(metrics["holdout_view"]["bce"], 5),
                "holdout_view_jaccard": round(metrics["holdout_view"]["jaccard"], 4),
                "holdout_model_bce": round(metrics["holdout_model"]["bce"], 5),
                "holdout_model_jaccard": round(metrics["holdout_model"]["jaccard"], 4),
+               **{f"{g}_jaccard": round(metrics[g]["jaccard"], 4) for g in ("holdout_ycb", "holdout_unseen_family")
+                  if g in metrics},
                "epoch_wall_s": round(wall, 1), "train_examples_per_s": round(seen / max(wall, 1e-9), 1)}
         rows.append(row)
         print("  ".join(f"{k} {v}" for k, v in row.items()), flush=True)

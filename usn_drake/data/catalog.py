@@ -7,7 +7,11 @@ model is never seen in training, in any view.
 - YCB: the 12 objects in ``YCB_HOLDOUT`` are holdout models; the other 66 train.
 - Procedural: training models use seeds below 1,000,000 of the training
   families; holdout models use seeds from 1,000,000 up, of every family,
-  including the two families (``spray_bottle``, ``bracket``) seen only there.
+  including the families seen only there (``procedural.HOLDOUT_FAMILIES``:
+  ``spray_bottle``, ``bracket``, ``t_profile``, ``shampoo``).
+
+Adding families (issue 11) grows both lists but moves no object across the
+split: a name's side depends only on its family and seed.
 """
 
 from __future__ import annotations

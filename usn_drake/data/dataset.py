@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from usn_drake.data import catalog
-from usn_drake.data.views import CameraIntrinsics, DepthNoise, render_partial_view, sample_viewpoint
+from usn_drake.data.views import (CameraIntrinsics, DepthNoise, ViewAugmentation, render_partial_view,
+                                  sample_viewpoint)
 from usn_drake.errors import DatasetError  # noqa: F401 (re-exported)
 from usn_drake.fileio import write_json, write_with
 from usn_drake.geometry.grids import GRID_SIZE, GridFrame, occupancy_from_points, solid_voxelize, varley_fit
@@ -44,6 +45,7 @@ class DatasetSpec:
     seed: int = 0
     shard_size: int = 256
     grid_size: int = GRID_SIZE
+    augment: bool = False                  # randomised training views (ViewAugmentation); train split only
 
     def models(self, split: str) -> tuple[str, ...]:
         ycb_train = catalog.ycb_training() if self.use_ycb else ()
@@ -86,14 +88,26 @@ class Example:
 
 
 def make_example(mesh, rng: np.random.Generator, spec: DatasetSpec,
-                 intrinsics: CameraIntrinsics = CameraIntrinsics()) -> Example:
-    """One random view of ``mesh`` (object frame = world) and its two grids."""
+                 intrinsics: CameraIntrinsics = CameraIntrinsics(),
+                 augmentation: ViewAugmentation | None = None) -> Example:
+    """One random view of ``mesh`` (object frame = world) and its two grids.
+
+    With ``augmentation`` the object is rescaled and the camera, sensor noise
+    and occlusion are drawn from its ranges (the target is the rescaled mesh)."""
+    if augmentation is not None:
+        mesh = mesh.copy()
+        mesh.apply_scale(augmentation.object_scale(rng))
     lo, hi = mesh.bounds
     target = (lo + hi) / 2
     noise = DepthNoise() if spec.noise else None
     for _ in range(8):
-        X_WC = sample_viewpoint(rng, target)
-        view = render_partial_view(mesh, X_WC, intrinsics, noise=noise, rng=rng)
+        if augmentation is None:
+            X_WC = sample_viewpoint(rng, target)
+            view = render_partial_view(mesh, X_WC, intrinsics, noise=noise, rng=rng)
+        else:
+            X_WC = augmentation.viewpoint(rng, target)
+            noise_here = augmentation.noise(rng, noise) if noise is not None else None
+            view = augmentation.occlude(render_partial_view(mesh, X_WC, intrinsics, noise=noise_here, rng=rng), rng)
         if len(view.points_W) >= MIN_VIEW_POINTS:
             break
     else:
@@ -111,9 +125,11 @@ def shard_path(out: Path, split: str, index: int) -> Path:
 def _build_shard(args: tuple[DatasetSpec, str, int, list[Job], str]) -> tuple[str, int, int]:
     spec, split, index, jobs, out = args
     inputs, targets, frames, poses, object_ids = [], [], [], [], []
+    # Only training views are randomised: the holdout splits keep the station's camera model.
+    augmentation = ViewAugmentation() if spec.augment and split == "train" else None
     for job in jobs:
         mesh = catalog.load_object(job.object_name)
-        ex = make_example(mesh, np.random.default_rng(job.seed), spec)
+        ex = make_example(mesh, np.random.default_rng(job.seed), spec, augmentation=augmentation)
         inputs.append(np.packbits(ex.inputs.ravel()))
         targets.append(np.packbits(ex.targets.ravel()))
         frames.append(ex.frame.as_array())
@@ -144,7 +160,7 @@ def build_dataset(out: Path, spec: DatasetSpec, splits=SPLITS, workers: int | No
     out = Path(out)
     manifest_path = out / "dataset.json"
     if manifest_path.exists():
-        old = json.loads(manifest_path.read_text())
+        old = read_manifest(out)
         if old.get("spec") != asdict(spec):
             raise DatasetError(f"{out} holds a dataset made with other settings ({manifest_path}); "
                                "use another --out or the same options")
@@ -203,13 +219,54 @@ class SplitData:
         return GridFrame.from_array(self.frames[index])
 
 
+def read_manifest(data_dir: Path) -> dict:
+    """A dataset folder's ``dataset.json``, checked: DatasetError names the file and the key at fault
+    (a hand-edited or truncated manifest otherwise ends in a KeyError deep in the loader)."""
+    path = Path(data_dir) / "dataset.json"
+    if Path(data_dir).exists() and not Path(data_dir).is_dir():
+        raise DatasetError(f"{data_dir}: is a file, not a dataset folder")
+    if not path.is_file():
+        raise DatasetError(f"{data_dir}: no dataset.json (make one with `usn-drake data make`)")
+    try:
+        manifest = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: not valid JSON ({exc}); rerun `usn-drake data make`") from None
+
+    def bad(key: str, problem: str):
+        raise DatasetError(f"{path}: {key}: {problem}")
+
+    if not isinstance(manifest, dict):
+        bad("(top level)", "expected an object")
+    if manifest.get("version") != FORMAT_VERSION:
+        bad("version", f"expected {FORMAT_VERSION}, got {manifest.get('version')!r}")
+    spec = manifest.get("spec")
+    if not isinstance(spec, dict):
+        bad("spec", "missing or not an object")
+    grid = spec.get("grid_size")
+    if not isinstance(grid, int) or isinstance(grid, bool) or not 8 <= grid <= 256:
+        bad("spec.grid_size", f"expected a whole number in [8, 256], got {grid!r}")
+    for key in ("splits", "objects"):
+        if not isinstance(manifest.get(key), dict):
+            bad(key, "missing or not an object")
+    for split, info in manifest["splits"].items():
+        if split not in SPLITS:
+            bad(f"splits.{split}", f"unknown split (splits: {', '.join(SPLITS)})")
+        if not isinstance(info, dict):
+            bad(f"splits.{split}", "expected an object with examples and shards")
+        for key in ("examples", "shards"):
+            value = info.get(key)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                bad(f"splits.{split}.{key}", f"expected a whole number >= 0, got {value!r}")
+        names = manifest["objects"].get(split)
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            bad(f"objects.{split}", "expected a list of object names")
+    return manifest
+
+
 def load_split(data_dir: Path, split: str) -> SplitData:
     """All shards of one split (packed: 16 kB per example in memory)."""
     data_dir = Path(data_dir)
-    manifest_path = data_dir / "dataset.json"
-    if not manifest_path.exists():
-        raise DatasetError(f"{data_dir}: no dataset.json (make one with `usn-drake data make`)")
-    manifest = json.loads(manifest_path.read_text())
+    manifest = read_manifest(data_dir)
     if split not in manifest["splits"]:
         raise DatasetError(f"{data_dir}: no split {split!r} (has {', '.join(manifest['splits'])})")
     names = manifest["objects"][split]
@@ -228,5 +285,10 @@ def load_split(data_dir: Path, split: str) -> SplitData:
     if not parts["inputs"]:
         raise DatasetError(f"{data_dir}: split {split!r} is empty")
     arrays = {k: np.concatenate(v) for k, v in parts.items()}
+    bad = np.flatnonzero((arrays["object_index"] < 0) | (arrays["object_index"] >= len(names)))
+    if len(bad):
+        raise DatasetError(f"{data_dir / 'dataset.json'}: objects.{split} lists {len(names)} objects, but the "
+                           f"shards name object {int(arrays['object_index'][bad[0]])}; the manifest does not "
+                           "match the shards")
     return SplitData(arrays["inputs"], arrays["targets"], arrays["frames"], arrays["X_WC"],
                      [names[i] for i in arrays["object_index"]], grid_size)

@@ -1,10 +1,20 @@
-"""Procedural household-like objects: 13 parametric families of watertight meshes.
+"""Procedural household-like objects: parametric families of watertight meshes.
 
 Every shape is drawn from a seed, sized 4-25 cm in its largest dimension and no
 wider than about 12 cm across its narrowest horizontal span, so that an open
 Barrett hand (about 30 cm span) can close on it. Composites are joined with a
 real boolean union (manifold3d), so they stay watertight. Each mesh is
 re-centred on its footprint (x-y centre at the origin, bottom at z = 0).
+
+The families cover what the station meets and a compact-shape network gets
+wrong (issue 11): thin plates and flat boxes, long tubes (hollow) and sticks,
+wedges, L and T profiles, cups, bowls and boxes with real walls and openings,
+mugs with handles, random unions of primitives, flattened bottles. Walls are
+at least 4 mm thick: thinner ones fall between the voxel centres of a 40^3 grid
+around a 12 cm object (3-4 mm voxels) and the target would lose them.
+
+New families are appended to ``FAMILIES``: a family's random stream is keyed
+by its index there, so appending keeps every older family's shapes.
 """
 
 from __future__ import annotations
@@ -34,11 +44,11 @@ def _difference(a: trimesh.Trimesh, b: trimesh.Trimesh) -> trimesh.Trimesh:
 
 
 def box(rng):
-    return trimesh.creation.box(extents=[rng.uniform(0.04, 0.11), rng.uniform(0.04, 0.11), rng.uniform(0.04, 0.22)])
+    return trimesh.creation.box(extents=[rng.uniform(0.025, 0.12), rng.uniform(0.025, 0.12), rng.uniform(0.03, 0.24)])
 
 
 def can(rng):
-    return trimesh.creation.cylinder(radius=rng.uniform(0.025, 0.055), height=rng.uniform(0.05, 0.2),
+    return trimesh.creation.cylinder(radius=rng.uniform(0.018, 0.058), height=rng.uniform(0.03, 0.23),
                                      sections=SECTIONS)
 
 
@@ -80,7 +90,7 @@ def cone(rng):
 
 def ellipsoid(rng):
     mesh = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
-    mesh.apply_scale([rng.uniform(0.025, 0.055), rng.uniform(0.025, 0.055), rng.uniform(0.03, 0.09)])
+    mesh.apply_scale([rng.uniform(0.02, 0.06), rng.uniform(0.015, 0.06), rng.uniform(0.02, 0.11)])
     return mesh
 
 
@@ -91,7 +101,7 @@ def torus(rng):
 
 
 def capsule(rng):
-    mesh = trimesh.creation.capsule(height=rng.uniform(0.04, 0.16), radius=rng.uniform(0.02, 0.045),
+    mesh = trimesh.creation.capsule(height=rng.uniform(0.03, 0.18), radius=rng.uniform(0.012, 0.045),
                                     count=[SECTIONS, SECTIONS // 2])
     if rng.random() < 0.5:  # lying on its side
         mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
@@ -102,7 +112,7 @@ def superquadric(rng):
     """Marching cubes of |x/a|^(2/e2) + |y/b|^(2/e2))^(e2/e1) + |z/c|^(2/e1) <= 1."""
     from skimage import measure
 
-    a, b, c = rng.uniform(0.025, 0.06), rng.uniform(0.025, 0.06), rng.uniform(0.03, 0.1)
+    a, b, c = rng.uniform(0.015, 0.06), rng.uniform(0.02, 0.06), rng.uniform(0.02, 0.11)
     e1, e2 = rng.uniform(0.2, 1.2), rng.uniform(0.2, 1.2)
     n = 48
     xs = np.linspace(-1.1, 1.1, n)
@@ -143,14 +153,169 @@ def bracket(rng):
     return _union([base, upright])
 
 
+def _lay_down(mesh: trimesh.Trimesh, rng: np.random.Generator, p_side: float) -> trimesh.Trimesh:
+    """With probability ``p_side`` turn the shape onto its side (its z axis horizontal)."""
+    if rng.random() < p_side:
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    return mesh
+
+
+def _box_at(extents, centre) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=extents, transform=trimesh.transformations.translation_matrix(centre))
+
+
+def plate(rng):
+    """A thin plate (a tile, a book, a cutting board): lying flat or standing on an edge."""
+    mesh = trimesh.creation.box(extents=[rng.uniform(0.06, 0.22), rng.uniform(0.04, 0.14), rng.uniform(0.005, 0.02)])
+    return _lay_down(mesh, rng, 0.35)
+
+
+def flat_box(rng):
+    """Boxes of strong aspect ratio (cereal, toothpaste, tea boxes), standing or lying."""
+    thin, mid, long = sorted([rng.uniform(0.015, 0.05), rng.uniform(0.04, 0.11), rng.uniform(0.1, 0.24)])
+    mesh = trimesh.creation.box(extents=[mid, thin, long])
+    return _lay_down(mesh, rng, 0.5)
+
+
+def tube(rng):
+    """A hollow tube (pipe, paper roll) with a real wall, lying down or standing."""
+    r, length = rng.uniform(0.012, 0.045), rng.uniform(0.06, 0.24)
+    wall = rng.uniform(0.004, min(0.012, 0.5 * r))
+    outer = trimesh.creation.cylinder(radius=r, height=length, sections=SECTIONS)
+    inner = trimesh.creation.cylinder(radius=r - wall, height=length + 0.01, sections=SECTIONS)
+    return _lay_down(_difference(outer, inner), rng, 0.7)
+
+
+def stick(rng):
+    """A long thin bar or rod (a marker, a spatula handle, a wooden slat), mostly lying."""
+    length = rng.uniform(0.1, 0.25)
+    if rng.random() < 0.5:
+        mesh = trimesh.creation.cylinder(radius=rng.uniform(0.006, 0.016), height=length, sections=24)
+    else:
+        mesh = trimesh.creation.box(extents=[rng.uniform(0.01, 0.035), rng.uniform(0.008, 0.025), length])
+    return _lay_down(mesh, rng, 0.85)
+
+
+def wedge(rng):
+    """A triangular prism (a door stop, a cheese wedge) on one of its faces."""
+    base, height, depth = rng.uniform(0.04, 0.16), rng.uniform(0.02, 0.1), rng.uniform(0.03, 0.12)
+    apex = rng.uniform(0.0, 1.0) * base
+    tri = np.array([[0.0, 0.0], [base, 0.0], [apex, height]])
+    pts = np.array([[x, y, z] for x, z in tri for y in (0.0, depth)])
+    mesh = trimesh.convex.convex_hull(pts)
+    if rng.random() < 0.3:  # lying on a triangular face
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    return mesh
+
+
+def l_profile(rng):
+    """An extruded L (angle iron, a corner guard), lying along its length or standing."""
+    t = rng.uniform(0.004, 0.015)
+    a, b, length = rng.uniform(0.02, 0.08), rng.uniform(0.02, 0.08), rng.uniform(0.06, 0.24)
+    leg_a = _box_at([a, length, t], [a / 2, 0, t / 2])
+    leg_b = _box_at([t, length, b], [t / 2, 0, b / 2])
+    mesh = _union([leg_a, leg_b])
+    if rng.random() < 0.3:  # standing on its end
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    return mesh
+
+
+def t_profile(rng):
+    """An extruded T (a rail, a T-bar) lying on its flange, web up, or on its side."""
+    t = rng.uniform(0.005, 0.015)
+    flange, web, length = rng.uniform(0.03, 0.09), rng.uniform(0.02, 0.07), rng.uniform(0.06, 0.22)
+    mesh = _union([_box_at([flange, length, t], [0, 0, t / 2]), _box_at([t, length, web], [0, 0, t + web / 2 - 0.001])])
+    if rng.random() < 0.3:
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    return mesh
+
+
+def cup(rng):
+    """A tapered cup or glass with a real wall and an open top (no handle)."""
+    r0, h = rng.uniform(0.022, 0.045), rng.uniform(0.05, 0.15)
+    r1 = r0 * rng.uniform(1.0, 1.45)
+    wall = rng.uniform(0.004, 0.007)
+    outer = [(0, 0), (r0, 0), (r1, h)]
+    inner = [(r1 - wall, h), (r0 - wall, wall), (0, wall)]
+    return _revolve(outer + inner)
+
+
+def open_box(rng):
+    """A box with its top open (a tray, a drawer, a carton) and real walls."""
+    a, b, h = rng.uniform(0.05, 0.2), rng.uniform(0.04, 0.12), rng.uniform(0.025, 0.12)
+    wall = rng.uniform(0.004, 0.01)
+    outer = _box_at([a, b, h], [0, 0, h / 2])
+    inner = _box_at([a - 2 * wall, b - 2 * wall, h], [0, 0, wall + h / 2])
+    return _difference(outer, inner)
+
+
+def mug_round(rng):
+    """A mug with a curved (torus) handle; the cavity is cut after the union, so the
+    handle never pokes into it."""
+    r, h, wall = rng.uniform(0.03, 0.05), rng.uniform(0.07, 0.12), rng.uniform(0.004, 0.007)
+    body = trimesh.creation.cylinder(radius=r, height=h, sections=SECTIONS)
+    handle_r = rng.uniform(0.3, 0.42) * h
+    handle = trimesh.creation.torus(major_radius=handle_r, minor_radius=rng.uniform(0.005, 0.008),
+                                    major_sections=32, minor_sections=12)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    handle.apply_translation([r + rng.uniform(0.0, 0.4) * handle_r, 0, 0])
+    cavity = trimesh.creation.cylinder(radius=r - wall, height=h, sections=SECTIONS)
+    cavity.apply_translation([0, 0, wall + 0.001])
+    return _difference(_union([body, handle]), cavity)
+
+
+def union_blob(rng):
+    """A random boolean union of 2-4 primitives (boxes, cylinders, spheres, capsules),
+    each placed to overlap the last: toys, tools, appliances' rough shapes."""
+    parts = []
+    anchor = np.zeros(3)
+    for _ in range(int(rng.integers(2, 5))):
+        kind = rng.integers(0, 4)
+        size = rng.uniform(0.015, 0.06, 3)
+        if kind == 0:
+            part = trimesh.creation.box(extents=2 * size)
+        elif kind == 1:
+            part = trimesh.creation.cylinder(radius=size[0], height=2 * size[2], sections=24)
+        elif kind == 2:
+            part = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+            part.apply_scale(size)
+        else:
+            part = trimesh.creation.capsule(height=2 * size[2], radius=size[0] * 0.8, count=[24, 12])
+        rotation = trimesh.transformations.random_rotation_matrix(rng.random(3))
+        part.apply_transform(rotation)
+        # The new part's centre lies inside the previous one's half-size: always joined.
+        centre = anchor + rng.uniform(-1, 1, 3) * 0.5 * float(size.min())
+        part.apply_translation(centre)
+        parts.append(part)
+        anchor = centre
+    return _union(parts)
+
+
+def shampoo(rng):
+    """A flattened bottle (shampoo, toothpaste tube standing): a bottle of elliptical section."""
+    r, h = rng.uniform(0.03, 0.05), rng.uniform(0.1, 0.22)
+    shoulder, neck_r = rng.uniform(0.7, 0.85) * h, rng.uniform(0.25, 0.4) * r
+    mesh = _revolve([(0, 0), (r, 0), (r, shoulder), (neck_r, shoulder + 0.08 * h), (neck_r, h), (0, h)])
+    mesh.apply_scale([1.0, rng.uniform(0.3, 0.55), 1.0])
+    return _lay_down(mesh, rng, 0.25)
+
+
 FAMILIES: dict[str, Callable[[np.random.Generator], trimesh.Trimesh]] = {
     "box": box, "can": can, "bottle": bottle, "mug": mug, "bowl": bowl, "cone": cone,
     "ellipsoid": ellipsoid, "torus": torus, "capsule": capsule, "superquadric": superquadric,
     "hammer": hammer, "spray_bottle": spray_bottle, "bracket": bracket,
+    # Issue 11: thin, long, angular and hollow shapes (appended: see the module docstring).
+    "plate": plate, "flat_box": flat_box, "tube": tube, "stick": stick, "wedge": wedge, "l_profile": l_profile,
+    "t_profile": t_profile, "cup": cup, "open_box": open_box, "mug_round": mug_round, "union_blob": union_blob,
+    "shampoo": shampoo,
 }
 # Families the network never sees in training: the holdout-model split tests
-# generalisation to new kinds of shapes, not just new sizes.
-HOLDOUT_FAMILIES = ("spray_bottle", "bracket")
+# generalisation to new kinds of shapes, not just new sizes. Each has relatives
+# in training (bracket: l_profile; t_profile: l_profile and plate; spray_bottle
+# and shampoo: bottle and flat_box) but is a shape of its own.
+HOLDOUT_FAMILIES = ("spray_bottle", "bracket", "t_profile", "shampoo")
+# Largest dimension of every procedural shape (metres): a Barrett hand's range.
+MIN_SIZE, MAX_SIZE = 0.04, 0.25
 TRAINING_FAMILIES = tuple(f for f in FAMILIES if f not in HOLDOUT_FAMILIES)
 # Seeds: training models draw from [0, 1e6), holdout models from [1e6, 2e6).
 HOLDOUT_SEED_OFFSET = 1_000_000
@@ -173,6 +338,9 @@ def make_procedural(family: str, seed: int) -> trimesh.Trimesh:
     rng = np.random.default_rng([seed, list(FAMILIES).index(family)])
     mesh = FAMILIES[family](rng)
     mesh.merge_vertices()
+    largest = float(mesh.extents.max())
+    if not MIN_SIZE <= largest <= MAX_SIZE:  # a rare draw (a random union, say) off the hand's range
+        mesh.apply_scale(np.clip(largest, MIN_SIZE, MAX_SIZE) / largest)
     if not mesh.is_watertight:
         trimesh.repair.fill_holes(mesh)
     if not mesh.is_watertight:

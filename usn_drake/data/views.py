@@ -5,6 +5,14 @@ camera's intrinsics, but only inside the image rectangle the object's bounding
 box projects to, so a view costs a few milliseconds. Depth is the camera-frame
 z, as in Drake's depth images. An optional sensor model adds depth-dependent
 axial noise and missing pixels.
+
+``ViewAugmentation`` varies what a fixed camera model would repeat in every
+training view (issue 11): the sensor's noise level and pixel loss, a part of
+the object hidden behind something nearer the camera, the camera's distance,
+elevation, aim and roll about its axis, and the object's scale. It is applied
+while rendering, not to the finished grids, because each of these changes the
+cloud before the Varley fit: an occluded cloud is smaller and gets its own
+grid frame, exactly as at the station, which no edit of a fitted grid gives.
 """
 
 from __future__ import annotations
@@ -43,6 +51,41 @@ class DepthNoise:
     sigma_b: float = 0.0019
     dropout: float = 0.02
     grazing_cos: float = 0.15
+
+
+@dataclass(frozen=True)
+class ViewAugmentation:
+    """Ranges for randomised training views (each a (low, high) uniform range)."""
+
+    noise_scale: tuple[float, float] = (0.5, 3.0)      # multiplies DepthNoise's sigma_a and sigma_b
+    dropout: tuple[float, float] = (0.0, 0.15)         # pixels lost at random
+    grazing_cos: tuple[float, float] = (0.05, 0.3)
+    occlusion_probability: float = 0.5
+    occlusion_fraction: tuple[float, float] = (0.1, 0.45)  # of the object's visible pixels
+    distance: tuple[float, float] = (0.4, 1.0)         # metres (the plain band: 0.5-0.8)
+    elevation_deg: tuple[float, float] = (5.0, 75.0)   # (the plain band: 10-60)
+    target_jitter: float = 0.03                        # metres, std of the aim point
+    roll_deg: float = 15.0                             # camera roll about its optical axis, +-
+    scale: tuple[float, float] = (0.8, 1.25)           # isotropic object scale
+    anisotropy: float = 0.15                           # extra per-axis scale, +-
+
+    def noise(self, rng: np.random.Generator, base: DepthNoise = DepthNoise()) -> DepthNoise:
+        k = rng.uniform(*self.noise_scale)
+        return DepthNoise(base.sigma_a * k, base.sigma_b * k, rng.uniform(*self.dropout),
+                          rng.uniform(*self.grazing_cos))
+
+    def object_scale(self, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(*self.scale) * (1.0 + rng.uniform(-self.anisotropy, self.anisotropy, 3))
+
+    def viewpoint(self, rng: np.random.Generator, target: np.ndarray) -> np.ndarray:
+        return sample_viewpoint(rng, target, distance=self.distance, elevation_deg=self.elevation_deg,
+                                jitter=self.target_jitter, roll_deg=self.roll_deg)
+
+    def occlude(self, view: "PartialView", rng: np.random.Generator) -> "PartialView":
+        """With ``occlusion_probability``, hide part of the view (see ``occlude_view``)."""
+        if rng.random() >= self.occlusion_probability:
+            return view
+        return occlude_view(view, rng, rng.uniform(*self.occlusion_fraction))
 
 
 @dataclass
@@ -124,11 +167,37 @@ def render_partial_view(mesh: trimesh.Trimesh, X_WC: np.ndarray, K: CameraIntrin
 
 
 def sample_viewpoint(rng: np.random.Generator, target: np.ndarray, distance=(0.5, 0.8),
-                     elevation_deg=(10.0, 60.0), jitter: float = 0.01) -> np.ndarray:
-    """A camera pose on a spherical band around ``target``, looking (nearly) at it."""
+                     elevation_deg=(10.0, 60.0), jitter: float = 0.01, roll_deg: float = 0.0) -> np.ndarray:
+    """A camera pose on a spherical band around ``target``, looking (nearly) at it,
+    rolled about its optical axis by up to +-``roll_deg`` (none by default)."""
     azimuth = rng.uniform(0, 2 * np.pi)
     elevation = np.deg2rad(rng.uniform(*elevation_deg))
     r = rng.uniform(*distance)
     eye = np.asarray(target, dtype=float) + r * np.array(
         [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
-    return look_at(eye, np.asarray(target, dtype=float) + rng.normal(0, jitter, 3))
+    X = look_at(eye, np.asarray(target, dtype=float) + rng.normal(0, jitter, 3))
+    if roll_deg > 0:
+        X[:3, :3] = X[:3, :3] @ trimesh.transformations.rotation_matrix(
+            np.deg2rad(rng.uniform(-roll_deg, roll_deg)), [0, 0, 1])[:3, :3]
+    return X
+
+
+def occlude_view(view: PartialView, rng: np.random.Generator, fraction: float) -> PartialView:
+    """Drop the points behind an occluder that covers ``fraction`` of the view's pixels.
+
+    The occluder is either an edge entering the image from a random direction
+    (a nearer object, the gripper) or a band across it (a pole, a cable):
+    pixels are projected on a random image direction and those past a quantile
+    (edge), or between two quantiles (band), are removed."""
+    if len(view.pixels) == 0 or fraction <= 0:
+        return view
+    angle = rng.uniform(0, 2 * np.pi)
+    s = view.pixels @ np.array([np.cos(angle), np.sin(angle)])
+    if rng.random() < 0.5:
+        hidden = s >= np.quantile(s, 1.0 - fraction)
+    else:
+        start = rng.uniform(0.0, 1.0 - fraction)
+        lo, hi = np.quantile(s, [start, start + fraction])
+        hidden = (s >= lo) & (s <= hi)
+    keep = ~hidden
+    return PartialView(view.points_W[keep], view.points_C[keep], view.pixels[keep], view.X_WC)

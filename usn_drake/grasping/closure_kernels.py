@@ -18,16 +18,25 @@ import numpy as np
 # 1-Lipschitz sampled distance is at most sqrt(3)-Lipschitz, and outside the grid the lower
 # bound "border value less the way to the border" adds 1.
 LIPSCHITZ = 1.0 + np.sqrt(3.0)
+# How fast a cached distance is taken to fall when deciding which spheres (and clusters) to look
+# up again: inside the grid the trilinear interpolant is at most sqrt(3)-Lipschitz. Outside it the
+# lower bound can fall faster (LIPSCHITZ), but a point outside the grid is a margin away from every
+# shape, where steps are a voxel short of the distance anyway.
+PRUNE_RATE = float(np.sqrt(3.0))
 
 
 @numba.njit(cache=True, inline="always")
-def grid_distance(grid, origin, R, h, x, y, z):
-    """Signed distance at world point (x, y, z) on one grid (n x n x n, voxel centres)."""
+def grid_distance(grid, floor, origin, R, h, x, y, z):
+    """Signed distance at world point (x, y, z) on one grid (n x n x n, voxel centres); outside the
+    grid a lower bound (``floor``: the smallest distance on the grid's border, at least 0)."""
     i0, j0, k0, fi, fj, fk, outside2 = _cell(grid.shape[0], origin, R, h, x, y, z)
     inner = _trilinear(grid, i0, j0, k0, fi, fj, fk)
     if outside2 > 0.0:
+        # Two lower bounds: the way back to the grid plus the least distance on its border
+        # (``floor``: any path to the shape crosses the border), and the nearest border value
+        # less the way out. The first keeps a sphere centred just outside from ever "touching".
         out = np.sqrt(outside2) * h
-        return max(out, inner - out)
+        return max(out + floor, inner - out)
     return inner
 
 
@@ -60,56 +69,74 @@ def _trilinear(grid, i0, j0, k0, fi, fj, fk):
 
 
 @numba.njit(cache=True, inline="always")
-def _point_distance(grid, origin, R, h, X, px, py, pz):
+def _point_distance(grid, floor, origin, R, h, X, px, py, pz):
     """Distance of a point given in the frame of pose X (4 x 4, world from that frame)."""
     x = X[0, 0] * px + X[0, 1] * py + X[0, 2] * pz + X[0, 3]
     y = X[1, 0] * px + X[1, 1] * py + X[1, 2] * pz + X[1, 3]
     z = X[2, 0] * px + X[2, 1] * py + X[2, 2] * pz + X[2, 3]
-    return grid_distance(grid, origin, R, h, x, y, z)
+    return grid_distance(grid, floor, origin, R, h, x, y, z)
 
 
 @numba.njit(parallel=True, cache=True)
-def approach(points, radius, X_start, t_start, volume, origin, R, h, margin, tol, max_travel, iterations):
+def approach(points, radius, starts, offset, centres, reach, X_start, t_start, volume, floors, origin, R, h, margin, tol, max_travel,
+             iterations):
     """Travel along each pose's +z until the first touch, for every (candidate, shape) pair.
 
-    points: C x M x 3 in the pose frame (sphere centres, radii M); X_start: C x 4 x 4;
-    t_start: C, travel already known to be free (e.g. on the union of the shapes);
-    volume: S x channels x n x n x n (channel 0 the distance) on one grid frame.
-    Returns travel and touched, C x S."""
-    C, M = points.shape[0], points.shape[1]
+    points: C x M x 3 sphere centres in the pose frame (radii M), grouped in clusters
+    ``starts[g]:starts[g + 1]``, each member ``offset`` (M) from its cluster's centre (a member
+    never looked up is bounded from the centre's distance); centres: C x G x 3 the clusters'
+    centres and reach: G, how far
+    beyond its centre any member's surface lies (a cluster whose centre is farther than that
+    from the shape than the best distance so far cannot hold the closest sphere and is not
+    opened). X_start: C x 4 x 4; t_start: C x S, travel already known to be free (e.g. on the
+    union of the shapes); volume: S x channels x n x n x n (channel 0 the distance) on one grid
+    frame. Returns travel and touched, C x S."""
+    C, M, G = points.shape[0], points.shape[1], centres.shape[1]
     S = volume.shape[0]
     travel = np.zeros((C, S))
     touched = np.zeros((C, S), np.bool_)
     for pair in numba.prange(C * S):
-        c, s = pair // S, pair % S
-        grid = volume[s, 0]
+        s, c = pair // C, pair % C  # shape-major: one shape's grid stays in cache
+        grid, floor = volume[s, 0], floors[s]
         X = X_start[c].copy()
-        # A point's last distance less LIPSCHITZ x the travel since is a lower bound on its
-        # distance now; only points whose bound is under the best exact distance are looked up.
-        bound = np.full(M, -np.inf)
-        t, step, last = t_start[c], 0.0, 0
+        # A point's last distance less PRUNE_RATE x the travel since bounds its distance now;
+        # only points (and clusters) whose bound is under the best exact distance are looked up.
+        # Bounds are kept as (distance + PRUNE_RATE x travel when looked up): less PRUNE_RATE x the
+        # travel now, a lower bound on the distance now, with nothing to update per step.
+        key = np.full(M, -np.inf)
+        gkey = np.full(G, -np.inf)
+        t, last = t_start[c, s], 0
         if t >= max_travel:
             travel[c, s] = t
             continue
         for _ in range(iterations):
             for k in range(3):
                 X[k, 3] = X_start[c, k, 3] + t * X_start[c, k, 2]
-            for m in range(M):
-                bound[m] -= LIPSCHITZ * step
+            now = PRUNE_RATE * t
             dmin, first = np.inf, last
-            for q in range(M):
-                m = (first + q) % M  # last step's closest point first
-                if bound[m] - radius[m] >= dmin:
+            for q in range(G):
+                g = (first + q) % G  # last step's closest cluster first
+                if gkey[g] - now - reach[g] >= dmin:
                     continue
-                bound[m] = _point_distance(grid, origin, R, h, X, points[c, m, 0], points[c, m, 1], points[c, m, 2])
-                if bound[m] - radius[m] < dmin:
-                    dmin, last = bound[m] - radius[m], m
+                dg = _point_distance(grid, floor, origin, R, h, X, centres[c, g, 0], centres[c, g, 1], centres[c, g, 2])
+                gkey[g] = dg + now
+                if dg - reach[g] >= dmin:
+                    continue
+                for m in range(starts[g], starts[g + 1]):
+                    key[m] = max(key[m], gkey[g] - PRUNE_RATE * offset[m])
+                    if key[m] - now - radius[m] >= dmin:
+                        continue
+                    d = _point_distance(grid, floor, origin, R, h, X, points[c, m, 0], points[c, m, 1], points[c, m, 2])
+                    key[m] = d + now
+                    if d - radius[m] < dmin:
+                        dmin, last = d - radius[m], g
             if dmin <= tol:
                 touched[c, s] = True
                 break
             # A little less than the distance: far from the surface the grid is only good to a voxel.
-            step = max(dmin - margin, tol / 2)
-            t += step
+            # Far off, the distance less half a voxel (the grid is good to a voxel there); near
+            # the surface a share of it the interpolated distance cannot lose faster than.
+            t += max(dmin - margin, dmin / LIPSCHITZ, tol / 2)
             if t >= max_travel:
                 break
         travel[c, s] = t
@@ -117,88 +144,123 @@ def approach(points, radius, X_start, t_start, volume, origin, R, h, margin, tol
 
 
 @numba.njit(cache=True, inline="always")
-def _link_distance(grid, origin, R, h, X, u, z, angle, base, s_along, radius, bound):
-    """Smallest sphere distance of a link: spheres at base + s * (cos a u + sin a z), palm frame.
+def _link_distance(grid, floor, origin, R, h, X, u, z, n, angle, base, along, across, radii, bound):
+    """Smallest sphere distance of a link: spheres at base + s (cos a u + sin a z) + w n, palm frame
+    (s along the link, w across it on the joint axis n, which flexion leaves in place).
 
     ``bound`` holds a lower bound of each sphere's distance (kept up to date by the
     caller as the link moves); spheres that cannot be the closest are not looked up."""
     ca, sa = np.cos(angle), np.sin(angle)
     dx, dy, dz = ca * u[0] + sa * z[0], ca * u[1] + sa * z[1], ca * u[2] + sa * z[2]
+    K = along.shape[0]
     first = 0
-    for k in range(1, s_along.shape[0]):
+    for k in range(1, K):
         if bound[k] < bound[first]:
             first = k
     dmin = np.inf
-    for q in range(s_along.shape[0]):
-        k = (first + q) % s_along.shape[0]
-        if bound[k] - radius >= dmin:
+    for q in range(K):
+        k = (first + q) % K
+        if bound[k] - radii[k] >= dmin:
             continue
-        s = s_along[k]
-        bound[k] = _point_distance(grid, origin, R, h, X, base[0] + s * dx, base[1] + s * dy, base[2] + s * dz)
-        dmin = min(dmin, bound[k] - radius)
+        s, w = along[k], across[k]
+        bound[k] = _point_distance(grid, floor, origin, R, h, X, base[0] + s * dx + w * n[0], base[1] + s * dy + w * n[1],
+                                   base[2] + s * dz + w * n[2])
+        dmin = min(dmin, bound[k] - radii[k])
     return dmin
 
 
+@numba.njit(cache=True, inline="always")
+def _flex(grid, floor, origin, R, h, X, J, u, z, n, prox_len, s1, w1, r1, s2, w2, r2, theta, phi, prox_max, ratio, offset,
+          margin, tol, iterations, knuckle, b1, b2):
+    """Coupled flexion of one finger from (theta, phi) until a link's spheres come within ``tol``
+    or the proximal joint reaches its limit. ``b1``/``b2`` hold lower bounds of the spheres' centre
+    distances at the start (-inf: unknown), kept valid as the finger moves. Returns (theta, phi,
+    proximal hit, distal hit)."""
+    reach_prox = max(np.max(np.abs(s1)), 1e-3)
+    reach_all = prox_len + np.max(np.abs(s2))
+    for _ in range(iterations):
+        ct, st = np.cos(theta), np.sin(theta)
+        for k in range(3):
+            knuckle[k] = J[k] + prox_len * (ct * u[k] + st * z[k])
+        d1 = _link_distance(grid, floor, origin, R, h, X, u, z, n, theta, J, s1, w1, r1, b1)
+        d2 = _link_distance(grid, floor, origin, R, h, X, u, z, n, theta + phi, knuckle, s2, w2, r2, b2)
+        hit1, hit2 = d1 <= tol, d2 <= tol
+        if hit1 or hit2:
+            return theta, phi, hit1, hit2
+        # Far off, the distance less half a voxel; near the surface a share of it that the
+        # interpolated distance cannot lose faster than (it is at most sqrt(3)-Lipschitz).
+        step = max(min(max(d1 - margin, d1 / LIPSCHITZ) / reach_prox,
+                       max(d2 - margin, d2 / LIPSCHITZ) / (reach_all * (1 + ratio))), 2e-4)
+        new_theta = min(theta + step, prox_max)
+        moved = new_theta - theta
+        # How far each sphere can have moved: an arc of its radius from the joint(s).
+        for k in range(s1.shape[0]):
+            b1[k] -= PRUNE_RATE * abs(s1[k]) * moved
+        for k in range(s2.shape[0]):
+            b2[k] -= PRUNE_RATE * (prox_len + abs(s2[k]) * (1 + ratio)) * moved
+        theta = new_theta
+        phi = ratio * theta + offset
+        if theta >= prox_max:
+            break
+    return theta, phi, False, False
+
+
 @numba.njit(parallel=True, cache=True)
-def close_fingers(X_WP, touched, joints, radials, ups, prox_len, prox_s, dist_s, prox_r, dist_r, prox_max,
-                  dist_max, ratio, offset, volume, origin, R, h, margin, tol, iterations):
+def close_fingers(X_WP, touched, joints, radials, ups, normals, prox_len, prox_s, prox_w, prox_r, dist_s, dist_w,
+                  dist_r, coarse_prox_s, coarse_prox_r, coarse_prox_of, coarse_prox_off, coarse_dist_s, coarse_dist_r,
+                  coarse_dist_of, coarse_dist_off, prox_max, dist_max, ratio, offset, volume, floors, origin, R, h,
+                  margin, tol, iterations):
     """Flex every finger of every reached pair: coupled until a link touches, then breakaway.
 
     X_WP: C x S x 4 x 4 palm poses after the approach; per finger f (leading axis 3):
-    joints/radials/ups C x 3 (palm frame), link lengths, sphere positions and radii,
-    joint limits. Returns proximal and distal angles, C x S x 3."""
+    joints/radials/ups/normals C x 3 (palm frame: proximal joint, link direction at zero
+    flexion, the direction flexion lifts it to, the joint axis), link lengths, each link's
+    spheres (coordinates along and across it, radii) and a few coarse spheres on its centre
+    line enclosing them (the finger flexes on those first, then on the fine ones from where
+    they touch), joint limits. Returns proximal and distal angles, C x S x 3."""
     C, S = touched.shape
-    K = prox_s.shape[1]
+    K1, K2 = prox_s.shape[1], dist_s.shape[1]
+    Q1, Q2 = coarse_prox_s.shape[1], coarse_dist_s.shape[1]
     theta_out = np.zeros((C, S, 3))
     phi_out = np.full((C, S, 3), offset)
+    zero1, zero2 = np.zeros(Q1), np.zeros(Q2)
     for pair in numba.prange(C * S):
-        c, s = pair // S, pair % S
+        s, c = pair // C, pair % C  # shape-major: one shape's grid stays in cache
         if not touched[c, s]:
             continue
-        grid = volume[s, 0]
+        grid, floor = volume[s, 0], floors[s]
         X = X_WP[c, s]
         knuckle = np.empty(3)
-        b1, b2 = np.empty(K), np.empty(dist_s.shape[1])
+        b1, b2 = np.empty(K1), np.empty(K2)
+        c1, c2 = np.empty(Q1), np.empty(Q2)
         for f in range(3):
-            J, u, z = joints[f, c], radials[f, c], ups[f, c]
-            reach_prox = prox_s[f, -1]
-            reach_all = prox_len[f] + dist_s[f, -1]
-            theta, phi = 0.0, offset
-            stalled = False
-            b1[:], b2[:] = -np.inf, -np.inf
-            for _ in range(iterations):
+            J, u, z, n = joints[f, c], radials[f, c], ups[f, c], normals[f, c]
+            # Coarse first: its spheres enclose the fine ones, so where they touch the fine ones do not yet.
+            c1[:], c2[:] = -np.inf, -np.inf
+            theta, phi, _, _ = _flex(grid, floor, origin, R, h, X, J, u, z, n, prox_len[f], coarse_prox_s[f], zero1,
+                                     coarse_prox_r[f], coarse_dist_s[f], zero2, coarse_dist_r[f], 0.0, offset,
+                                     prox_max[f], ratio, offset, margin, tol, iterations, knuckle, c1, c2)
+            # The fine spheres start bounded by their coarse sphere's distance less their offset in it.
+            for k in range(K1):
+                b1[k] = c1[coarse_prox_of[f, k]] - PRUNE_RATE * coarse_prox_off[f, k]
+            for k in range(K2):
+                b2[k] = c2[coarse_dist_of[f, k]] - PRUNE_RATE * coarse_dist_off[f, k]
+            theta, phi, hit1, hit2 = _flex(grid, floor, origin, R, h, X, J, u, z, n, prox_len[f], prox_s[f], prox_w[f],
+                                           prox_r[f], dist_s[f], dist_w[f], dist_r[f], theta, phi, prox_max[f],
+                                           ratio, offset, margin, tol, iterations, knuckle, b1, b2)
+            if hit1 and not hit2:  # breakaway: the distal link closes on alone
                 ct, st = np.cos(theta), np.sin(theta)
                 for k in range(3):
                     knuckle[k] = J[k] + prox_len[f] * (ct * u[k] + st * z[k])
-                d1 = _link_distance(grid, origin, R, h, X, u, z, theta, J, prox_s[f], prox_r[f], b1)
-                d2 = _link_distance(grid, origin, R, h, X, u, z, theta + phi, knuckle, dist_s[f], dist_r[f], b2)
-                hit1, hit2 = d1 <= tol, d2 <= tol
-                if hit1 or hit2:
-                    stalled = hit1 and not hit2
-                    break
-                step = max(min((d1 - margin) / reach_prox, (d2 - margin) / (reach_all * (1 + ratio))), 2e-3)
-                new_theta = min(theta + step, prox_max[f])
-                moved = new_theta - theta
-                # How far each sphere can have moved: an arc of its radius from the joint(s).
-                for k in range(K):
-                    b1[k] -= LIPSCHITZ * prox_s[f, k] * moved
-                for k in range(dist_s.shape[1]):
-                    b2[k] -= LIPSCHITZ * (prox_len[f] + dist_s[f, k] * (1 + ratio)) * moved
-                theta = new_theta
-                phi = ratio * theta + offset
-                if theta >= prox_max[f]:
-                    break
-            if stalled:  # breakaway: the distal link closes on alone
-                ct, st = np.cos(theta), np.sin(theta)
-                for k in range(3):
-                    knuckle[k] = J[k] + prox_len[f] * (ct * u[k] + st * z[k])
+                reach_dist = np.max(np.abs(dist_s[f]))
                 for _ in range(iterations):
-                    d2 = _link_distance(grid, origin, R, h, X, u, z, theta + phi, knuckle, dist_s[f], dist_r[f], b2)
+                    d2 = _link_distance(grid, floor, origin, R, h, X, u, z, n, theta + phi, knuckle, dist_s[f], dist_w[f],
+                                        dist_r[f], b2)
                     if d2 <= tol:
                         break
-                    new_phi = min(phi + max((d2 - margin) / dist_s[f, -1], 2e-3), dist_max[f])
-                    for k in range(dist_s.shape[1]):
-                        b2[k] -= LIPSCHITZ * dist_s[f, k] * (new_phi - phi)
+                    new_phi = min(phi + max(max(d2 - margin, d2 / LIPSCHITZ) / reach_dist, 2e-4), dist_max[f])
+                    for k in range(K2):
+                        b2[k] -= PRUNE_RATE * abs(dist_s[f, k]) * (new_phi - phi)
                     phi = new_phi
                     if phi >= dist_max[f]:
                         break
@@ -207,70 +269,148 @@ def close_fingers(X_WP, touched, joints, radials, ups, prox_len, prox_s, dist_s,
 
 
 @numba.njit(cache=True, inline="always")
-def _closest_sphere(vol, origin, R, h, X, base, dx, dy, dz, s_along, radius, out):
-    """Spheres at base + s * (dx, dy, dz) (pose-X frame): put the distance and world centre of
-    any closer than ``out[0]`` into ``out``."""
-    for k in range(s_along.shape[0]):
-        s = s_along[k]
-        px, py, pz = base[0] + s * dx, base[1] + s * dy, base[2] + s * dz
-        d = _point_distance(vol[0], origin, R, h, X, px, py, pz) - radius
-        if d < out[0]:
-            out[0] = d
-            out[1] = X[0, 0] * px + X[0, 1] * py + X[0, 2] * pz + X[0, 3]
-            out[2] = X[1, 0] * px + X[1, 1] * py + X[1, 2] * pz + X[1, 3]
-            out[3] = X[2, 0] * px + X[2, 1] * py + X[2, 2] * pz + X[2, 3]
+def _grid_normal(vol, n_grid, origin, R, h, x, y, z):
+    """Unit outward normal (world) at a world point: the interpolated distance gradient."""
+    i0, j0, k0, fi, fj, fk, _ = _cell(n_grid, origin, R, h, x, y, z)
+    g0 = _trilinear(vol[1], i0, j0, k0, fi, fj, fk)
+    g1 = _trilinear(vol[2], i0, j0, k0, fi, fj, fk)
+    g2 = _trilinear(vol[3], i0, j0, k0, fi, fj, fk)
+    nx = R[0, 0] * g0 + R[0, 1] * g1 + R[0, 2] * g2
+    ny = R[1, 0] * g0 + R[1, 1] * g1 + R[1, 2] * g2
+    nz = R[2, 0] * g0 + R[2, 1] * g1 + R[2, 2] * g2
+    norm = max(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-9)
+    return nx / norm, ny / norm, nz / norm
+
+
+@numba.njit(cache=True, inline="always")
+def _patch(dist, a, b, tol, slots):
+    """Up to four spheres of a link's patch: the touching ones (distance <= tol) at the extremes of
+    the surface coordinates a and b (deduplicated, in ``slots``, -1 for unused); with none touching,
+    the closest sphere alone. Returns whether any touched."""
+    slots[:] = -1
+    best = 0
+    for k in range(dist.shape[0]):
+        if dist[k] < dist[best]:
+            best = k
+    if dist[best] > tol:
+        slots[0] = best
+        return False
+    lo_a, hi_a, lo_b, hi_b = best, best, best, best
+    for k in range(dist.shape[0]):
+        if dist[k] <= tol:
+            if a[k] < a[lo_a]:
+                lo_a = k
+            if a[k] > a[hi_a]:
+                hi_a = k
+            if b[k] < b[lo_b]:
+                lo_b = k
+            if b[k] > b[hi_b]:
+                hi_b = k
+    m = 0
+    for k in (lo_a, hi_a, lo_b, hi_b):
+        seen = False
+        for q in range(m):
+            if slots[q] == k:
+                seen = True
+        if not seen:
+            slots[m] = k
+            m += 1
+    return True
 
 
 @numba.njit(parallel=True, cache=True)
-def link_contacts(X_WP, touched, theta, phi, palm, joints, radials, ups, prox_len, prox_s, dist_s, prox_r,
-                  dist_r, volume, origin, R, h, tol):
-    """Per pair and link (palm, then proximal and distal of each finger): the closest sphere's
-    surface point, outward normal (world) and whether it touches (within 2 x tol)."""
+def link_contacts(X_WP, touched, theta, phi, palm, palm_r, palm_starts, palm_centres, palm_reach, joints, radials, ups,
+                  normals, prox_len, prox_s, prox_w, dist_s, dist_w, prox_r, dist_r, coarse_prox_s, coarse_prox_r,
+                  coarse_prox_of, coarse_dist_s, coarse_dist_r, coarse_dist_of, volume, floors, origin, R, h, tol, patch):
+    """Per pair and link (palm, then proximal and distal of each finger), ``patch`` contact slots:
+    the surface points and outward normals (world) of the extreme touching spheres of the link
+    (``_patch``), and whether each slot touches (the sphere within ``tol`` of the surface).
+
+    palm: C x M x 3 sphere centres rigid with the palm (palm frame, radii ``palm_r``) in clusters
+    (as ``approach`` takes them): a cluster that cannot come within ``tol`` is not opened."""
     C, S = touched.shape
-    points = np.full((C, S, 7, 3), np.nan)
-    normals = np.full((C, S, 7, 3), np.nan)
-    contact = np.zeros((C, S, 7), np.bool_)
-    zero = np.zeros(1)
+    L = 7 * patch
+    points = np.full((C, S, L, 3), np.nan)
+    out_normals = np.full((C, S, L, 3), np.nan)
+    contact = np.zeros((C, S, L), np.bool_)
+    Mp, K1, K2 = palm.shape[1], prox_s.shape[1], dist_s.shape[1]
     for pair in numba.prange(C * S):
-        c, s = pair // S, pair % S
-        vol = volume[s]
+        s, c = pair // C, pair % C  # shape-major: one shape's grid stays in cache
+        vol, floor = volume[s], floors[s]
+        n_grid = vol.shape[1]
         X = X_WP[c, s]
-        n = vol.shape[1]
-        best = np.empty(4)
+        centres = np.empty((max(Mp, K1, K2), 3))
+        dist = np.empty(max(Mp, K1, K2))
+        a = np.empty(max(Mp, K1, K2))
+        b = np.empty(max(Mp, K1, K2))
+        rad = np.empty(max(Mp, K1, K2))
+        slots = np.empty(4, np.int64)
         knuckle = np.empty(3)
+        near = np.zeros(max(coarse_prox_s.shape[1], coarse_dist_s.shape[1]), np.bool_)
         for link in range(7):
-            best[0] = np.inf
             if link == 0:
-                for m in range(palm.shape[0]):
-                    _closest_sphere(vol, origin, R, h, X, palm[m], 1.0, 0.0, 0.0, zero, 0.0, best)
-                r = 0.0
+                K = Mp
+                for m in range(Mp):
+                    rad[m] = palm_r[m]
+                    for k in range(3):
+                        centres[m, k] = palm[c, m, k]
+                    a[m], b[m] = palm[c, m, 0], palm[c, m, 1]
+                    dist[m] = np.inf
+                for g in range(palm_centres.shape[1]):
+                    d = _point_distance(vol[0], floor, origin, R, h, X, palm_centres[c, g, 0], palm_centres[c, g, 1],
+                                        palm_centres[c, g, 2])
+                    if d - palm_reach[g] > tol:
+                        continue
+                    for m in range(palm_starts[g], palm_starts[g + 1]):
+                        dist[m] = _point_distance(vol[0], floor, origin, R, h, X, centres[m, 0], centres[m, 1],
+                                                  centres[m, 2]) - rad[m]
             else:
                 f, distal = (link - 1) // 2, (link - 1) % 2
-                J, u, z = joints[f, c], radials[f, c], ups[f, c]
+                J, u, z, nn = joints[f, c], radials[f, c], ups[f, c], normals[f, c]
                 ct, st = np.cos(theta[c, s, f]), np.sin(theta[c, s, f])
                 if distal == 0:
-                    _closest_sphere(vol, origin, R, h, X, J, ct * u[0] + st * z[0], ct * u[1] + st * z[1],
-                                    ct * u[2] + st * z[2], prox_s[f], prox_r[f], best)
-                    r = prox_r[f]
+                    K, r, along, across = K1, prox_r[f], prox_s[f], prox_w[f]
+                    cs, cr, cof = coarse_prox_s[f], coarse_prox_r[f], coarse_prox_of[f]
+                    ang, base = theta[c, s, f], J
                 else:
                     for k in range(3):
                         knuckle[k] = J[k] + prox_len[f] * (ct * u[k] + st * z[k])
-                    ca, sa = np.cos(theta[c, s, f] + phi[c, s, f]), np.sin(theta[c, s, f] + phi[c, s, f])
-                    _closest_sphere(vol, origin, R, h, X, knuckle, ca * u[0] + sa * z[0], ca * u[1] + sa * z[1],
-                                    ca * u[2] + sa * z[2], dist_s[f], dist_r[f], best)
-                    r = dist_r[f]
-            i0, j0, k0, fi, fj, fk, _ = _cell(n, origin, R, h, best[1], best[2], best[3])
-            g0 = _trilinear(vol[1], i0, j0, k0, fi, fj, fk)
-            g1 = _trilinear(vol[2], i0, j0, k0, fi, fj, fk)
-            g2 = _trilinear(vol[3], i0, j0, k0, fi, fj, fk)
-            nx, ny, nz = R[0, 0] * g0 + R[0, 1] * g1 + R[0, 2] * g2, R[1, 0] * g0 + R[1, 1] * g1 + R[1, 2] * g2, \
-                R[2, 0] * g0 + R[2, 1] * g1 + R[2, 2] * g2
-            norm = max(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-9)
-            nx, ny, nz = nx / norm, ny / norm, nz / norm
-            back = best[0] + r  # from the sphere centre down to the surface, against the normal
-            points[c, s, link, 0] = best[1] - back * nx
-            points[c, s, link, 1] = best[2] - back * ny
-            points[c, s, link, 2] = best[3] - back * nz
-            normals[c, s, link, 0], normals[c, s, link, 1], normals[c, s, link, 2] = nx, ny, nz
-            contact[c, s, link] = touched[c, s] and best[0] <= 2 * tol
-    return points, normals, contact
+                    K, r, along, across = K2, dist_r[f], dist_s[f], dist_w[f]
+                    cs, cr, cof = coarse_dist_s[f], coarse_dist_r[f], coarse_dist_of[f]
+                    ang, base = theta[c, s, f] + phi[c, s, f], knuckle
+                ca, sa = np.cos(ang), np.sin(ang)
+                dx, dy, dz = ca * u[0] + sa * z[0], ca * u[1] + sa * z[1], ca * u[2] + sa * z[2]
+                for g in range(cs.shape[0]):  # enclosing spheres farther than tol: their members are too
+                    near[g] = _point_distance(vol[0], floor, origin, R, h, X, base[0] + cs[g] * dx, base[1] + cs[g] * dy,
+                                              base[2] + cs[g] * dz) - cr[g] <= tol
+                for m in range(K):
+                    for k in range(3):
+                        centres[m, k] = base[k] + along[m] * (ca * u[k] + sa * z[k]) + across[m] * nn[k]
+                    a[m], b[m], rad[m] = along[m], across[m], r
+                    if near[cof[m]]:
+                        dist[m] = _point_distance(vol[0], floor, origin, R, h, X, centres[m, 0], centres[m, 1],
+                                                  centres[m, 2]) - r
+                    else:
+                        dist[m] = np.inf
+            any_touch = _patch(dist[:K], a[:K], b[:K], tol, slots)
+            for q in range(min(patch, 4)):
+                m = slots[q]
+                if m < 0 or not np.isfinite(dist[m]):
+                    break
+                px, py, pz = centres[m, 0], centres[m, 1], centres[m, 2]
+                wx = X[0, 0] * px + X[0, 1] * py + X[0, 2] * pz + X[0, 3]
+                wy = X[1, 0] * px + X[1, 1] * py + X[1, 2] * pz + X[1, 3]
+                wz = X[2, 0] * px + X[2, 1] * py + X[2, 2] * pz + X[2, 3]
+                # From the sphere's centre to its surface point facing the shape, then onto the
+                # shape's surface from there, where the distance grid is most accurate.
+                nx, ny, nz = _grid_normal(vol, n_grid, origin, R, h, wx, wy, wz)
+                wx, wy, wz = wx - rad[m] * nx, wy - rad[m] * ny, wz - rad[m] * nz
+                nx, ny, nz = _grid_normal(vol, n_grid, origin, R, h, wx, wy, wz)
+                back = grid_distance(vol[0], floor, origin, R, h, wx, wy, wz)
+                slot = link * patch + q
+                points[c, s, slot, 0] = wx - back * nx
+                points[c, s, slot, 1] = wy - back * ny
+                points[c, s, slot, 2] = wz - back * nz
+                out_normals[c, s, slot, 0], out_normals[c, s, slot, 1], out_normals[c, s, slot, 2] = nx, ny, nz
+                contact[c, s, slot] = touched[c, s] and any_touch
+    return points, out_normals, contact

@@ -17,7 +17,7 @@ import numpy as np
 
 from usn_drake.grasping import wrench_space
 from usn_drake.grasping.candidates import Candidates, candidates_from_params, uniform_candidates
-from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
+from usn_drake.grasping.closure import CONTACT_LINK, LINKS, ClosureResult, close_hand
 from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
 from usn_drake.grasping.quality import CONE_EDGES, grasp_quality
 from usn_drake.grasping.sdf import SignedDistanceBatch
@@ -124,7 +124,7 @@ def _contacts(mean_closure: ClosureResult, c: int) -> list[Contact]:
             continue
         if abs(length - 1.0) > UNIT_TOL:
             n = n / length
-        contacts.append(Contact(LINKS[i], mean_closure.contact_points[c, 0, i], n))
+        contacts.append(Contact(LINKS[CONTACT_LINK[i]], mean_closure.contact_points[c, 0, i], n))
     return contacts
 
 

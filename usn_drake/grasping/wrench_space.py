@@ -42,7 +42,7 @@ JOGGLE = 1e-7
 ZERO = 10 * JOGGLE  # epsilon below this (relative to the wrench scale) is no force closure
 CONVERGED = JOGGLE  # stop once the nearest facet is within this of supporting the whole space
 MAX_FACETS = 16384
-_BASE = 128  # vertex-index base for ridge keys: at most 127 wrenches
+_BASE = 256  # vertex-index base for ridge keys: at most 255 wrenches (4 indices of 8 bits in a key)
 _TABLE = 16384  # hash table slots for matching the new facets' ridges (power of two)
 
 

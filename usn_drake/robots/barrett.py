@@ -32,6 +32,11 @@ PALM_HEIGHT = 0.084             # mount face to palm surface (Dw)
 ADAPTER_THICKNESS = 0.015       # Panda flange to Barrett mount (adapter plate)
 ADAPTER_YAW = -np.pi / 4        # same clocking as Franka's own hand on the flange
 
+# Knuckles of fingers 1 and 2 (along the finger x across x height) and the thumb's fixed housing
+# (palm x, palm y, height): centred on the palm face, so they stand half their height proud of it.
+KNUCKLE_SIZE = (KNUCKLE_TO_PROXIMAL, 0.030, 0.020)
+THUMB_HOUSING = (0.030, KNUCKLE_TO_PROXIMAL, 0.020)
+
 SPREAD_RANGE = (0.0, np.pi)
 PROXIMAL_RANGE = (0.0, np.deg2rad(140.0))
 DISTAL_RANGE = (0.0, np.deg2rad(100.0))

@@ -204,6 +204,9 @@ def barrett_sdf() -> str:
     base_shapes = [
         Shape("cylinder", (0.042, bh.ADAPTER_THICKNESS), (0, 0, bh.ADAPTER_THICKNESS / 2)),
         Shape("box", palm_size, (0, 0, bh.ADAPTER_THICKNESS + bh.PALM_HEIGHT / 2)),
+        # The thumb's fixed housing: the same profile as the knuckles of fingers 1 and 2, standing
+        # THUMB_HOUSING[2] / 2 proud of the palm face between the palm centre and the thumb's joint.
+        Shape("box", bh.THUMB_HOUSING, (0, bh.KNUCKLE_TO_PROXIMAL / 2, palm_z)),
     ]
     parts = [
         f'<link name="bh_base">\n    '
@@ -221,7 +224,7 @@ def barrett_sdf() -> str:
             knuckle = f"{f}_knuckle"
             parts.append(_finger_link(
                 knuckle, _pose((base.x, base.y, 0), (0, 0, base.heading), "bh_palm"),
-                bh.KNUCKLE_TO_PROXIMAL, 0.03, 0.02, bh.KNUCKLE_MASS, BARRETT_SILVER, prox))
+                bh.KNUCKLE_SIZE[0], bh.KNUCKLE_SIZE[1], bh.KNUCKLE_SIZE[2], bh.KNUCKLE_MASS, BARRETT_SILVER, prox))
             mimic = ('<drake:mimic joint="bh_finger1_spread" multiplier="1" offset="0"/>'
                      if finger == 2 else "")
             parts.append(_revolute(f"{f}_spread", "bh_base", knuckle, (0, 0, base.spread_sign),

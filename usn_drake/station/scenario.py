@@ -24,6 +24,7 @@ from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
 from usn_drake.data.ycb import ycb_names
+from usn_drake.geometry.cloud_io import MIN_CLOUD_POINTS
 from usn_drake.station.yaml_check import ScenarioError, check_yaml_against_schema
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -216,12 +217,17 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
     if not filenames:
         raise ScenarioError("no scenario file given")
     scenario = Scenario()
+    origins = KeyOrigins()
     for filename in filenames:
         path = Path(filename)
         if not path.is_file():
             raise ScenarioError(f"{path}: scenario file not found")
-        text = path.read_text()
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScenarioError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
         check_yaml_against_schema(text, Scenario, path, child_name=scenario_name)
+        origins.record(text, path, scenario_name)
         try:
             scenario = yaml_load_typed(schema=Scenario, data=text, child_name=scenario_name, defaults=scenario)
         except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
@@ -232,16 +238,59 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
         checkpoint = scenario.completion.checkpoint
         if checkpoint and not Path(checkpoint).is_absolute():
             scenario.completion.checkpoint = str((path.parent / checkpoint).resolve())
-    validate_scenario(scenario, Path(filenames[-1]))
+    validate_scenario(scenario, origins)
     return scenario
 
 
-def _bad(path: Path, key: str, message: str) -> typing.NoReturn:
-    raise ScenarioError(f"{path}: {key}: {message}")
+class KeyOrigins:
+    """Which file (and line) set each key path, the last file winning, so a value an overlay set
+    is reported against the overlay, not the base scenario."""
+
+    def __init__(self):
+        self.files: list[Path] = []
+        self.keys: dict[str, tuple[int, int]] = {}     # key path -> (index in files, line)
+
+    def record(self, text: str, path: Path, child_name: "str | None" = None) -> None:
+        import yaml
+
+        index = len(self.files)
+        self.files.append(path)
+        root = yaml.compose(text, Loader=yaml.SafeLoader)    # valid: checked just before
+        if child_name is not None and isinstance(root, yaml.MappingNode):
+            root = next((v for k, v in root.value if k.value == child_name), None)
+
+        def walk(node, prefix: str) -> None:
+            if isinstance(node, yaml.MappingNode):
+                for key, value in node.value:
+                    sub = f"{prefix}.{key.value}" if prefix else str(key.value)
+                    self.keys[sub] = (index, key.start_mark.line + 1)
+                    walk(value, sub)
+
+        walk(root, "")
+
+    def locate(self, key: str) -> str:
+        """``file:line`` of the last file that set ``key``, something under it, or (below the top
+        level) the mapping holding it; the last file when no file set it."""
+        wanted = [key]
+        if "/" in key:                                     # "perception.workspace_min/max"
+            first, second = key.split("/", 1)
+            wanted = [first, first[: len(first) - len(second)] + second]    # ..._min/max: ..._max too
+        hits = [v for k, v in self.keys.items() for w in wanted
+                if k == w or k.startswith(w + ".") or (w.startswith(k + ".") and "." in k)]
+        if not hits:
+            return str(self.files[-1])
+        index, line = max(hits)
+        return f"{self.files[index]}:{line}"
 
 
-def validate_scenario(s: Scenario, path: Path) -> None:
-    """Checks of meaning that the schema cannot express."""
+def _bad(path: "Path | KeyOrigins", key: str, message: str) -> typing.NoReturn:
+    where = path.locate(key) if isinstance(path, KeyOrigins) else str(path)
+    raise ScenarioError(f"{where}: {key}: {message}")
+
+
+def validate_scenario(s: Scenario, path: "Path | KeyOrigins") -> None:
+    """Checks of meaning that the schema cannot express; ``path`` (or the file that set the key
+    at fault, for a ``KeyOrigins``) is named in the error."""
     if s.simulation_duration < 0:
         _bad(path, "simulation_duration", f"must be >= 0, got {s.simulation_duration}")
     if s.plant_config.time_step <= 0:
@@ -260,8 +309,9 @@ def validate_scenario(s: Scenario, path: Path) -> None:
     if o.source == "mesh":
         if not o.mesh_file or not Path(o.mesh_file).is_file():
             _bad(path, "object.mesh_file", f"mesh file {o.mesh_file!r} not found")
-    if o.mass < 0 or o.density <= 0 or o.friction <= 0:
-        _bad(path, "object", "mass must be >= 0, density and friction > 0")
+        problem = _object_mesh_problem(Path(o.mesh_file))
+        if problem:
+            _bad(path, "object.mesh_file", f"{o.mesh_file}: {problem}")
     p = s.perception
     if p.camera not in s.cameras:
         _bad(path, "perception.camera", f"no camera named {p.camera!r} (cameras: {', '.join(s.cameras) or 'none'})")
@@ -272,6 +322,17 @@ def validate_scenario(s: Scenario, path: Path) -> None:
         _bad(path, "perception.workspace_min/max", "need 3 values each (x, y, z)")
     if np.any(np.asarray(p.workspace_min) >= np.asarray(p.workspace_max)):
         _bad(path, "perception.workspace_min", "must be below workspace_max in every axis")
+    _in_range(path, "perception.settle_time", p.settle_time, 0.0, 10.0)
+    _in_range(path, "perception.min_points", p.min_points, MIN_CLOUD_POINTS, 1_000_000)
+    _in_range(path, "perception.table_margin", p.table_margin, 0.0, 0.1)
+    _in_range(path, "simulation_duration", s.simulation_duration, 0.0, 3600.0)
+    _in_range(path, "random_seed", s.random_seed, 0, 2 ** 32 - 1)
+    _in_range(path, "object.x", o.x, -2.0, 2.0)
+    _in_range(path, "object.y", o.y, -2.0, 2.0)
+    _in_range(path, "object.yaw_deg", o.yaw_deg, -360.0, 360.0)
+    _in_range(path, "object.mass", o.mass, 0.0, 20.0)
+    _in_range(path, "object.density", o.density, 1.0, 25000.0)
+    _in_range(path, "object.friction", o.friction, 0.0, 10.0, lo_open=True)
     for name, driver in s.model_drivers.items():
         key = f"model_drivers.{name}"
         if driver.lcm_bus != "default" and driver.lcm_bus not in s.lcm_buses:
@@ -288,6 +349,31 @@ def validate_scenario(s: Scenario, path: Path) -> None:
 
 
 COMPLETION_METHODS = ("usn", "sn", "va", "oracle")
+
+
+def _object_mesh_problem(mesh_file: Path) -> "str | None":
+    """Why the object's mesh file cannot be the object (None: it can), as the station will see it
+    after cleaning: readable, in metres, watertight."""
+    import trimesh
+
+    from usn_drake.data.ycb import clean_mesh
+    from usn_drake.geometry.cloud_io import mesh_problem
+
+    try:
+        mesh = trimesh.load_mesh(mesh_file, force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        return f"cannot read it ({type(exc).__name__}: {exc})"
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        return "holds no triangles"
+    too_big = mesh_problem(mesh)
+    if too_big and "spans" in too_big:       # units first: cleaning a millimetre mesh is no help
+        return f"the mesh {too_big}"
+    try:
+        cleaned = clean_mesh(mesh)
+    except Exception as exc:
+        return f"cannot be cleaned into a closed mesh ({type(exc).__name__}: {exc})"
+    problem = mesh_problem(cleaned)
+    return f"the mesh {problem}" if problem else None
 
 
 def _in_range(path: Path, key: str, value, lo=None, hi=None, lo_open=False) -> None:

@@ -1,0 +1,491 @@
+"""Bad inputs, one table across every subcommand and the scenario loader.
+
+Each case runs ``usn_drake.cli.main`` in-process (or ``load_scenario``) in a shared workspace
+of real files -- a can's partial view as the camera sees it, real meshes, a checkpoint written
+by ``save_checkpoint``, dataset manifests, earlier results of other commands -- each spoiled in
+one way. Every case must end with exit status 2 (not an exception: in-process, a traceback
+would be an uncaught exception), a message naming the culprit, and the workspace exactly as it
+was: no new file, no half-written or stale output, no input changed (a hash of every file,
+hidden ones included, before and after).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from usn_drake.cli import main
+
+from conftest import DEFAULT_SCENARIO
+
+BASE = str(DEFAULT_SCENARIO)
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    argv: tuple[str, ...]          # "{d}" is the workspace; argv[0] "load_scenario" calls the loader
+    words: tuple[str, ...]         # all must appear in the message
+
+
+def case(id: str, argv: str, *words: str) -> Case:
+    return Case(id, tuple(argv.split()), words)
+
+
+CLOUD = "{d}/can.npz"
+GRASPS = "{d}/grasps_ok.json"
+MESH = "{d}/box.obj"
+DATA = "{d}/ds_ok"
+
+CASES = [
+    # --- run and the scenario files it reads -----------------------------------------------
+    case("run-missing-scenario", "run {d}/nowhere.yaml --quiet", "nowhere.yaml", "not found"),
+    case("run-unknown-key", "run {d}/typo.yaml --quiet", "typo.yaml", "simulation_durashun", "unknown key"),
+    case("run-not-yaml", "run {d}/junk.yaml --quiet", "junk.yaml", "not valid YAML"),
+    case("run-overlay-mu", f"run {BASE} {{d}}/ov_mu.yaml --quiet", "ov_mu.yaml:3", "grasping.mu"),
+    case("run-overlay-settle", f"run {BASE} {{d}}/ov_settle.yaml --quiet", "ov_settle.yaml",
+         "perception.settle_time"),
+    case("run-overlay-min-points", f"run {BASE} {{d}}/ov_min_points.yaml --quiet", "ov_min_points.yaml",
+         "perception.min_points", "got 1"),
+    case("run-overlay-seed", f"run {BASE} {{d}}/ov_seed.yaml --quiet", "ov_seed.yaml", "random_seed"),
+    case("run-overlay-samples", f"run {BASE} {{d}}/ov_samples.yaml --quiet", "ov_samples.yaml",
+         "completion.samples"),
+    case("run-overlay-memory", f"run {BASE} {{d}}/ov_memory.yaml --quiet", "ov_memory.yaml",
+         "completion.samples 256 with grasping.candidates 20000", "GiB"),
+    case("run-overlay-mm-mesh", f"run {BASE} {{d}}/ov_mm_mesh.yaml --quiet", "ov_mm_mesh.yaml", "box_mm.obj",
+         "millimetres"),
+    case("run-overlay-open-mesh", f"run {BASE} {{d}}/ov_open_mesh.yaml --quiet", "ov_open_mesh.yaml",
+         "box_open.obj", "not watertight"),
+    case("run-out-is-a-file", f"run {BASE} --out {{d}}/a_file.txt --quiet", "a_file.txt", "not a folder"),
+    case("run-out-foreign-folder", f"run {BASE} --out {{d}}/mine --quiet", "mine", "not a usn-drake result"),
+    case("run-out-complete-result", f"run {BASE} --out {{d}}/complete_result --quiet", "complete_result",
+         "holds a `complete` result"),
+    case("run-out-holds-scenario", "run {d}/scen_in/s.yaml --out {d}/scen_in --quiet", "scen_in",
+         "holds the input"),
+    case("run-html-png", f"run {BASE} --out {{d}}/new_run --html {{d}}/x.png --quiet", "x.png", ".html"),
+    case("objects-extra-argument", "objects extra", "unrecognized arguments: extra"),
+    # --- data make ---------------------------------------------------------------------------
+    case("make-out-is-a-file", "data make --out {d}/a_file.txt", "a_file.txt", "not a folder"),
+    case("make-out-foreign-folder", "data make --out {d}/mine", "mine", "not a usn-drake result"),
+    case("make-out-run-result", "data make --out {d}/run_result", "run_result", "holds a `run` result"),
+    case("make-out-other-settings", "data make --out {d}/ds_ok --procedural 3", "ds_ok", "other settings"),
+    case("make-out-bad-manifest", "data make --out {d}/ds_badjson", "dataset.json", "not valid JSON"),
+    case("make-procedural-0", "data make --out {d}/new_ds --procedural 0", "--procedural", "at least 1"),
+    case("make-seed-negative", "data make --out {d}/new_ds --seed -1", "--seed", "'-1'"),
+    case("make-seed-huge", "data make --out {d}/new_ds --seed 1099511627776", "--seed", "1099511627776"),
+    case("make-bad-split", "data make --out {d}/new_ds --splits train,bogus", "--splits", "'bogus'"),
+    case("make-shard-size-0", "data make --out {d}/new_ds --shard-size 0", "--shard-size"),
+    case("make-views-negative", "data make --out {d}/new_ds --views-holdout-model -1", "--views-holdout-model"),
+    # --- data show (dataset.json checks) -----------------------------------------------------
+    case("show-missing-folder", "data show --data {d}/nowhere_ds --out {d}/s.png", "nowhere_ds",
+         "no dataset.json"),
+    case("show-no-manifest", "data show --data {d}/mine --out {d}/s.png", "mine", "no dataset.json"),
+    case("show-data-is-file", "data show --data {d}/a_file.txt --out {d}/s.png", "a_file.txt", "is a file"),
+    case("show-manifest-not-json", "data show --data {d}/ds_badjson --out {d}/s.png", "ds_badjson/dataset.json",
+         "not valid JSON"),
+    case("show-manifest-version", "data show --data {d}/ds_version --out {d}/s.png", "ds_version/dataset.json",
+         "version"),
+    case("show-manifest-no-spec", "data show --data {d}/ds_nospec --out {d}/s.png", "ds_nospec/dataset.json",
+         "spec"),
+    case("show-manifest-grid", "data show --data {d}/ds_grid --out {d}/s.png", "spec.grid_size", "'forty'"),
+    case("show-manifest-examples", "data show --data {d}/ds_examples --out {d}/s.png",
+         "splits.train.examples", "-3"),
+    case("show-manifest-objects", "data show --data {d}/ds_objects --out {d}/s.png", "objects.train"),
+    case("show-manifest-list", "data show --data {d}/ds_list --out {d}/s.png", "ds_list/dataset.json",
+         "expected an object"),
+    case("show-unknown-split", "data show --data {d}/ds_ok --split nope --out {d}/s.png", "no split 'nope'"),
+    case("show-missing-shard", "data show --data {d}/ds_ok --out {d}/s.png", "shard-00000.npz", "missing shard"),
+    case("show-out-json", "data show --data {d}/ds_ok --out {d}/s.json", "s.json", "must end in .png"),
+    case("show-out-folder", "data show --data {d}/ds_ok --out {d}/dir.png", "dir.png", "is a folder"),
+    case("show-out-in-run", "data show --data {d}/ds_ok --out {d}/run_result/x.png", "run_result",
+         "inside a `run` result folder"),
+    case("show-index-negative", "data show --data {d}/ds_ok --index -1 --out {d}/s.png", "--index"),
+    # --- complete: clouds --------------------------------------------------------------------
+    case("complete-missing-cloud", "complete --cloud {d}/nowhere.npy --out {d}/o", "nowhere.npy", "not found"),
+    case("complete-cloud-is-folder", "complete --cloud {d}/mine --out {d}/o", "mine", "is a folder"),
+    case("complete-int-cloud", "complete --cloud {d}/int.npy --out {d}/o", "int.npy", "integer", "int64"),
+    case("complete-mm-cloud", "complete --cloud {d}/mm.npy --out {d}/o", "mm.npy", "millimetres"),
+    case("complete-km-cloud", "complete --cloud {d}/huge.npy --out {d}/o", "huge.npy", "crop it"),
+    case("complete-speck-cloud", "complete --cloud {d}/speck.npy --out {d}/o", "speck.npy", "metres"),
+    case("complete-1-point", "complete --cloud {d}/one.npy --out {d}/o", "one.npy", "only 1 distinct"),
+    case("complete-5-points", "complete --cloud {d}/five.npy --out {d}/o", "five.npy", "only 5 distinct"),
+    case("complete-5-points-repeated", "complete --cloud {d}/five_x100.npy --out {d}/o", "five_x100.npy",
+         "only 5 distinct", "500 rows"),
+    case("complete-all-nan", "complete --cloud {d}/nan.npy --out {d}/o", "nan.npy", "no finite points"),
+    case("complete-partial-nan-row", "complete --cloud {d}/half_nan.npy --out {d}/o", "half_nan.npy", "row 7",
+         "partly non-finite"),
+    case("complete-text-as-npy", "complete --cloud {d}/text.npy --out {d}/o", "text.npy", "but text",
+         "numpy.loadtxt"),
+    case("complete-text-as-npz", "complete --cloud {d}/text.npz --out {d}/o", "text.npz", "but text"),
+    case("complete-junk-npy", "complete --cloud {d}/junk.npy --out {d}/o", "junk.npy", "not a NumPy .npy"),
+    case("complete-2-columns", "complete --cloud {d}/two_cols.npy --out {d}/o", "two_cols.npy", "Nx3"),
+    case("complete-1-d", "complete --cloud {d}/flat.npy --out {d}/o", "flat.npy", "Nx3"),
+    case("complete-structured", "complete --cloud {d}/structured.npy --out {d}/o", "structured.npy", "dtype"),
+    case("complete-complex", "complete --cloud {d}/complex.npy --out {d}/o", "complex.npy", "complex128"),
+    case("complete-bool", "complete --cloud {d}/bool.npy --out {d}/o", "bool.npy", "dtype bool"),
+    case("complete-empty", "complete --cloud {d}/empty.npy --out {d}/o", "empty.npy", "no finite points"),
+    case("complete-npz-no-points", "complete --cloud {d}/no_points.npz --out {d}/o", "no_points.npz",
+         "'points'"),
+    case("complete-npz-pose-scaled", "complete --cloud {d}/pose_scaled.npz --out {d}/o", "pose_scaled.npz",
+         "not a proper rotation"),
+    case("complete-npz-pose-nan", "complete --cloud {d}/pose_nan.npz --out {d}/o", "pose_nan.npz", "rigid"),
+    case("complete-npz-pose-3x3", "complete --cloud {d}/pose_3x3.npz --out {d}/o", "pose_3x3.npz", "4x4"),
+    case("complete-ply-bad-frame", "complete --cloud {d}/bad_frame.ply --out {d}/o", "bad_frame.ply",
+         "'sideways'"),
+    case("complete-unknown-format", "complete --cloud {d}/cloud.xyz --out {d}/o", "cloud.xyz", "'.xyz'"),
+    # --- complete: requests and outputs ------------------------------------------------------
+    case("complete-samples-0", f"complete --cloud {CLOUD} --samples 0 --out {{d}}/o", "--samples"),
+    case("complete-samples-memory", f"complete --cloud {CLOUD} --samples 1000000 --out {{d}}/o",
+         "--samples 1000000", "GiB"),
+    case("complete-seed-negative", f"complete --cloud {CLOUD} --seed -1 --out {{d}}/o", "--seed", "'-1'"),
+    case("complete-seed-2^32", f"complete --cloud {CLOUD} --seed 4294967296 --out {{d}}/o", "--seed",
+         "4294967296"),
+    case("complete-checkpoint-missing", f"complete --cloud {CLOUD} --checkpoint {{d}}/none.pt --out {{d}}/o",
+         "none.pt", "not found"),
+    case("complete-checkpoint-text", f"complete --cloud {CLOUD} --checkpoint {{d}}/a_file.txt --out {{d}}/o",
+         "a_file.txt", "not a readable checkpoint"),
+    case("complete-checkpoint-wrong-kind",
+         f"complete --cloud {CLOUD} --method va --checkpoint {{d}}/small_usn.pt --out {{d}}/o", "small_usn.pt",
+         "'usn' network"),
+    case("complete-out-is-a-file", f"complete --cloud {CLOUD} --out {{d}}/a_file.txt", "a_file.txt",
+         "not a folder"),
+    case("complete-out-run-result", f"complete --cloud {CLOUD} --out {{d}}/run_result", "run_result",
+         "holds a `run` result"),
+    case("complete-out-foreign", f"complete --cloud {CLOUD} --out {{d}}/mine", "mine", "not a usn-drake result"),
+    case("complete-out-holds-cloud", "complete --cloud {d}/cloud_in/c.npz --out {d}/cloud_in", "cloud_in",
+         "holds the input"),
+    case("complete-out-is-cloud", f"complete --cloud {CLOUD} --out {CLOUD}", "can.npz", "not a folder"),
+    # --- grasp -------------------------------------------------------------------------------
+    case("grasp-out-png", f"grasp --cloud {CLOUD} --out {{d}}/g.png", "g.png", "must end in .json"),
+    case("grasp-out-is-cloud", f"grasp --cloud {CLOUD} --out {CLOUD}", "can.npz", "must end in .json"),
+    case("grasp-out-is-checkpoint", f"grasp --cloud {CLOUD} --checkpoint {{d}}/ck.json --out {{d}}/ck.json",
+         "ck.json", "also an input"),
+    case("grasp-out-in-run", f"grasp --cloud {CLOUD} --out {{d}}/run_result/grasps.json", "run_result",
+         "inside a `run` result folder"),
+    case("grasp-out-in-dataset", f"grasp --cloud {CLOUD} --out {{d}}/ds_ok/g.json", "ds_ok",
+         "`data make` result"),
+    case("grasp-out-folder", f"grasp --cloud {CLOUD} --out {{d}}/dir.json", "dir.json", "is a folder"),
+    case("grasp-figure-folder", f"grasp --cloud {CLOUD} --out {{d}}/dir.json_fig.json", "dir.json_fig.png",
+         "figure", "is a folder"),
+    case("grasp-out-unwritable", f"grasp --cloud {CLOUD} --out {{d}}/a_file.txt/g.json", "a_file.txt",
+         "is a file"),
+    case("grasp-mu-negative", f"grasp --cloud {CLOUD} --mu -1 --out {{d}}/g.json", "--mu", "'-1'"),
+    case("grasp-mu-nan", f"grasp --cloud {CLOUD} --mu nan --out {{d}}/g.json", "--mu", "'nan'"),
+    case("grasp-mu-inf", f"grasp --cloud {CLOUD} --mu inf --out {{d}}/g.json", "--mu", "'inf'"),
+    case("grasp-candidates-0", f"grasp --cloud {CLOUD} --candidates 0 --out {{d}}/g.json", "--candidates"),
+    case("grasp-memory", f"grasp --cloud {CLOUD} --samples 200 --candidates 20000 --out {{d}}/g.json",
+         "--samples 200 with --candidates 20000", "GiB"),
+    case("grasp-seed-negative", f"grasp --cloud {CLOUD} --seed -5 --out {{d}}/g.json", "--seed", "'-5'"),
+    case("grasp-top-0", f"grasp --cloud {CLOUD} --top 0 --out {{d}}/g.json", "--top"),
+    case("grasp-planner", f"grasp --cloud {CLOUD} --planner greedy --out {{d}}/g.json", "--planner", "'greedy'"),
+    case("grasp-1-point", "grasp --cloud {d}/one.npy --out {d}/g.json", "one.npy", "only 1 distinct"),
+    case("grasp-mm-cloud", "grasp --cloud {d}/mm.npy --out {d}/g.json", "mm.npy", "millimetres"),
+    case("grasp-int-cloud", "grasp --cloud {d}/int.npy --out {d}/g.json", "int.npy", "integer"),
+    # --- quality -----------------------------------------------------------------------------
+    case("quality-grasps-missing", f"quality --mesh {MESH} --grasps {{d}}/none.json", "none.json", "not found"),
+    case("quality-grasps-not-json", f"quality --mesh {MESH} --grasps {{d}}/a_file.txt", "a_file.txt",
+         "not a grasps file"),
+    case("quality-grasps-top-list", f"quality --mesh {MESH} --grasps {{d}}/g_list.json", "g_list.json",
+         "\"grasps\" list"),
+    case("quality-grasps-no-key", f"quality --mesh {MESH} --grasps {{d}}/g_nokey.json", "g_nokey.json",
+         "\"grasps\" list"),
+    case("quality-grasps-empty", f"quality --mesh {MESH} --grasps {{d}}/g_empty.json", "g_empty.json", "empty"),
+    case("quality-pose-nan", f"quality --mesh {MESH} --grasps {{d}}/g_nan.json", "g_nan.json", "grasps[1]",
+         "X_WP must be finite"),
+    case("quality-pose-scaled", f"quality --mesh {MESH} --grasps {{d}}/g_scaled.json", "g_scaled.json",
+         "grasps[0]", "proper rotation"),
+    case("quality-pose-sheared", f"quality --mesh {MESH} --grasps {{d}}/g_sheared.json", "g_sheared.json",
+         "proper rotation"),
+    case("quality-pose-mirrored", f"quality --mesh {MESH} --grasps {{d}}/g_mirror.json", "g_mirror.json",
+         "proper rotation"),
+    case("quality-pose-bottom-row", f"quality --mesh {MESH} --grasps {{d}}/g_bottom.json", "g_bottom.json",
+         "bottom row"),
+    case("quality-pose-3x3", f"quality --mesh {MESH} --grasps {{d}}/g_3x3.json", "g_3x3.json", "4x4"),
+    case("quality-pose-text", f"quality --mesh {MESH} --grasps {{d}}/g_text.json", "g_text.json", "X_WP"),
+    case("quality-spread-nan", f"quality --mesh {MESH} --grasps {{d}}/g_spread.json", "g_spread.json", "spread"),
+    case("quality-spread-missing", f"quality --mesh {MESH} --grasps {{d}}/g_nospread.json", "g_nospread.json",
+         "'spread'"),
+    case("quality-mesh-missing", f"quality --mesh {{d}}/none.obj --grasps {GRASPS}", "none.obj", "not found"),
+    case("quality-mesh-mm", f"quality --mesh {{d}}/box_mm.obj --grasps {GRASPS}", "box_mm.obj", "millimetres"),
+    case("quality-mesh-open", f"quality --mesh {{d}}/box_open.obj --grasps {GRASPS}", "box_open.obj",
+         "not watertight"),
+    case("quality-mesh-tiny", f"quality --mesh {{d}}/box_tiny.obj --grasps {GRASPS}", "box_tiny.obj", "metres"),
+    case("quality-mesh-text", f"quality --mesh {{d}}/junk.obj --grasps {GRASPS}", "junk.obj"),
+    case("quality-out-png", f"quality --mesh {MESH} --grasps {GRASPS} --out {{d}}/q.png", "q.png", ".json"),
+    case("quality-out-is-grasps", f"quality --mesh {MESH} --grasps {GRASPS} --out {GRASPS}", "grasps_ok.json",
+         "also an input"),
+    case("quality-out-in-complete", f"quality --mesh {MESH} --grasps {GRASPS} --out {{d}}/complete_result/q.json",
+         "complete_result", "inside a `complete` result folder"),
+    case("quality-mu-negative", f"quality --mesh {MESH} --grasps {GRASPS} --mu -1", "--mu"),
+    case("quality-show-0", f"quality --mesh {MESH} --grasps {GRASPS} --show 0", "--show"),
+    # --- train -------------------------------------------------------------------------------
+    case("train-data-missing", "train --data {d}/nowhere_ds --out {d}/t", "nowhere_ds", "no dataset.json"),
+    case("train-data-bad-manifest", "train --data {d}/ds_examples --out {d}/t", "splits.train.examples"),
+    case("train-device-missing", f"train --data {DATA} --device cuda:7 --out {{d}}/t", "--device 'cuda:7'"),
+    case("train-device-unknown", f"train --data {DATA} --device tpu --out {{d}}/t", "--device 'tpu'"),
+    case("train-device-nonsense", f"train --data {DATA} --device gpu0 --out {{d}}/t", "--device 'gpu0'"),
+    case("train-resume-other-model", f"train --data {DATA} --model va --out {{d}}/train_run",
+         "train_run/last.pt", "'usn' training run", "--model va"),
+    case("train-resume-other-width", f"train --data {DATA} --width 0.5 --out {{d}}/train_run",
+         "train_run/last.pt", "network options"),
+    case("train-resume-corrupt", f"train --data {DATA} --out {{d}}/train_corrupt", "train_corrupt/last.pt",
+         "not a readable checkpoint"),
+    case("train-lr-0", f"train --data {DATA} --lr 0 --out {{d}}/t", "--lr"),
+    case("train-lr-nan", f"train --data {DATA} --lr nan --out {{d}}/t", "--lr", "nan"),
+    case("train-out-run-result", f"train --data {DATA} --out {{d}}/run_result", "run_result",
+         "holds a `run` result"),
+    case("train-out-is-file", f"train --data {DATA} --out {{d}}/a_file.txt", "a_file.txt", "not a folder"),
+    case("train-out-holds-data", "train --data {d}/holder/ds_in --out {d}/holder", "holder", "holds the input"),
+    case("train-epochs-0", f"train --data {DATA} --epochs 0 --out {{d}}/t", "--epochs"),
+    case("train-export-png", f"train --data {DATA} --out {{d}}/t --export {{d}}/w.png", "--export", "w.png",
+         ".pt"),
+    case("train-seed-negative", f"train --data {DATA} --seed -3 --out {{d}}/t", "--seed"),
+    # --- evaluate ----------------------------------------------------------------------------
+    case("evaluate-data-missing", "evaluate --data {d}/nowhere_ds", "nowhere_ds", "no dataset.json"),
+    case("evaluate-bad-manifest", "evaluate --data {d}/ds_grid", "spec.grid_size"),
+    case("evaluate-out-png", f"evaluate --data {DATA} --out {{d}}/e.png", "e.png", ".json"),
+    case("evaluate-out-in-dataset", f"evaluate --data {DATA} --out {DATA}/e.json", "ds_ok",
+         "inside a `data make` result folder"),
+    case("evaluate-usn-missing", f"evaluate --data {DATA} --usn {{d}}/none.pt --no-va", "none.pt", "not found"),
+    case("evaluate-samples-0", f"evaluate --data {DATA} --samples 0", "--samples"),
+    case("evaluate-limit-negative", f"evaluate --data {DATA} --limit -1", "--limit"),
+    # --- bench -------------------------------------------------------------------------------
+    case("bench-unknown", "bench everything", "'everything'"),
+    case("bench-scenario-missing", "bench station --scenario {d}/nowhere.yaml", "nowhere.yaml", "not found"),
+    case("bench-scenario-overlay-value", "bench station --scenario {d}/typo.yaml", "typo.yaml", "unknown key"),
+    case("bench-out-png", "bench station --out {d}/b.png", "b.png", ".json"),
+    case("bench-out-in-run", "bench meshing --out {d}/run_result/b.json", "run_result", "`run` result"),
+    case("bench-repeats-0", "bench meshing --repeats 0", "--repeats"),
+    # --- the scenario loader: an overlay's value is reported against the overlay ---------------
+    case("loader-overlay-rotation", "load_scenario {d}/ov_rotation.yaml", "ov_rotation.yaml:4",
+         "trial.rotation_deg"),
+    case("loader-overlay-unknown-key", "load_scenario {d}/ov_typo.yaml", "ov_typo.yaml", "tabel_margin"),
+    case("loader-overlay-not-yaml", "load_scenario {d}/junk.yaml", "junk.yaml", "not valid YAML"),
+    case("loader-overlay-mesh-missing", "load_scenario {d}/ov_mesh_missing.yaml", "ov_mesh_missing.yaml",
+         "object.mesh_file", "not found"),
+    case("loader-overlay-depth-off", "load_scenario {d}/ov_depth.yaml", "ov_depth.yaml",
+         "cameras.camera_left.depth"),
+    case("loader-overlay-top", "load_scenario {d}/ov_top.yaml", "ov_top.yaml", "grasping.top"),
+    case("loader-overlay-table-margin", "load_scenario {d}/ov_margin.yaml", "ov_margin.yaml",
+         "perception.table_margin"),
+    case("loader-overlay-density", "load_scenario {d}/ov_density.yaml", "ov_density.yaml:3", "object.density"),
+    case("loader-overlay-workspace", "load_scenario {d}/ov_workspace.yaml", "ov_workspace.yaml",
+         "perception.workspace_min"),
+    case("loader-overlay-camera", "load_scenario {d}/ov_camera.yaml", "ov_camera.yaml", "'camera_top'"),
+    case("loader-first-of-two-overlays", "load_scenario {d}/ov_mu.yaml {d}/ov_fine.yaml", "ov_mu.yaml:3",
+         "grasping.mu"),
+    case("loader-base-value-under-overlay", "load_scenario-alone {d}/mm_scenario.yaml {d}/ov_fine.yaml",
+         "mm_scenario.yaml:", "object.mesh_file", "box_mm.obj"),
+    case("loader-base-mm-mesh", "load_scenario-alone {d}/mm_scenario.yaml", "mm_scenario.yaml", "box_mm.obj",
+         "millimetres"),
+]
+
+
+def _overlay(text: str) -> str:
+    return "# an overlay for default.yaml\n" + text
+
+
+def _grasp(X: np.ndarray, spread: float = 0.3) -> dict:
+    return {"X_WP": np.asarray(X, float).tolist(), "spread": spread}
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory) -> Path:
+    """Every file the cases read, each spoiled in one way, plus earlier results of other commands."""
+    from usn_drake.completion.checkpoints import save_checkpoint
+    from usn_drake.completion.networks import USN, USNConfig
+    from usn_drake.data.views import look_at, render_partial_view
+    from usn_drake.geometry.cloud_io import ply_with_frame
+
+    d = tmp_path_factory.mktemp("bad")
+    can = trimesh.creation.cylinder(radius=0.035, height=0.12, sections=64)
+    can.apply_translation([0.55, 0.0, 0.06])
+    X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.06])
+    points = render_partial_view(can, X_WC).points_W
+    np.savez(d / "can.npz", points=points, X_WC=X_WC)
+    p_C = (points - X_WC[:3, 3]) @ X_WC[:3, :3]                        # camera frame, metres
+    clouds = {
+        "int": np.round(p_C * 1000).astype(np.int64), "mm": p_C * 1000, "huge": p_C * 1e5, "speck": p_C * 1e-3,
+        "one": p_C[:1], "five": p_C[:5], "five_x100": np.tile(p_C[:5], (100, 1)), "nan": np.full((100, 3), np.nan),
+        "two_cols": p_C[:, :2], "flat": p_C.ravel(), "complex": p_C.astype(complex), "bool": p_C > 0,
+        "empty": np.zeros((0, 3)),
+    }
+    half = p_C.copy()
+    half[7, 2] = np.nan
+    clouds["half_nan"] = half
+    for name, array in clouds.items():
+        np.save(d / f"{name}.npy", array)
+    structured = np.zeros(100, dtype=[("x", "f8"), ("y", "f8"), ("z", "f8")])
+    np.save(d / "structured.npy", structured)
+    (d / "text.npy").write_text("0.1 0.2 0.5\n0.1 0.3 0.5\n")
+    (d / "text.npz").write_text("x,y,z\n0.1,0.2,0.5\n")
+    (d / "junk.npy").write_bytes(bytes(range(256)))
+    (d / "cloud.xyz").write_text("0 0 0\n")
+    np.savez(d / "no_points.npz", xyz=p_C)
+    scaled = X_WC.copy()
+    scaled[:3, :3] *= 2
+    np.savez(d / "pose_scaled.npz", points=points, X_WC=scaled)
+    nan_pose = X_WC.copy()
+    nan_pose[0, 3] = np.nan
+    np.savez(d / "pose_nan.npz", points=points, X_WC=nan_pose)
+    np.savez(d / "pose_3x3.npz", points=points, X_WC=X_WC[:3, :3])
+    ply = ply_with_frame(trimesh.PointCloud(points).export(file_type="ply"), "world", X_WC)
+    (d / "bad_frame.ply").write_bytes(ply.replace(b"frame world", b"frame sideways"))
+    (d / "cloud_in").mkdir()
+    np.savez(d / "cloud_in" / "c.npz", points=points, X_WC=X_WC)
+    (d / "ck.json").write_text("{}")
+
+    # Meshes: a box in metres, in millimetres, a thousandth of it, one with a hole, and text.
+    box = trimesh.creation.box(extents=[0.06, 0.08, 0.1])
+    box.export(d / "box.obj")
+    box.copy().apply_scale(1000).export(d / "box_mm.obj")
+    box.copy().apply_scale(0.005).export(d / "box_tiny.obj")
+    open_box = box.copy()
+    open_box.update_faces(np.arange(len(open_box.faces)) > 1)
+    open_box.export(d / "box_open.obj")
+    (d / "junk.obj").write_text("this is not a mesh\n")
+
+    # Grasp files: a good one, then one spoiled per file.
+    X = np.eye(4)
+    X[:3, 3] = [0.0, 0.0, 0.05]
+    good = [_grasp(X), _grasp(X @ np.diag([1.0, -1.0, -1.0, 1.0]))]
+    (d / "grasps_ok.json").write_text(json.dumps({"grasps": good}))
+    nan_grasp = good[1] | {"X_WP": [[float("nan")] * 4] * 4}
+    bottom = X.copy()
+    bottom[3] = [0.0, 0.0, 0.1, 1.0]
+    sheared = X.copy()
+    sheared[0, 1] = 0.3
+    spoiled = {
+        "g_list": good, "g_nokey": {"grasp": good}, "g_empty": {"grasps": []},
+        "g_nan": {"grasps": [good[0], nan_grasp]}, "g_scaled": {"grasps": [_grasp(np.diag([2.0, 2, 2, 1]))]},
+        "g_sheared": {"grasps": [_grasp(sheared)]}, "g_mirror": {"grasps": [_grasp(np.diag([-1.0, 1, 1, 1]))]},
+        "g_bottom": {"grasps": [_grasp(bottom)]}, "g_3x3": {"grasps": [_grasp(np.eye(3))]},
+        "g_text": {"grasps": [{"X_WP": "identity", "spread": 0.1}]},
+        "g_spread": {"grasps": [_grasp(X, float("nan"))]}, "g_nospread": {"grasps": [{"X_WP": X.tolist()}]},
+    }
+    for name, doc in spoiled.items():
+        (d / f"{name}.json").write_text(json.dumps(doc))           # json writes NaN as NaN
+
+    # Folders: someone's own files, earlier results of `run` and `complete`, datasets.
+    (d / "a_file.txt").write_text("not a folder, not a checkpoint, not json")
+    (d / "mine").mkdir()
+    (d / "mine" / "notes.md").write_text("mine")
+    (d / "mine" / "ds").mkdir()
+    (d / "dir.png").mkdir()
+    (d / "dir.json").mkdir()
+    (d / "dir.json_fig.png").mkdir()
+    (d / "run_result").mkdir()
+    (d / "run_result" / "summary.json").write_text(json.dumps({"stages_run": ["perception"]}))
+    (d / "run_result" / "grasps.json").write_text(json.dumps({"grasps": good}))
+    (d / "complete_result").mkdir()
+    (d / "complete_result" / "summary.json").write_text(json.dumps({"command": "complete", "cloud": "c.npz"}))
+    (d / "complete_result" / "sample_00.obj").write_text("o\n")
+    spec = {"grid_size": 40, "seed": 0, "procedural_per_family": 1}
+    manifest = {"version": 1, "spec": spec, "complete": True, "splits": {"train": {"examples": 1, "shards": 1}},
+                "objects": {"train": ["proc_box_0"]}}
+    manifests = {
+        "ds_ok": manifest, "ds_version": manifest | {"version": 7}, "ds_nospec": {k: v for k, v in manifest.items()
+                                                                                 if k != "spec"},
+        "ds_grid": manifest | {"spec": spec | {"grid_size": "forty"}},
+        "ds_examples": manifest | {"splits": {"train": {"examples": -3, "shards": 1}}},
+        "ds_objects": manifest | {"objects": {}}, "ds_list": [manifest],
+    }
+    for name, doc in manifests.items():
+        (d / name).mkdir()
+        (d / name / "dataset.json").write_text(json.dumps(doc))
+    (d / "holder" / "ds_in").mkdir(parents=True)
+    (d / "holder" / "ds_in" / "dataset.json").write_text(json.dumps(manifest))
+    (d / "ds_badjson").mkdir()
+    (d / "ds_badjson" / "dataset.json").write_text('{"version": 1, "spec": {')
+
+    # Checkpoints: a small real USN, a training run of it, and a corrupt one.
+    small = USN(USNConfig(width=0.125))
+    save_checkpoint(d / "small_usn.pt", small)
+    (d / "train_run").mkdir()
+    save_checkpoint(d / "train_run" / "last.pt", small, extra={
+        "train_config": {"model": "usn", "network": {"width": 0.125}, "data": str(d / "ds_ok")}, "epoch": 0})
+    (d / "train_corrupt").mkdir()
+    (d / "train_corrupt" / "last.pt").write_bytes(b"PK\x03\x04 truncated")
+
+    # Scenario files.
+    (d / "typo.yaml").write_text(DEFAULT_SCENARIO.read_text() + "\nsimulation_durashun: 2.0\n")
+    (d / "junk.yaml").write_text("grasping: [mu: {\n")
+    (d / "scen_in").mkdir()
+    (d / "scen_in" / "s.yaml").write_text(DEFAULT_SCENARIO.read_text())
+    overlays = {
+        "ov_mu": "grasping:\n  mu: -1.0\n", "ov_settle": "perception:\n  settle_time: -0.5\n",
+        "ov_min_points": "perception:\n  min_points: 1\n", "ov_seed": "random_seed: -4\n",
+        "ov_samples": "completion:\n  samples: 100000\n",
+        "ov_memory": "completion:\n  samples: 256\ngrasping:\n  candidates: 20000\n",
+        "ov_mm_mesh": "object:\n  source: mesh\n  mesh_file: box_mm.obj\n",
+        "ov_open_mesh": "object:\n  source: mesh\n  mesh_file: box_open.obj\n",
+        "ov_rotation": "trial:\n  lift_height: 0.1\n  rotation_deg: 400\n",
+        "ov_typo": "perception:\n  tabel_margin: 0.01\n",
+        "ov_mesh_missing": "object:\n  source: mesh\n  mesh_file: gone.obj\n",
+        "ov_depth": "cameras:\n  camera_left:\n    name: camera_left\n    depth: false\n",
+        "ov_top": "grasping:\n  top: 0\n", "ov_margin": "perception:\n  table_margin: -0.01\n",
+        "ov_density": "object:\n  density: 0.0\n",
+        "ov_workspace": "perception:\n  workspace_min: [1.0, 1.0, 1.0]\n",
+        "ov_camera": "perception:\n  camera: camera_top\n", "ov_fine": "grasping:\n  top: 5\n",
+    }
+    for name, text in overlays.items():
+        (d / f"{name}.yaml").write_text(_overlay(text))
+    (d / "mm_scenario.yaml").write_text(DEFAULT_SCENARIO.read_text() +
+                                        "\nobject:\n  source: mesh\n  mesh_file: box_mm.obj\n")
+    return d
+
+
+def _snapshot(root: Path) -> dict[str, str]:
+    """Every path under ``root`` (hidden ones too) with a hash of each file's bytes."""
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames:
+            out[os.path.relpath(os.path.join(dirpath, name), root)] = "dir"
+        for name in filenames:
+            path = os.path.join(dirpath, name)
+            out[os.path.relpath(path, root)] = hashlib.sha1(Path(path).read_bytes()).hexdigest()
+    return out
+
+
+@pytest.mark.parametrize("c", CASES, ids=[c.id for c in CASES])
+def test_bad_input_is_refused_cleanly(c: Case, workspace: Path, monkeypatch, capsys):
+    monkeypatch.chdir(workspace)          # default outputs (runs/..., <split>-<index>.png) land here
+    argv = [a.replace("{d}", str(workspace)) for a in c.argv]
+    before = _snapshot(workspace)
+    if argv[0].startswith("load_scenario"):
+        from usn_drake.station.scenario import load_scenario
+        from usn_drake.station.yaml_check import ScenarioError
+
+        files = argv[1:] if argv[0] == "load_scenario-alone" else [BASE, *argv[1:]]
+        with pytest.raises(ScenarioError) as info:
+            load_scenario(*files)
+        status, message = 2, str(info.value)
+        if argv[0] == "load_scenario":
+            assert "default.yaml" not in message        # the overlay set it, so the overlay is named
+        assert "ov_fine.yaml" not in message             # a later overlay that set nothing wrong
+    else:
+        try:
+            status = main(argv)
+        except SystemExit as exc:     # argparse: usage and "error: argument --x: ..." on stderr
+            status = exc.code
+        message = capsys.readouterr().err
+    assert status == 2, message
+    assert "Traceback" not in message
+    for word in c.words:
+        assert word in message, f"{word!r} not in: {message}"
+    assert _snapshot(workspace) == before
+
+
+def test_the_table_is_large_and_covers_every_subcommand():
+    commands = {c.argv[0] if c.argv[0] != "data" else " ".join(c.argv[:2]) for c in CASES}
+    commands = {"load_scenario" if c.startswith("load_scenario") else c for c in commands}
+    assert commands == {"run", "objects", "data make", "data show", "complete", "grasp", "quality", "train",
+                        "evaluate", "bench", "load_scenario"}
+    assert len(CASES) >= 80 and len({c.id for c in CASES}) == len(CASES)

@@ -1,0 +1,226 @@
+"""The experiments package: resumable store, statistics, and tiny end-to-end runs (local and on Ray)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from usn_drake.experiments.store import ExperimentError, ResultStore
+
+# A tiny E2: one object, one view, few candidates, two USN sample counts and SN (no oracle: its
+# fine mesh SDF is the slow part). Real networks, real closure and quality kernels.
+TINY = ["--objects", "013_apple", "--views", "1", "--candidates", "12", "--samples", "2",
+        "--methods", "usn,sn"]
+
+
+def test_store_resumes_skips_torn_lines_and_refuses_other_settings(tmp_path):
+    store = ResultStore(tmp_path, "demo", {"a": 1})
+    store.append({"key": "x", "value": 1.0})
+    store.append({"key": "y", "value": 2.0})
+    with open(store.rows_path, "a") as f:
+        f.write('{"key": "z", "val')          # killed mid-write
+    again = ResultStore(tmp_path, "demo", {"a": 1})
+    assert again.done_keys() == {"x", "y"}
+    assert [r["value"] for r in again.rows()] == [1.0, 2.0]
+    with pytest.raises(ExperimentError, match="a differ"):
+        ResultStore(tmp_path, "demo", {"a": 2})
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "dataset.json").write_text("{}")
+    with pytest.raises(ExperimentError, match="not an experiment's folder"):
+        ResultStore(tmp_path / "other", "demo", {})
+
+
+def test_runner_runs_only_missing_items_and_records_errors(tmp_path):
+    from usn_drake.experiments.fanout import FanOut
+    from usn_drake.experiments.runner import ordered_rows, run_items
+
+    store = ResultStore(tmp_path, "demo", {})
+    items = [(f"k{i}", {"x": i}) for i in range(5)]
+    first = run_items(_square, items, store, FanOut(), limit=2, progress=False)
+    assert (first.ran, first.skipped) == (2, 0)
+    second = run_items(_square, items, store, FanOut(), progress=False)
+    assert (second.ran, second.skipped, second.failed) == (2, 2, 1)   # x = 3 raises
+    assert [r["y"] for r in ordered_rows(store, items)] == [0, 1, 4, 16]
+    assert [e["key"] for e in store.errors()] == ["k3"]
+
+
+def _square(params):
+    if params["x"] == 3:
+        raise ValueError("three")
+    return {"y": params["x"] ** 2}
+
+
+def test_wilcoxon_and_mcnemar_match_scipy_and_hand_counts():
+    from scipy import stats
+
+    from usn_drake.experiments.stats import mcnemar_exact, success_rate, wilcoxon_greater
+
+    rng = np.random.default_rng(0)
+    b = rng.random(30)
+    a = b + rng.normal(0.05, 0.05, 30)
+    a[:3] = b[:3]                          # ties are dropped, as Wilcoxon does
+    t = wilcoxon_greater(a, b)
+    ref = stats.wilcoxon(a[3:], b[3:], alternative="greater")
+    assert (t.nonzero, t.statistic, t.p) == (27, ref.statistic, pytest.approx(ref.pvalue))
+    assert t.p < 0.01 and wilcoxon_greater(b, a).p > 0.99
+    assert wilcoxon_greater(b, b).p is None
+    m = mcnemar_exact(np.array([1, 1, 1, 1, 0, 1], bool), np.array([0, 0, 0, 1, 0, 0], bool))
+    assert (m["a_only"], m["b_only"], m["p"]) == (4, 0, pytest.approx(0.125))
+    r = success_rate(59, 100)
+    assert r.ci_low < 0.59 < r.ci_high and r.ci_high - r.ci_low == pytest.approx(0.19, abs=0.01)
+
+
+def test_grasp_sim_end_to_end_resumes_and_rows_rerun_alone(tmp_path, capsys):
+    from usn_drake.cli import main
+    from usn_drake.experiments import grasp_sim
+
+    out = tmp_path / "e2"
+    assert main(["experiment", "grasp-sim", "--out", str(out), "--quiet", *TINY]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["complete"] and doc["this_run"]["ran"] == 1
+    assert {"rows.csv", "table.md", "per_object_eps.png", "per_object_vol.png"} <= set(doc["files"])
+    table = doc["summary"]["table"]
+    assert set(table) == {"usn2", "sn"}
+    [row] = [json.loads(line) for line in (out / "rows.jsonl").read_text().splitlines()]
+    assert row["usn2_samples"] == 2 and row["sn_samples"] == 1 and row["sn_reached"] > 0
+    assert 0 <= row["sn_eps"] <= 1 and row["sn_vol"] >= 0
+    # Re-running resumes: nothing left to do.
+    assert main(["experiment", "grasp-sim", "--out", str(out), "--quiet", *TINY]) == 0
+    assert json.loads((out / "summary.json").read_text())["this_run"]["ran"] == 0
+    # Other settings into the same folder are refused with exit status 2.
+    assert main(["experiment", "grasp-sim", "--out", str(out), "--quiet", *TINY[:-1], "usn"]) == 2
+    assert "other settings" in capsys.readouterr().err
+    # The stored row carries its seeds: the item re-runs alone to the same numbers.
+    config = grasp_sim.GraspSimConfig(objects=("013_apple",), views=1, candidates=12, samples=(2,),
+                                      methods=("usn", "sn"))
+    [(key, params)] = grasp_sim.items(config)
+    assert key == row["key"] and params["dropout_seed"] == row["dropout_seed"]
+    again = grasp_sim.grasp_sim_item(params)
+    for k, v in again.items():
+        if k != "timings":
+            assert row[k] == pytest.approx(v), k
+
+
+def test_bad_object_is_a_clear_error(tmp_path, capsys):
+    from usn_drake.cli import main
+
+    assert main(["experiment", "grasp-sim", "--out", str(tmp_path / "x"), "--objects", "no_such_thing"]) == 2
+    assert "--objects: no_such_thing" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ray_results_equal_the_local_run(tmp_path):
+    ray = pytest.importorskip("ray")
+    from usn_drake.experiments import grasp_sim
+    from usn_drake.experiments.fanout import FanOut
+    from usn_drake.experiments.runner import ordered_rows, run_items
+
+    config = grasp_sim.GraspSimConfig(objects=("013_apple", "077_rubiks_cube"), views=1, candidates=24,
+                                      samples=(2,), methods=("usn", "sn"))
+    items = grasp_sim.items(config)
+    local = ResultStore(tmp_path / "local", "grasp-sim", config.as_json())
+    run_items(grasp_sim.grasp_sim_item, items, local, FanOut(), progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    try:
+        on_ray = ResultStore(tmp_path / "ray", "grasp-sim", config.as_json())
+        stats = run_items(grasp_sim.grasp_sim_item, items, on_ray, FanOut(workers=2, ray_address="127.0.0.1"),
+                          progress=False)
+        assert stats.ran == 2 and stats.failed == 0
+    finally:
+        ray.shutdown()
+    for a, b in zip(ordered_rows(local, items), ordered_rows(on_ray, items), strict=True):
+        assert a.keys() == b.keys()
+        for k in a:
+            if k != "timings":
+                assert a[k] == pytest.approx(b[k]), k
+
+
+@pytest.mark.slow
+def test_jaccard_and_uncertainty_end_to_end(tmp_path):
+    from usn_drake.cli import main
+
+    args = ["--per-split", "1", "--splits", "holdout_model,train", "--samples", "4", "--quiet"]
+    assert main(["experiment", "jaccard", "--out", str(tmp_path / "e1"), *args]) == 0
+    doc = json.loads((tmp_path / "e1" / "summary.json").read_text())
+    table = doc["summary"]["table"]
+    assert set(table) == {"holdout_model", "train"}
+    for split in table.values():
+        for m in ("va", "sn", "usn"):
+            assert 0.0 < split[f"{m}_grid_jaccard"] <= 1.0 and 0.0 < split[f"{m}_mesh_jaccard"] <= 1.0
+        assert 0.0 <= split["hull_mesh_jaccard"] <= 1.0
+    assert (tmp_path / "e1" / "jaccard.png").stat().st_size > 1000
+    assert main(["experiment", "uncertainty", "--out", str(tmp_path / "unc"), *args]) == 0
+    row = json.loads((tmp_path / "unc" / "rows.jsonl").read_text().splitlines()[0])
+    assert 0.5 < row["auroc"] <= 1.0     # the spread flags errors better than chance
+    assert sum(row["var_bin_count"]) == sum(row["prob_bin_count"]) > 0
+    assert sum(row["var_bin_wrong"]) <= row["wrong_voxels"]
+
+
+def test_trial_items_load_as_the_named_scenario(tmp_path):
+    from usn_drake.experiments import trials
+    from usn_drake.station.scenario import SCENARIO_DIR, load_scenario
+
+    config = trials.TrialsConfig(objects=("025_mug", "011_banana"), methods=("usn", "oracle"), samples=7)
+    its = trials.items(config)
+    assert len(its) == 2 * 2 * 5 * 2 and len({k for k, _ in its}) == len(its)
+    key, p = its[15]                   # object-major: the mug, across, yaw 144, oracle
+    assert key == "025_mug/across/yaw_144/oracle"
+    overlay = tmp_path / "o.yaml"
+    overlay.write_text(trials.trial_overlay(p))
+    s = load_scenario(p["scenario"], SCENARIO_DIR / "overlays" / f"{p['view']}.yaml",
+                      SCENARIO_DIR / "overlays" / f"{p['yaw']}.yaml", overlay)
+    assert (s.object.name, s.object.yaw_deg, s.perception.camera, s.completion.method) == \
+        ("025_mug", 144.0, "camera_across", "oracle")
+    assert its[0][1]["samples"] == 7 and p["samples"] == 1
+
+
+def test_trials_summary_counts_rates_and_pairs():
+    from usn_drake.experiments import trials
+
+    rows = []
+    for i in range(6):
+        for m, ok in (("usn", i < 5), ("sn", i < 2)):
+            rows.append({"object": "o", "view": "left", "yaw": f"y{i}", "method": m, "success": ok,
+                         "stage": None if ok else "lift", "reason": None if ok else "dropped_during_lift",
+                         "t_completion": 1.0, "t_grasp_evaluation": 2.0, "t_total": 20.0})
+    s = trials.summarize(rows)
+    assert (s["table"]["usn"]["successes"], s["table"]["sn"]["successes"]) == (5, 2)
+    assert s["table"]["sn"]["failures_by_stage"] == {"lift": 4}
+    [test] = s["paired_tests"]
+    assert (test["a_only"], test["b_only"], test["pairs"]) == (3, 0, 6)
+
+
+def test_bench_with_no_name_runs_every_benchmark(monkeypatch):
+    from usn_drake.app import bench
+
+    called = []
+    for name in ("station", "data", "meshing", "completion", "grasping", "trial"):
+        def fake(*a, _n=name, **k):
+            called.append(_n)
+            if _n == "data":
+                raise RuntimeError("disk full")
+            return {"benchmark": _n}
+        monkeypatch.setattr(bench, f"bench_{name}", fake)
+    import usn_drake.app.fidelity as fidelity
+
+    monkeypatch.setattr(fidelity, "bench_fidelity", lambda *a, **k: called.append("fidelity") or {"ok": 1})
+    doc = bench.bench_all(bench.Path("x.yaml"))
+    assert called == list(bench.BENCHMARKS) and set(doc["results"]) == set(bench.BENCHMARKS)
+    assert doc["results"]["data"]["error"] == "RuntimeError: disk full"
+    assert doc["versions"]["drake"] and "load_average_1m" in doc["machine"]
+
+
+@pytest.mark.slow
+def test_trials_experiment_runs_one_real_trial(tmp_path):
+    from usn_drake.cli import main
+
+    out = tmp_path / "e3"
+    assert main(["experiment", "trials", "--out", str(out), "--objects", "077_rubiks_cube", "--methods", "oracle",
+                 "--limit", "1", "--quiet"]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["items_total"] == 10 and doc["items_stored"] == 1 and not doc["complete"]
+    [row] = [json.loads(x) for x in (out / "rows.jsonl").read_text().splitlines()]
+    assert row["status"] in ("success", "failure") and row["t_grasp_evaluation"] > 0
+    assert (out / "per_object_success.png").exists()

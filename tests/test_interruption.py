@@ -1,0 +1,118 @@
+"""A result folder survives its run being killed: SIGINT and SIGKILL of a real
+``usn-drake complete`` while it writes (its hidden temporary sibling exists), into a
+fresh place and over an older, larger result.
+
+Afterwards the output is the old result byte for byte, or nothing (fresh), never a mix
+of new and old files (the old result has more sample meshes than the new run, so a mix
+would show stale ``sample_XX.obj``). SIGINT ends with status 130 and one line, no
+traceback; after SIGKILL the next run tidies the dead run's hidden folder away.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from usn_drake.cli import main
+from usn_drake.fileio import ResultFolder
+
+REPO = Path(__file__).resolve().parents[1]
+NEW_SAMPLES, OLD_SAMPLES = 3, 6
+TRIES = 4               # the write phase lasts ~1 s; a try whose run ends before the signal is repeated
+
+
+def _tree(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha1(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())} if folder.exists() \
+        else {}
+
+
+@pytest.fixture(scope="module")
+def cloud(tmp_path_factory) -> Path:
+    from usn_drake.data.views import look_at, render_partial_view
+
+    can = trimesh.creation.cylinder(radius=0.035, height=0.12, sections=64)
+    can.apply_translation([0.55, 0.0, 0.06])
+    X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.06])
+    path = tmp_path_factory.mktemp("cloud") / "can.npz"
+    np.savez(path, points=render_partial_view(can, X_WC).points_W, X_WC=X_WC)
+    return path
+
+
+@pytest.fixture(scope="module")
+def old_result(tmp_path_factory, cloud) -> Path:
+    out = tmp_path_factory.mktemp("old") / "result"
+    assert main(["complete", "--cloud", str(cloud), "--samples", str(OLD_SAMPLES), "--no-plot",
+                 "--out", str(out)]) == 0
+    return out
+
+
+def _kill_while_writing(cloud: Path, out: Path, sig: int) -> subprocess.CompletedProcess | None:
+    """Run `complete` into ``out`` and send ``sig`` once its temporary folder exists; None when the
+    run finished before the signal could land."""
+    proc = subprocess.Popen([sys.executable, "-m", "usn_drake.cli", "complete", "--cloud", str(cloud),
+                             "--samples", str(NEW_SAMPLES), "--out", str(out)], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    prefix = f".{out.name}.{proc.pid}."
+    sent = False
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < deadline:
+        if any(n.startswith(prefix) and n.endswith(".tmp") for n in os.listdir(out.parent)):
+            time.sleep(0.05)            # let it write a file or two first
+            proc.send_signal(sig)
+            sent = True
+            break
+        time.sleep(0.002)
+    stdout, stderr = proc.communicate(timeout=120)
+    if not sent or proc.returncode == 0:
+        return None
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+
+
+def _tidy(out: Path) -> None:
+    """What the next run of ``out`` does first (here with nothing to write)."""
+    with pytest.raises(RuntimeError):
+        with ResultFolder(out, command="complete"):
+            raise RuntimeError("nothing to write")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+@pytest.mark.parametrize("over_old", [False, True], ids=["fresh", "over-old"])
+def test_a_killed_run_leaves_the_old_result_or_nothing(tmp_path, cloud, old_result, sig, over_old):
+    for _ in range(TRIES):
+        work = tmp_path / f"try{_}"
+        work.mkdir()
+        out = work / "result"
+        if over_old:
+            os.system(f"cp -r '{old_result}' '{out}'")
+        before = _tree(out)
+        done = _kill_while_writing(cloud, out, sig)
+        if done is not None:
+            break
+    else:
+        pytest.fail(f"the signal never landed during the write in {TRIES} tries")
+
+    if sig == signal.SIGINT:
+        assert done.returncode == 130, done.stderr
+        assert "Traceback" not in done.stderr
+        assert done.stderr.strip().splitlines()[-1] == "usn-drake: interrupted"
+        assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert sorted(os.listdir(work)) == (["result"] if over_old else [])    # the half-built folder went
+    else:
+        assert done.returncode == -signal.SIGKILL
+        leftovers = [n for n in os.listdir(work) if n != "result"]
+        assert all(n.startswith(".result.") for n in leftovers), leftovers     # hidden, never the result
+        _tidy(out)
+        assert sorted(os.listdir(work)) == (["result"] if over_old else [])
+    assert _tree(out) == before                        # the old result byte for byte, or still nothing
+    if over_old:
+        assert len([n for n in before if n.startswith("sample_")]) == OLD_SAMPLES

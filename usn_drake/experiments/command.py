@@ -1,0 +1,210 @@
+"""``usn-drake experiment jaccard|grasp-sim|trials|uncertainty --out DIR``: run (or resume) one experiment.
+
+Every experiment goes the same way: list its work items, run those not yet in
+``DIR/rows.jsonl`` (``--limit N``: only the first N items this time), then
+summarise every stored row into ``summary.json`` (with the machine, the run's
+wall time and the command line), ``rows.csv``, ``table.md`` and PNG figures.
+Stop it at any point and run the same command again to resume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from usn_drake.experiments.fanout import LOCAL_RAY, FanOut
+from usn_drake.experiments.store import ExperimentError
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def _non_negative(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def _int_list(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated whole numbers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected whole numbers >= 1, got {text!r}")
+    return values
+
+
+def _names(text: str) -> tuple[str, ...]:
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not names:
+        raise argparse.ArgumentTypeError("expected comma-separated names")
+    return names
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="results folder (run the same command again to resume)")
+    p.add_argument("--limit", type=_positive, help="run only the first N work items this time")
+    p.add_argument("--workers", type=_positive, default=1, help="local processes (default 1: this process)")
+    p.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS",
+                   help="fan out on Ray: a running cluster's ADDRESS, or none to start a local head")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_experiment_parser(sub) -> argparse.ArgumentParser:
+    """Add ``experiment`` and its four experiments to the ``usn-drake`` sub-command set."""
+    ex = sub.add_parser("experiment", help="the paper's experiments: CSV, markdown tables and PNG figures "
+                                           "(resumable; local processes or Ray)")
+    which = ex.add_subparsers(dest="experiment", required=True)
+
+    gs = which.add_parser("grasp-sim", help="E2 (Table II): each method's best-ε and best-v grasps scored on "
+                                            "the true shape, one-sided Wilcoxon tests")
+    _common(gs)
+    gs.add_argument("--objects", type=_names, help="comma-separated (default: the 12 holdout YCB objects)")
+    gs.add_argument("--views", type=_positive, default=5, help="views per object (default 5)")
+    gs.add_argument("--split", default="holdout_model", help="dataset split the views come from")
+    gs.add_argument("--candidates", type=_positive, default=600)
+    gs.add_argument("--samples", type=_int_list, default=(10, 20), help="USN sample counts (default 10,20)")
+    gs.add_argument("--methods", type=_names, default=("oracle", "usn", "sn", "va"))
+    gs.add_argument("--seed", type=int, default=0, help="dataset seed of the views")
+    gs.add_argument("--dropout-seed", type=int, default=0)
+    gs.add_argument("--dropout-rate", type=float, help="USN's test-time dropout (default: the trained 0.2)")
+    gs.add_argument("--volume-shortlist", type=_non_negative, default=60,
+                    help="candidates (largest volume on the mean shape) scored by volume on every sample; 0: all")
+    gs.add_argument("--mu", type=float, default=1.0)
+    gs.set_defaults(experiment_func=_grasp_sim)
+
+    tr = which.add_parser("trials", help="E3 (Table III): full Drake trials per object, yaw, viewpoint and method")
+    _common(tr)
+    tr.add_argument("--objects", type=_names, help="comma-separated (default: the 12 holdout YCB objects)")
+    tr.add_argument("--methods", type=_names, default=("usn", "sn", "va", "oracle"))
+    tr.add_argument("--samples", type=_positive, default=20, help="USN samples")
+    tr.add_argument("--scenario", help="base scenario (default: scenarios/default.yaml)")
+    tr.add_argument("--keep-files", action="store_true", help="keep every trial's result folder under --out")
+    tr.set_defaults(experiment_func=_trials)
+
+    for name, helptext, func in (
+            ("jaccard", "E1 (Table I): Jaccard of VA, SN, USN on grids and meshes, and the visible-hull baseline",
+             "_jaccard"),
+            ("uncertainty", "beyond the paper: does USN's per-voxel variance predict wrong voxels (AUROC, "
+                            "reliability)?", "_uncertainty")):
+        p = which.add_parser(name, help=helptext)
+        _common(p)
+        p.add_argument("--data", help="dataset folder (`usn-drake data make`; its inputs are checked); default: "
+                                      "the shipped checkpoint's training spec, views rendered on the fly")
+        p.add_argument("--per-split", type=_positive, default=100, help="examples per split (default 100)")
+        p.add_argument("--samples", type=_positive, default=10, help="USN samples (default 10)")
+        p.add_argument("--splits", type=_names, default=("train", "holdout_view", "holdout_model"))
+        p.set_defaults(experiment_func=func)
+    ex.set_defaults(func=run_experiment_command)
+    return ex
+
+
+def run_experiment_command(args: argparse.Namespace) -> int:
+    """The handler ``cli`` calls; experiment errors become one line and exit status 2."""
+    try:
+        func = args.experiment_func
+        if isinstance(func, str):
+            func = globals()[func]
+        return func(args)
+    except ExperimentError as exc:
+        print(f"usn-drake: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _fanout(args: argparse.Namespace) -> FanOut:
+    return FanOut(workers=args.workers, ray_address=args.ray)
+
+
+def run_and_report(args: argparse.Namespace, name: str, config: dict[str, Any], items: list, work: Callable,
+                   summarize: Callable, write_outputs: Callable) -> dict[str, Any]:
+    """The shared flow: store, run the missing items, summarise all stored rows, write the outputs."""
+    from usn_drake.app.machine import machine_info
+    from usn_drake.experiments.runner import ordered_rows, run_items
+    from usn_drake.experiments.store import ResultStore
+    from usn_drake.fileio import write_json
+
+    out = Path(args.out)
+    store = ResultStore(out, name, config)
+    how = _fanout(args)
+    t0 = time.perf_counter()
+    stats = run_items(work, items, store, how, limit=args.limit, desc=name, progress=not args.quiet)
+    rows = ordered_rows(store, items)
+    summary = summarize(rows)
+    files = write_outputs(out, rows, summary)
+    doc = {"command": "experiment " + name, "argv": shlex.join(["usn-drake", *sys.argv[1:]]),
+           "experiment": name, "config": config, "items_total": len(items), "items_stored": len(rows),
+           "complete": len(rows) == len(items),
+           "this_run": {**vars(stats), "fan_out": how.describe()},
+           "errors": [{k: e[k] for k in ("key", "error")} for e in store.errors()],
+           "summary": summary, "files": files, "machine": machine_info(),
+           "wall_s": round(time.perf_counter() - t0, 2)}
+    write_json(out / "summary.json", doc)
+    print(f"{name}: {len(rows)} of {len(items)} items stored in {out}/ (this run: {stats.ran} ran, "
+          f"{stats.skipped} already there, {stats.failed} failed; {stats.wall_s:.1f} s on {how.describe()})")
+    if (out / "table.md").exists():
+        print((out / "table.md").read_text())
+    return doc
+
+
+def _grasp_sim(args: argparse.Namespace) -> int:
+    from usn_drake.data.catalog import YCB_HOLDOUT
+    from usn_drake.experiments import grasp_sim
+
+    config = grasp_sim.GraspSimConfig(
+        split=args.split, objects=args.objects or YCB_HOLDOUT, views=args.views, candidates=args.candidates,
+        samples=tuple(sorted(set(args.samples))), seed=args.seed, dropout_seed=args.dropout_seed,
+        dropout_rate=args.dropout_rate, mu=args.mu, volume_shortlist=args.volume_shortlist,
+        methods=tuple(args.methods))
+    items = grasp_sim.items(config)
+    run_and_report(args, "grasp-sim", config.as_json(), items, grasp_sim.grasp_sim_item,
+                   lambda rows: grasp_sim.summarize(rows, config), grasp_sim.write_outputs)
+    return 0
+
+
+def _trials(args: argparse.Namespace) -> int:
+    from usn_drake.experiments import trials
+
+    config = trials.TrialsConfig.from_args(args)
+    items = trials.items(config)
+    if config.keep_files:
+        for key, params in items:
+            params["files_dir"] = str(Path(args.out) / "trials" / key.replace("/", "__"))
+    run_and_report(args, "trials", config.as_json(), items, trials.trial_item, trials.summarize,
+                   trials.write_outputs)
+    return 0
+
+
+def _jaccard(args: argparse.Namespace) -> int:
+    from usn_drake.experiments import jaccard
+
+    config = jaccard.JaccardConfig.from_args(args)
+    items = jaccard.items(config)
+    run_and_report(args, "jaccard", config.as_json(), items, jaccard.jaccard_item, jaccard.summarize,
+                   jaccard.write_outputs)
+    return 0
+
+
+def _uncertainty(args: argparse.Namespace) -> int:
+    from usn_drake.experiments import uncertainty
+
+    config = uncertainty.UncertaintyConfig.from_args(args)
+    items = uncertainty.items(config)
+    run_and_report(args, "uncertainty", config.as_json(), items, uncertainty.uncertainty_item,
+                   uncertainty.summarize, uncertainty.write_outputs)
+    return 0

@@ -1,0 +1,123 @@
+"""Run work items here, in a local process pool, or on a Ray cluster; results come back as they finish.
+
+A work function is a module-level function ``fn(params: dict) -> dict`` (so it
+pickles by name) that does one item from its parameters alone: seeds and all,
+so the same item gives the same row wherever it runs. Each worker process
+caps its thread pools (torch, numba, BLAS) at ``threads``: N workers on N cores
+then do not fight over them. An item that raises comes back as an error row
+(``error`` holds the exception) instead of stopping the other items.
+"""
+
+from __future__ import annotations
+
+import os
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any, Callable, Iterator
+
+Params = dict[str, Any]
+WorkFn = Callable[[Params], dict[str, Any]]
+LOCAL_RAY = "local"   # --ray without an address: start a Ray head in this process
+
+
+@dataclass(frozen=True)
+class FanOut:
+    """Where the items run: ``workers`` processes here (1: in this process), or on Ray
+    (``ray_address``: ``"local"`` starts a head here, else the address of a running cluster)."""
+
+    workers: int = 1
+    ray_address: str | None = None
+    threads_per_worker: int = 1
+
+    def describe(self) -> str:
+        if self.ray_address is not None:
+            return f"ray ({self.ray_address})"
+        return "this process" if self.workers <= 1 else f"{self.workers} local processes"
+
+
+_THREADS_SET: int | None = None
+
+
+def limit_threads(threads: int) -> None:
+    """Cap torch's and numba's thread pools in this process (once)."""
+    global _THREADS_SET
+    if _THREADS_SET == threads:
+        return
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    import torch
+
+    torch.set_num_threads(threads)
+    try:
+        import numba
+
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    except ImportError:
+        pass
+    _THREADS_SET = threads
+
+
+def call_item(fn: WorkFn, key: str, params: Params, threads: int | None) -> dict[str, Any]:
+    """One item, with its key; an exception becomes an error row."""
+    if threads is not None:
+        limit_threads(threads)
+    try:
+        row = fn(params)
+    except Exception as exc:   # reported per item; the run goes on
+        return {"key": key, "error": f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc(limit=-4), "params": params}
+    return {"key": key, **row}
+
+
+def _init_worker(threads: int) -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        os.environ[var] = str(threads)
+
+
+def fan_out(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterator[dict[str, Any]]:
+    """Rows of ``items`` ((key, params) pairs) in the order they finish."""
+    if not items:
+        return
+    if how.ray_address is not None:
+        yield from _on_ray(fn, items, how)
+    elif how.workers <= 1:
+        for key, params in items:
+            yield call_item(fn, key, params, None)
+    else:
+        # spawn, not fork: torch's and numba's thread pools do not survive a fork safely.
+        with ProcessPoolExecutor(how.workers, mp_context=get_context("spawn"), initializer=_init_worker,
+                                 initargs=(how.threads_per_worker,)) as pool:
+            pending = {pool.submit(call_item, fn, key, params, how.threads_per_worker) for key, params in items}
+            try:
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        yield future.result()
+            except BaseException:
+                for future in pending:
+                    future.cancel()
+                raise
+
+
+def _on_ray(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterator[dict[str, Any]]:
+    import ray
+
+    started_here = False
+    if not ray.is_initialized():
+        if how.ray_address == LOCAL_RAY:
+            ray.init(num_cpus=max(1, how.workers), include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=how.ray_address, log_to_driver=False)
+        started_here = True
+    try:
+        remote = ray.remote(num_cpus=how.threads_per_worker)(call_item)
+        pending = [remote.remote(fn, key, params, how.threads_per_worker) for key, params in items]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                yield ray.get(ref)
+    finally:
+        if started_here:
+            ray.shutdown()

@@ -1,0 +1,202 @@
+"""E3, trials in Drake (the paper's Table III): does the robot keep the object through the whole test?
+
+One work item is one full ``run_scenario`` trial: a holdout YCB object at one
+of the five yaws, seen from one of the two viewpoints, planned by one method
+(``usn`` with 20 samples, ``sn``, ``va``, ``oracle``). The scenario is the base
+file plus the shipped viewpoint and yaw overlays plus a small per-trial overlay
+(object name, method, samples) written to a temporary file, so it goes through
+the same loader and checks as ``usn-drake run``. Rows keep the outcome, the
+failure's stage and reason, and the Table III timings (completion, grasp
+evaluation) with the rest of the stage times.
+
+The summary gives each method's success rate with a Wilson 95 % interval,
+failures by stage and reason, mean times, a per-object chart, and exact
+McNemar tests on the paired trials (same object, yaw and viewpoint) of USN
+against each other method.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from usn_drake.data import catalog
+
+YAWS = ("yaw_000", "yaw_072", "yaw_144", "yaw_216", "yaw_288")
+VIEWS = ("left", "across")
+METHODS = ("usn", "sn", "va", "oracle")
+TIMINGS = ("completion", "grasp_evaluation", "motion_planning", "simulation", "real_time_factor", "total")
+
+
+def _scenario_dir() -> Path:
+    from usn_drake.station.scenario import SCENARIO_DIR
+
+    return Path(SCENARIO_DIR)
+
+
+@dataclass(frozen=True)
+class TrialsConfig:
+    """Args:
+        objects: YCB object names (default: the 12 holdout objects).
+        methods: completion methods compared (usn, sn, va, oracle).
+        samples: USN's MC-dropout samples (the paper: 20).
+        scenario: base scenario file (default: scenarios/default.yaml).
+        keep_files: keep every trial's result folder under --out/trials/.
+    """
+
+    objects: tuple[str, ...] = catalog.YCB_HOLDOUT
+    methods: tuple[str, ...] = METHODS
+    samples: int = 20
+    scenario: str = ""
+    keep_files: bool = False
+
+    @staticmethod
+    def from_args(args) -> "TrialsConfig":
+        return TrialsConfig(objects=tuple(args.objects or catalog.YCB_HOLDOUT), methods=tuple(args.methods),
+                            samples=args.samples, scenario=str(Path(args.scenario).resolve()) if args.scenario else "",
+                            keep_files=args.keep_files)
+
+    def base(self) -> Path:
+        return Path(self.scenario) if self.scenario else _scenario_dir() / "default.yaml"
+
+    def as_json(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+def items(config: TrialsConfig, out: Path | None = None) -> list[tuple[str, dict[str, Any]]]:
+    """Object-major, then viewpoint, yaw, method: a --limit prefix covers whole paired sets."""
+    from usn_drake.data.ycb import ycb_names
+    from usn_drake.experiments.store import ExperimentError
+
+    bad = [m for m in config.methods if m not in METHODS]
+    if bad:
+        raise ExperimentError(f"--methods: unknown {', '.join(bad)} (methods: {', '.join(METHODS)})")
+    unknown = [o for o in config.objects if o not in ycb_names()]
+    if unknown:
+        raise ExperimentError(f"--objects: unknown YCB object(s) {', '.join(unknown)} (see `usn-drake objects`)")
+    if not config.base().is_file():
+        raise ExperimentError(f"--scenario {config.base()}: scenario file not found")
+    from usn_drake.station.scenario import load_scenario
+
+    seed = load_scenario(config.base()).random_seed
+    out_items = []
+    for obj in config.objects:
+        for view in VIEWS:
+            for yaw in YAWS:
+                for method in config.methods:
+                    out_items.append((f"{obj}/{view}/{yaw}/{method}",
+                                      {"object": obj, "view": view, "yaw": yaw, "method": method,
+                                       "samples": config.samples if method == "usn" else 1,
+                                       "scenario": str(config.base()), "random_seed": seed,
+                                       "keep_files": config.keep_files}))
+    return out_items
+
+
+def trial_overlay(params: dict[str, Any]) -> str:
+    return (f"# E3 trial overlay (written by usn-drake experiment trials)\nobject:\n  name: {params['object']}\n"
+            f"completion:\n  method: {params['method']}\n  samples: {params['samples']}\n"
+            f"random_seed: {params['random_seed']}\n")
+
+
+_COMPLETERS: dict[str, Any] = {}
+
+
+def trial_item(params: dict[str, Any]) -> dict[str, Any]:
+    """One Drake trial (the work function fanned out); the network is loaded once per process."""
+    from usn_drake.app.trial import load_completer
+    from usn_drake.app.trial_run import run_scenario
+    from usn_drake.station.scenario import load_scenario
+
+    overlays = _scenario_dir() / "overlays"
+    with tempfile.TemporaryDirectory(prefix="usn_drake_e3_") as tmp:
+        overlay = Path(tmp) / "trial.yaml"
+        overlay.write_text(trial_overlay(params))
+        scenario = load_scenario(params["scenario"], overlays / f"{params['view']}.yaml",
+                                 overlays / f"{params['yaw']}.yaml", overlay)
+        method = params["method"]
+        if method != "oracle" and method not in _COMPLETERS:
+            _COMPLETERS[method] = load_completer(scenario)
+        out_dir = Path(params["files_dir"]) if params.get("files_dir") else Path(tmp) / "run"
+        run = run_scenario(scenario, overlay, out_dir, completer=_COMPLETERS.get(method))
+    r = run.result
+    t = r["timings"]
+    return {"object": params["object"], "view": params["view"], "yaw": params["yaw"], "method": method,
+            "samples": r["samples"], "random_seed": params["random_seed"], "status": r["status"],
+            "success": bool(r["success"]), "reason": r["reason"], "stage": r["stage"],
+            "chosen_rank": (r["chosen_grasp"] or {}).get("rank"), "rejected_above": r["rejected"]["count"],
+            "plan_failure": r["plan_failure"], "points": run.summary["perception"]["point_count"],
+            "load_average_1m": r["machine"]["load_average_1m"],
+            **{f"t_{k}": t.get(k) for k in TIMINGS}}
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    from collections import Counter
+
+    from usn_drake.experiments.stats import mcnemar_exact, success_rate
+
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    table = {}
+    for m in methods:
+        mine = [r for r in rows if r["method"] == m]
+        table[m] = {**success_rate(sum(r["success"] for r in mine), len(mine)).as_dict(),
+                    "failures_by_stage": dict(Counter(r["stage"] or "none" for r in mine if not r["success"])),
+                    "failures_by_reason": dict(Counter(r["reason"] or "none" for r in mine if not r["success"])),
+                    **{f"mean_{k}_s": _mean(r[f"t_{k}"] for r in mine) for k in ("completion", "grasp_evaluation",
+                                                                                 "total")}}
+    by_trial = {(r["object"], r["view"], r["yaw"]): {} for r in rows}
+    for r in rows:
+        by_trial[(r["object"], r["view"], r["yaw"])][r["method"]] = r["success"]
+    tests = []
+    if "usn" in methods:
+        for m in methods:
+            if m != "usn":
+                pairs = [v for v in by_trial.values() if "usn" in v and m in v]
+                tests.append({"a": "usn", "b": m, **mcnemar_exact(np.array([p["usn"] for p in pairs], bool),
+                                                                  np.array([p[m] for p in pairs], bool))})
+    objects = list(dict.fromkeys(r["object"] for r in rows))
+    per_object = {o: {m: _mean(float(r["success"]) for r in rows if r["object"] == o and r["method"] == m)
+                      for m in methods} for o in objects}
+    return {"trials": len(rows), "methods": methods, "table": table, "paired_tests": tests,
+            "per_object_success": per_object}
+
+
+def _mean(values) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def write_outputs(out: Path, rows: list[dict[str, Any]], summary: dict[str, Any]) -> list[str]:
+    from usn_drake.experiments.report import grouped_bars, markdown_table, write_csv
+    from usn_drake.fileio import write_atomically
+
+    write_csv(out / "rows.csv", rows)
+    files = ["rows.csv"]
+    if not rows:
+        return files
+    t = summary["table"]
+    md = ["## E3: trials in Drake (Table III)", "",
+          f"{summary['trials']} trials (objects × 2 viewpoints × 5 yaws × methods, as far as run).", "",
+          markdown_table(["method", "successes", "rate", "95 % CI (Wilson)", "failures by stage",
+                          "completion (s)", "grasp evaluation (s)", "trial total (s)"],
+                         [[m, f"{t[m]['successes']}/{t[m]['trials']}", f"{t[m]['rate']:.0%}",
+                           f"{t[m]['ci_low']:.0%}–{t[m]['ci_high']:.0%}",
+                           ", ".join(f"{k} {v}" for k, v in t[m]["failures_by_stage"].items()) or "–",
+                           t[m]["mean_completion_s"], t[m]["mean_grasp_evaluation_s"], t[m]["mean_total_s"]]
+                          for m in summary["methods"]], digits=2), ""]
+    if summary["paired_tests"]:
+        md += ["Paired exact McNemar tests (same object, viewpoint, yaw):", "",
+               markdown_table(["test", "pairs", "usn only", "other only", "p"],
+                              [[f"usn vs {x['b']}", x["pairs"], x["a_only"], x["b_only"], x["p"]]
+                               for x in summary["paired_tests"]]), ""]
+    write_atomically(out / "table.md", "\n".join(md) + "\n")
+    files.append("table.md")
+    objs = list(summary["per_object_success"])
+    grouped_bars(out / "per_object_success.png", [o.split("_", 1)[-1] for o in objs],
+                 {m: [summary["per_object_success"][o][m] or 0.0 for o in objs] for m in summary["methods"]},
+                 "success rate", "E3: trial success per object")
+    files.append("per_object_success.png")
+    return files
