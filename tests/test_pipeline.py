@@ -58,13 +58,18 @@ def test_shipped_checkpoints_load():
 
 @pytest.fixture(scope="module")
 def holdout_examples():
-    """One view of every holdout model (13 procedural, 12 YCB), made as the dataset makes them."""
-    from usn_drake.data import catalog
+    """One view of every holdout model the shipped checkpoints were measured on (the 13 procedural
+    families of their dataset, 12 YCB), made as the dataset makes them. Families added since
+    (issue 11: thin, long and hollow shapes) are not in their published figure."""
+    from usn_drake.data import catalog, procedural
     from usn_drake.data.dataset import DatasetSpec, jobs_for, make_example
 
+    published = tuple(procedural.FAMILIES)[:13]   # new families are appended; these keep their shapes
     spec = DatasetSpec(procedural_holdout_per_family=1, views_holdout_model=1)
-    return [make_example(catalog.load_object(j.object_name), np.random.default_rng(j.seed), spec)
-            for j in jobs_for(spec, "holdout_model")]
+    jobs = [j for j in jobs_for(spec, "holdout_model")
+            if not j.object_name.startswith("proc_") or j.object_name.rsplit("_", 1)[0][5:] in published]
+    assert len(jobs) == 25
+    return [make_example(catalog.load_object(j.object_name), np.random.default_rng(j.seed), spec) for j in jobs]
 
 
 # The model card's holdout-model Jaccard is a mean over 512 examples; 25 others scatter about it
