@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-import trimesh
 
 from usn_drake.cli import main
 
@@ -32,19 +31,6 @@ def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("data") / "ds"
     assert main(["data", "make", "--out", str(out), "--seed", "0", *DATA_MAKE]) == 0
     return out
-
-
-@pytest.fixture(scope="module")
-def can_cloud(tmp_path_factory):
-    """The camera's view of a can on the table, as `run` saves it (.npz, world frame)."""
-    from usn_drake.data.views import look_at, render_partial_view
-
-    can = trimesh.creation.cylinder(radius=0.035, height=0.12, sections=64)
-    can.apply_translation([0.55, 0.0, 0.06])
-    X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.06])
-    path = tmp_path_factory.mktemp("cloud") / "can.npz"
-    np.savez(path, points=render_partial_view(can, X_WC).points_W, X_WC=X_WC)
-    return path
 
 
 # --- seeds --------------------------------------------------------------------------------------

@@ -17,7 +17,6 @@ from usn_drake.grasping.closure import CONTACT_LINK, CONTACT_TOL, LINKS, PATCH, 
 from usn_drake.grasping.hand_model import default_hand, finger_link_poses
 from usn_drake.grasping.hand_spheres import CONTACT_SAG, RIM_SPHERE_RADIUS, palm_spheres, rectangle_grid
 from usn_drake.grasping.sdf import sdf_from_mesh
-from usn_drake.robots.barrett import DISTAL_COUPLING_OFFSET
 
 GRID_ERROR = 0.0003   # m: sdf_from_mesh's distances near the surface (measured 0.18 mm on a sphere)
 # The corner case on a finer grid: near a convex corner the distance is convex and its trilinear

@@ -18,9 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
-import trimesh
 
 from usn_drake.cli import main
 from usn_drake.fileio import ResultFolder
@@ -36,21 +34,9 @@ def _tree(folder: Path) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def cloud(tmp_path_factory) -> Path:
-    from usn_drake.data.views import look_at, render_partial_view
-
-    can = trimesh.creation.cylinder(radius=0.035, height=0.12, sections=64)
-    can.apply_translation([0.55, 0.0, 0.06])
-    X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.06])
-    path = tmp_path_factory.mktemp("cloud") / "can.npz"
-    np.savez(path, points=render_partial_view(can, X_WC).points_W, X_WC=X_WC)
-    return path
-
-
-@pytest.fixture(scope="module")
-def old_result(tmp_path_factory, cloud) -> Path:
+def old_result(tmp_path_factory, can_cloud) -> Path:
     out = tmp_path_factory.mktemp("old") / "result"
-    assert main(["complete", "--cloud", str(cloud), "--samples", str(OLD_SAMPLES), "--no-plot",
+    assert main(["complete", "--cloud", str(can_cloud), "--samples", str(OLD_SAMPLES), "--no-plot",
                  "--out", str(out)]) == 0
     return out
 
@@ -87,7 +73,7 @@ def _tidy(out: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 @pytest.mark.parametrize("over_old", [False, True], ids=["fresh", "over-old"])
-def test_a_killed_run_leaves_the_old_result_or_nothing(tmp_path, cloud, old_result, sig, over_old):
+def test_a_killed_run_leaves_the_old_result_or_nothing(tmp_path, can_cloud, old_result, sig, over_old):
     for _ in range(TRIES):
         work = tmp_path / f"try{_}"
         work.mkdir()
@@ -95,7 +81,7 @@ def test_a_killed_run_leaves_the_old_result_or_nothing(tmp_path, cloud, old_resu
         if over_old:
             os.system(f"cp -r '{old_result}' '{out}'")
         before = _tree(out)
-        done = _kill_while_writing(cloud, out, sig)
+        done = _kill_while_writing(can_cloud, out, sig)
         if done is not None:
             break
     else:

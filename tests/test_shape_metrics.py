@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from usn_drake.geometry.grids import GridFrame, varley_fit
+from usn_drake.geometry.grids import varley_fit
 from usn_drake.geometry.shape_metrics import (completion_mesh, grid_jaccard, mesh_jaccard, near_shape_mask,
                                               variance_error_auroc, visible_hull_mesh)
 

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from usn_drake.arg_types import non_negative_int, positive_int
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
 from usn_drake.fileio import OutputError, check_output_file, check_output_folder
 from usn_drake.station.yaml_check import ScenarioError
@@ -17,17 +18,6 @@ from usn_drake.station.yaml_check import ScenarioError
 
 class UserError(Exception):
     """A mistake in the command line or an input file: reported without a traceback."""
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer of at least 1 (argparse then names the option at fault)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 def friction_coefficient(text: str) -> float:
@@ -50,13 +40,6 @@ def seed_value(text: str) -> int:
     value = int(text) if text.lstrip("-").isdigit() else None
     if value is None or not 0 <= value <= MAX_SEED:
         raise argparse.ArgumentTypeError(f"expected a whole number in [0, {MAX_SEED}], got {text!r}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    value = int(text) if text.lstrip("-").isdigit() else None
-    if value is None or value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
     return value
 
 

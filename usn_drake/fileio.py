@@ -31,13 +31,10 @@ def write_with(path: str | Path, writer: Callable[[Any], Any], mode: str = "wb")
     try:
         with os.fdopen(fd, mode) as f:
             writer(f)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give what open() would
-        os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _discard(tmp)
         raise
-    return path
+    return _publish(tmp, path)
 
 
 def write_figure(path: str | Path, draw: Callable[[Path], Any]) -> Path:
@@ -49,11 +46,25 @@ def write_figure(path: str | Path, draw: Callable[[Path], Any]) -> Path:
     os.close(fd)
     try:
         draw(Path(tmp))
+    except BaseException:
+        _discard(tmp)
+        raise
+    return _publish(tmp, path)
+
+
+def _discard(tmp: str) -> None:
+    if os.path.exists(tmp):
+        os.unlink(tmp)
+
+
+def _publish(tmp: str, path: Path) -> Path:
+    """Give a finished temporary file the mode open() would have (mkstemp makes 0600) and rename it
+    onto ``path``; on failure it is removed, never left half-named."""
+    try:
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _discard(tmp)
         raise
     return path
 

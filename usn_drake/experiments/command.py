@@ -16,28 +16,9 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from usn_drake.arg_types import non_negative_int, positive_int
 from usn_drake.experiments.fanout import LOCAL_RAY, FanOut
 from usn_drake.experiments.store import ExperimentError
-
-
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
-    return v
-
-
-def _non_negative(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
 
 
 def _int_list(text: str) -> tuple[int, ...]:
@@ -59,8 +40,8 @@ def _names(text: str) -> tuple[str, ...]:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="results folder (run the same command again to resume)")
-    p.add_argument("--limit", type=_positive, help="run only the first N work items this time")
-    p.add_argument("--workers", type=_positive, default=1, help="local processes (default 1: this process)")
+    p.add_argument("--limit", type=positive_int, help="run only the first N work items this time")
+    p.add_argument("--workers", type=positive_int, default=1, help="local processes (default 1: this process)")
     p.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS",
                    help="fan out on Ray: a running cluster's ADDRESS, or none to start a local head")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -76,15 +57,15 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
                                             "the true shape, one-sided Wilcoxon tests")
     _common(gs)
     gs.add_argument("--objects", type=_names, help="comma-separated (default: the 12 holdout YCB objects)")
-    gs.add_argument("--views", type=_positive, default=5, help="views per object (default 5)")
+    gs.add_argument("--views", type=positive_int, default=5, help="views per object (default 5)")
     gs.add_argument("--split", default="holdout_model", help="dataset split the views come from")
-    gs.add_argument("--candidates", type=_positive, default=600)
+    gs.add_argument("--candidates", type=positive_int, default=600)
     gs.add_argument("--samples", type=_int_list, default=(10, 20), help="USN sample counts (default 10,20)")
     gs.add_argument("--methods", type=_names, default=("oracle", "usn", "sn", "va"))
     gs.add_argument("--seed", type=int, default=0, help="dataset seed of the views")
     gs.add_argument("--dropout-seed", type=int, default=0)
     gs.add_argument("--dropout-rate", type=float, help="USN's test-time dropout (default: the trained 0.2)")
-    gs.add_argument("--volume-shortlist", type=_non_negative, default=60,
+    gs.add_argument("--volume-shortlist", type=non_negative_int, default=60,
                     help="candidates (largest volume on the mean shape) scored by volume on every sample; 0: all")
     gs.add_argument("--mu", type=float, default=1.0)
     gs.set_defaults(experiment_func=_grasp_sim)
@@ -93,7 +74,7 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
     _common(tr)
     tr.add_argument("--objects", type=_names, help="comma-separated (default: the 12 holdout YCB objects)")
     tr.add_argument("--methods", type=_names, default=("usn", "sn", "va", "oracle"))
-    tr.add_argument("--samples", type=_positive, default=20, help="USN samples")
+    tr.add_argument("--samples", type=positive_int, default=20, help="USN samples")
     tr.add_argument("--scenario", help="base scenario (default: scenarios/default.yaml)")
     tr.add_argument("--keep-files", action="store_true", help="keep every trial's result folder under --out")
     tr.set_defaults(experiment_func=_trials)
@@ -107,8 +88,8 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
         _common(p)
         p.add_argument("--data", help="dataset folder (`usn-drake data make`; its inputs are checked); default: "
                                       "the shipped checkpoint's training spec, views rendered on the fly")
-        p.add_argument("--per-split", type=_positive, default=100, help="examples per split (default 100)")
-        p.add_argument("--samples", type=_positive, default=10, help="USN samples (default 10)")
+        p.add_argument("--per-split", type=positive_int, default=100, help="examples per split (default 100)")
+        p.add_argument("--samples", type=positive_int, default=10, help="USN samples (default 10)")
         p.add_argument("--splits", type=_names, default=("train", "holdout_view", "holdout_model"))
         p.set_defaults(experiment_func=func)
     ex.set_defaults(func=run_experiment_command)

@@ -108,10 +108,6 @@ class PalmSpheres:
         return np.concatenate([np.zeros(len(self.fixed), int)]
                               + [np.full(len(k), i + 1) for i, k in enumerate(self.knuckle.values())])
 
-    @property
-    def count(self) -> int:
-        return len(self.fixed) + sum(len(k) for k in self.knuckle.values())
-
 
 def _rim_spheres(size_u: float, size_v: float, rim: float, sag: float = CONTACT_SAG) -> np.ndarray:
     """(u, v) centres of a row of ``rim``-radius spheres just inside a face's edges, so the
@@ -158,7 +154,7 @@ def palm_spheres(hand: BarrettHandModel | None = None, radius: float = PALM_SPHE
     hand = hand or default_hand()
     up = np.array([0.0, 0.0, 1.0])
     X_PB = hand.X_P0["bh_base"]
-    centres, radii = [], []
+    radii = []
 
     def add(parts: list) -> np.ndarray:
         for _, r in parts:

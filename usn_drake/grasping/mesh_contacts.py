@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import numpy as np
 import trimesh
 
 from usn_drake.grasping.closure import ClosureResult
