@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import usn_drake  # noqa: F401  (first: its NumPy memory setting must precede the NumPy import)
+
 import numpy as np
 import pytest
 import trimesh
