@@ -46,7 +46,7 @@ def box_closures():
     sdf = sdf_from_mesh(mesh)
     X = np.stack([palm_pose(np.array(p), np.array(a), r) for p, a, r in POSES.values()])
     planner = close_hand(X, np.zeros(len(X)), sdf)
-    judge = DrakeHandJudge("fidelity_box_6x8x12", mesh, object_fixed=True)
+    judge = DrakeHandJudge("fidelity_box_6x8x12", mesh, object_motion="welded")
     drake = {name: judge.close(planner.X_WP[k, 0], 0.0) for k, name in enumerate(POSES)}
     return SimpleNamespace(mesh=mesh, sdf=sdf, planner=planner, drake=drake)
 
@@ -85,6 +85,27 @@ def test_free_box_closes_as_planned(box_closures):
     planner = {l for l, c in zip(LINKS, box_closures.planner.link_touching[0, 0]) if c and l != "palm"}
     assert planner == {l for l in FINGER_LINKS if d.touching[l]}
     np.testing.assert_allclose(np.rad2deg(d.joints), np.rad2deg(box_closures.planner.joints[0, 0, 1:]), atol=3.0)
+
+
+def test_still_object_is_locked_while_closing_and_freed_for_the_hold_test(box_closures):
+    """``bench fidelity --object-motion still``: the fingers close as on the welded box, the box
+    does not move until it is freed, and then the hold test's load moves it a little (a joint
+    left locked would give no shift at all) without dropping it."""
+    from usn_drake.app.fidelity import DrakeHandJudge
+
+    d = DrakeHandJudge("fidelity_box_6x8x12", box_closures.mesh, object_motion="still").close(
+        box_closures.planner.X_WP[0, 0], 0.0)
+    assert d.pushed < 1e-6
+    np.testing.assert_allclose(np.rad2deg(d.joints), np.rad2deg(box_closures.drake["top"].joints), atol=0.5)
+    assert d.held is True and set(d.hold_shift) == {"+x", "-x", "+y", "-y", "+z", "-z"}
+    assert d.released_shift > 1e-5 and min(d.hold_shift.values()) > 1e-5
+
+
+def test_unknown_object_motion_is_refused():
+    from usn_drake.app.fidelity import DrakeHandJudge
+
+    with pytest.raises(ValueError, match="object_motion"):
+        DrakeHandJudge("fidelity_box_6x8x12", trimesh.creation.box(extents=BOX), object_motion="stuck")
 
 
 def test_planned_palm_pose_puts_no_hand_part_inside_the_box(box_closures):

@@ -326,7 +326,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 raise UserError(f"--objects: {exc}") from None
         progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
         result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
-                                progress=progress)
+                                progress=progress, object_motion=args.object_motion)
     elif args.what == "trial":
         result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
                                    out_dir=Path(args.keep) if args.keep else None)
@@ -478,6 +478,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--poses", type=positive_int, help="fidelity: palm poses per object (default 20)")
     bench.add_argument("--workers", type=positive_int, help="fidelity: processes, one object each (default 1)")
     bench.add_argument("--quiet", action="store_true", help="fidelity: no progress lines on stderr")
+    bench.add_argument("--object-motion", choices=("free", "still"), default="free",
+                       help="fidelity: the object is free while the fingers close (default) or held still, "
+                            "as the planner assumes, and freed for the hold test")
     bench.set_defaults(func=_cmd_bench)
 
     from usn_drake.experiments.command import add_experiment_parser

@@ -56,6 +56,7 @@ GRAVITY = 9.81               # m/s^2: the hold test's load, along each direction
 HOLD_DURATION = 0.5          # s per direction
 HOLD_TOLERANCE = 0.01        # m: the object's centre of mass may move this far and count as held
 HOLD_CHECK_EVERY = 0.05      # s: a direction stops as soon as the object has left
+RELEASE_SETTLE = 0.2         # s: ``still``: the freed object settles in the grip before the hold test
 # A direction also stops early once the object is at rest: after HOLD_SETTLED_AFTER, when its
 # shift plus its speed times a whole HOLD_DURATION is still under half the tolerance, a constant
 # load cannot take it past the tolerance in the time left (a held object only creeps, < 1 mm/s).
@@ -68,6 +69,8 @@ SINK_REPORTED = 0.001        # m: a hand part this deep in the object at the pla
 TARGET_JOINT_ERROR_DEG = 3.0
 TARGET_LINK_AGREEMENT = 0.90
 TARGET_CLOSURE_AGREEMENT = 0.85
+# How the object may move while the fingers close (``DrakeHandJudge``); the hold test always frees it.
+OBJECT_MOTIONS = ("free", "still", "welded")
 JOINT_NAMES = tuple(f"f{f}_{part}" for f in FINGERS for part in ("proximal", "distal"))
 HAND_PARTS = LINKS + tuple(f"f{f}_knuckle" for f in (1, 2))
 
@@ -201,6 +204,7 @@ class DrakeClosure:
     hold_shift: dict[str, float] = field(default_factory=dict)   # direction -> largest shift (m)
     failed_direction: str | None = None
     first_touch: np.ndarray | None = None   # 6: each finger's angles when one of its links first touched (NaN: never)
+    released_shift: float = 0.0        # m: ``still`` only: how far the freed object settled before the hold test
     sim_time: float = 0.0
     wall_time: float = 0.0
 
@@ -217,12 +221,17 @@ def _hold_settings():
 class DrakeHandJudge:
     """Closes the simulated BH8-282 on one object at given palm poses."""
 
-    def __init__(self, name: str, mesh: trimesh.Trimesh, hold: bool = True, object_fixed: bool = False):
-        """``object_fixed`` welds the object where it is (no hold test then): the fingers close on
-        it without pushing it, which separates the closure's geometry from the object's motion."""
+    def __init__(self, name: str, mesh: trimesh.Trimesh, hold: bool = True, object_motion: str = "free"):
+        """``object_motion`` (``OBJECT_MOTIONS``): ``free``, the fingers may push the object while
+        they close; ``still``, its floating joint is locked while they close and unlocked for the
+        hold test (the planner's static-object assumption, so the closure's geometry is judged
+        apart from the object's motion); ``welded``, welded where it is, no hold test."""
         from usn_drake.data.object_model import build_object_model
 
-        self.name, self.mesh, self.hold, self.object_fixed = name, mesh, hold and not object_fixed, object_fixed
+        if object_motion not in OBJECT_MOTIONS:
+            raise ValueError(f"object_motion must be one of {', '.join(OBJECT_MOTIONS)}, not {object_motion!r}")
+        self.name, self.mesh, self.object_motion = name, mesh, object_motion
+        self.hold = hold and object_motion != "welded"
         self.model = build_object_model(name, mesh)
         self.plant_config, self.driver, self.trial = _hold_settings()
 
@@ -243,7 +252,7 @@ class DrakeHandJudge:
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("bh_palm", hand), RigidTransform(X_WP))
         (obj,) = parser.AddModels(str(self.model.sdf_path))
         body = plant.GetBodyByName("object", obj)
-        if self.object_fixed:
+        if self.object_motion == "welded":
             plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform())
         joints = _actuated_joint_names(plant, hand)
         _set_gains(plant, hand, *_barrett_gains(self.driver, joints))
@@ -253,8 +262,11 @@ class DrakeHandJudge:
         plant.GetJointByName("bh_finger2_spread", hand).set_default_angle(spread)
         plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
         plant.Finalize()
-        if not self.object_fixed:
+        floating = None
+        if self.object_motion != "welded":
             plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform())  # the mesh is in world coordinates
+            floating = next(plant.get_joint(j) for j in plant.GetJointIndices(obj)
+                            if plant.get_joint(j).child_body().index() == body.index())
 
         motors = builder.AddSystem(BarrettMotorsToDesiredState(joints))
         a, T = self.trial.finger_close_angle, self.trial.close_duration
@@ -264,7 +276,7 @@ class DrakeHandJudge:
         builder.Connect(motors.get_output_port(), plant.get_desired_state_input_port(hand))
         builder.ExportInput(plant.get_applied_spatial_force_input_port(), "object_force")
         diagram = builder.Build()
-        return diagram, plant, scene_graph, hand, body
+        return diagram, plant, scene_graph, hand, body, floating
 
     def _contacts(self, plant, scene_graph, plant_context) -> dict[str, float]:
         """Contact force (N) on each hand part from the plant's contact results."""
@@ -296,7 +308,7 @@ class DrakeHandJudge:
         from pydrake.systems.analysis import Simulator
 
         t0 = time.perf_counter()
-        diagram, plant, scene_graph, hand, body = self._build(np.asarray(X_WP, float), float(spread))
+        diagram, plant, scene_graph, hand, body, floating = self._build(np.asarray(X_WP, float), float(spread))
         simulator = Simulator(diagram)
         context = simulator.get_mutable_context()
         plant_context = plant.GetMyMutableContextFromRoot(context)
@@ -310,6 +322,8 @@ class DrakeHandJudge:
             return AbstractValue.Make([f])
 
         force_port.FixValue(context, object_force(np.zeros(3)))
+        if self.object_motion == "still":
+            floating.Lock(plant_context)
         simulator.Initialize()
 
         def com_W() -> np.ndarray:
@@ -339,12 +353,19 @@ class DrakeHandJudge:
                 if np.isnan(first_touch[2 * i]) and max(touching[f"f{f}_proximal"],
                                                         touching[f"f{f}_distal"]) > CONTACT_FORCE_MIN:
                     first_touch[2 * i:2 * i + 2] = q[2 * i:2 * i + 2]
-        held_at = com_W()
         force = self._contacts(plant, scene_graph, plant_context)
         out = DrakeClosure(angles(), {p: f > CONTACT_FORCE_MIN for p, f in force.items()}, force, initial,
-                           float(np.linalg.norm(held_at - start)),
+                           float(np.linalg.norm(com_W() - start)),
                            plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix4(), None,
                            first_touch=first_touch)
+        if self.object_motion == "still" and self.hold:
+            # Freed, the object settles in the grip (the locked joint took whatever the squeezed
+            # compliant contact pushed); the hold test starts from there.
+            floating.Unlock(plant_context)
+            t_closed += RELEASE_SETTLE
+            simulator.AdvanceTo(t_closed)
+            out.released_shift = float(np.linalg.norm(com_W() - start))
+        held_at = com_W()
         sim_time = t_closed
         if self.hold and any(out.touching.values()):
             closed = context.Clone()
@@ -480,12 +501,13 @@ def _reason_counts(rows: list[PoseComparison]) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
-def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0, progress=None) -> dict:
+def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0, progress=None,
+                   object_motion: str = "free") -> dict:
     """Planner vs Drake on ``poses`` palm poses of one object: per-pose comparisons and timings."""
     t = time.perf_counter()
     planned, sdf = planner_poses(mesh, poses, mu)
     t_planner = time.perf_counter() - t
-    judge = DrakeHandJudge(name, mesh)
+    judge = DrakeHandJudge(name, mesh, object_motion=object_motion)
     rows = []
     for k in range(len(planned.index)):
         drake = judge.close(planned.X_WP[k], planned.spread[k])
@@ -552,22 +574,26 @@ def _row_json(r: PoseComparison) -> dict:
             "planner_epsilon": round(r.planner_epsilon, 5), "drake_held": r.drake.held,
             "drake_failed_direction": r.drake.failed_direction,
             "drake_pushed_cm": round(100 * r.drake.pushed, 2),
+            "drake_released_shift_mm": round(1000 * r.drake.released_shift, 2),
             "sink_open_mm": {p: round(1000 * d, 1) for p, d in r.sink_open.items() if d > 0},
             "sink_planned_mm": {p: round(1000 * d, 1) for p, d in r.sink_planned.items() if d > 0},
             "diagnosis": r.diagnosis}
 
 
-def _compare_named(name: str, poses: int, mu: float) -> dict:
+def _compare_named(name: str, poses: int, mu: float, object_motion: str) -> dict:
     from usn_drake.data import catalog
 
-    return compare_object(name, catalog.load_object(name), poses, mu)
+    return compare_object(name, catalog.load_object(name), poses, mu, object_motion=object_motion)
 
 
 def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFAULT_POSES, mu: float = 1.0,
-                   worst: int = 15, workers: int = 1, progress=None) -> dict:
+                   worst: int = 15, workers: int = 1, progress=None, object_motion: str = "free") -> dict:
     """Planner vs Drake closure on ``objects`` x ``poses``: the JSON of ``usn-drake bench fidelity``.
 
-    ``workers`` > 1 closes the objects in that many processes (one object each at a time)."""
+    ``workers`` > 1 closes the objects in that many processes (one object each at a time);
+    ``object_motion`` is the judge's (``DrakeHandJudge``): ``free`` or ``still`` while closing."""
+    if object_motion not in OBJECT_MOTIONS[:2]:
+        raise ValueError(f"object_motion must be free or still, not {object_motion!r}")
     from usn_drake.app.machine import machine_info
     from usn_drake.data import catalog
 
@@ -583,7 +609,7 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
 
             build_object_model(name, catalog.load_object(name))
         with ProcessPoolExecutor(min(workers, len(objects)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_compare_named, name, poses, mu) for name in objects]
+            futures = [pool.submit(_compare_named, name, poses, mu, object_motion) for name in objects]
             results = []
             for name, future in zip(objects, futures):
                 results.append(future.result())
@@ -591,7 +617,8 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
                     progress(f"{name}: {len(results[-1]['rows'])} poses closed in Drake "
                              f"({results[-1]['drake_s']:.0f} s), {time.perf_counter() - t0:.0f} s so far")
     else:
-        results = (compare_object(name, catalog.load_object(name), poses, mu, progress) for name in objects)
+        results = (compare_object(name, catalog.load_object(name), poses, mu, progress, object_motion)
+                   for name in objects)
     for name, result in zip(objects, results):
         p = result["planned"]
         per_object[name] = {**_summary(result["rows"]), "candidates": p.candidates, "reached": p.reached,
@@ -606,11 +633,13 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
     worst_rows = sorted(rows, key=lambda r: -r.badness)[:worst]
     total = time.perf_counter() - t0
     return {"benchmark": "fidelity", "objects": list(objects), "poses_per_object": poses, "mu": mu,
-            "workers": workers,
+            "workers": workers, "object_motion": object_motion,
             "setup": {"hold_directions": list(HOLD_DIRECTIONS), "hold_duration_s": HOLD_DURATION,
                       "hold_tolerance_m": HOLD_TOLERANCE, "contact_force_min_N": CONTACT_FORCE_MIN,
                       "close": "flexion motors ramped to the trial's finger_close_angle over close_duration, "
-                               "then settle_duration; gravity off; palm welded at the planner's X_WP"},
+                               "then settle_duration; gravity off; palm welded at the planner's X_WP; "
+                               + ("the object free" if object_motion == "free" else
+                                  "the object's floating joint locked while closing, unlocked for the hold test")},
             "overall": overall,
             "targets": {"median_joint_error_deg": TARGET_JOINT_ERROR_DEG, "link_agreement": TARGET_LINK_AGREEMENT,
                         "closure_agreement": TARGET_CLOSURE_AGREEMENT},
