@@ -165,8 +165,11 @@ def test_trial_items_load_as_the_named_scenario(tmp_path):
     config = trials.TrialsConfig(objects=("025_mug", "011_banana"), methods=("usn", "oracle"), samples=7)
     its = trials.items(config)
     assert len(its) == 2 * 2 * 5 * 2 and len({k for k, _ in its}) == len(its)
-    key, p = its[15]                   # object-major: the mug, across, yaw 144, oracle
+    key, p = its[21]                   # yaw-major: yaw 144, across, the mug, oracle
     assert key == "025_mug/across/yaw_144/oracle"
+    first = [k.split("/") for k, _ in its[:8]]   # a --limit 8 prefix: both objects and views at yaw 0
+    assert {(o, v, y) for o, v, y, _ in first} == {(o, v, "yaw_000") for o in ("025_mug", "011_banana")
+                                                   for v in ("left", "across")}
     overlay = tmp_path / "o.yaml"
     overlay.write_text(trials.trial_overlay(p))
     s = load_scenario(p["scenario"], SCENARIO_DIR / "overlays" / f"{p['view']}.yaml",

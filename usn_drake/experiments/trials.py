@@ -68,7 +68,9 @@ class TrialsConfig:
 
 
 def items(config: TrialsConfig, out: Path | None = None) -> list[tuple[str, dict[str, Any]]]:
-    """Object-major, then viewpoint, yaw, method: a --limit prefix covers whole paired sets."""
+    """Yaw-major, then viewpoint, object, method: a --limit prefix is whole paired sets (every
+    method on the same scene) spread over every object, the first yaw of all of them first (a
+    full E3 is 480 trials, 8-9 h on 2 cores; ``--limit 96`` is every object and view at yaw 0)."""
     from usn_drake.data.ycb import ycb_names
     from usn_drake.experiments.store import ExperimentError
 
@@ -84,9 +86,9 @@ def items(config: TrialsConfig, out: Path | None = None) -> list[tuple[str, dict
 
     seed = load_scenario(config.base()).random_seed
     out_items = []
-    for obj in config.objects:
+    for yaw in YAWS:
         for view in VIEWS:
-            for yaw in YAWS:
+            for obj in config.objects:
                 for method in config.methods:
                     out_items.append((f"{obj}/{view}/{yaw}/{method}",
                                       {"object": obj, "view": view, "yaw": yaw, "method": method,
