@@ -99,6 +99,7 @@ def test_still_object_is_locked_while_closing_and_freed_for_the_hold_test(box_cl
     np.testing.assert_allclose(np.rad2deg(d.joints), np.rad2deg(box_closures.drake["top"].joints), atol=0.5)
     assert d.held is True and set(d.hold_shift) == {"+x", "-x", "+y", "-y", "+z", "-z"}
     assert d.released_shift > 1e-5 and min(d.hold_shift.values()) > 1e-5
+    assert d.touching_settled is not None and any(d.touching_settled.values())
 
 
 def test_unknown_object_motion_is_refused():

@@ -205,6 +205,7 @@ class DrakeClosure:
     failed_direction: str | None = None
     first_touch: np.ndarray | None = None   # 6: each finger's angles when one of its links first touched (NaN: never)
     released_shift: float = 0.0        # m: ``still`` only: how far the freed object settled before the hold test
+    touching_settled: dict[str, bool] | None = None   # ``still`` only: HAND_PARTS touching once it settled
     sim_time: float = 0.0
     wall_time: float = 0.0
 
@@ -365,6 +366,8 @@ class DrakeHandJudge:
             t_closed += RELEASE_SETTLE
             simulator.AdvanceTo(t_closed)
             out.released_shift = float(np.linalg.norm(com_W() - start))
+            out.touching_settled = {p: f > CONTACT_FORCE_MIN
+                                    for p, f in self._contacts(plant, scene_graph, plant_context).items()}
         held_at = com_W()
         sim_time = t_closed
         if self.hold and any(out.touching.values()):
@@ -429,7 +432,16 @@ class PoseComparison:
         """Per planner link: do both touch? The planner's palm link is everything rigid with the
         palm while the fingers close (palm face, thumb housing, knuckles), so Drake's palm counts
         as touching when any of those bodies does."""
-        drake = dict(self.drake.touching)
+        return self._agree(self.drake.touching)
+
+    @property
+    def links_agree_settled(self) -> np.ndarray:
+        """The same once a ``still`` object was freed and settled in the grip (the fingers' squeeze
+        can pull it onto the palm, which a locked object never touches unless pressed)."""
+        return self._agree(self.drake.touching_settled or self.drake.touching)
+
+    def _agree(self, touching: dict[str, bool]) -> np.ndarray:
+        drake = dict(touching)
         drake["palm"] = drake["palm"] or drake["f1_knuckle"] or drake["f2_knuckle"]
         return np.array([self.planner_touching[l] == drake[l] for l in LINKS])
 
@@ -536,6 +548,7 @@ def _summary(rows: list[PoseComparison]) -> dict:
     first = np.concatenate([r.first_touch_error_deg for r in rows])
     first = first[np.isfinite(first)]
     links = np.stack([r.links_agree for r in rows])
+    settled = np.stack([r.links_agree_settled for r in rows])
     planner_c = np.array([r.planner_closure for r in rows])
     held = np.array([bool(r.drake.held) for r in rows])
     return {
@@ -549,12 +562,17 @@ def _summary(rows: list[PoseComparison]) -> dict:
         "median_joint_error_deg_at_drake_first_touch": round(float(np.median(first)), 2) if len(first) else None,
         "link_agreement": round(float(links.mean()), 3),
         "link_agreement_per_link": {l: round(float(links[:, i].mean()), 3) for i, l in enumerate(LINKS)},
+        "link_agreement_settled": round(float(settled.mean()), 3),
+        "link_agreement_settled_per_link": {l: round(float(settled[:, i].mean()), 3) for i, l in enumerate(LINKS)},
+        # Of the poses the planner calls force closure, the share Drake holds (what ranking relies on).
+        "drake_holds_when_planner_closes": round(float(held[planner_c].mean()), 3) if planner_c.any() else None,
         "closure_agreement": round(float((planner_c == held).mean()), 3),
         "closure_confusion": {"planner_yes_drake_held": int((planner_c & held).sum()),
                               "planner_yes_drake_dropped": int((planner_c & ~held).sum()),
                               "planner_no_drake_held": int((~planner_c & held).sum()),
                               "planner_no_drake_dropped": int((~planner_c & ~held).sum())},
         "pushed_away_fraction": round(float(np.mean([r.drake.pushed > PUSHED_AWAY for r in rows])), 3),
+        "median_released_shift_mm": round(1000 * float(np.median([r.drake.released_shift for r in rows])), 2),
         "palm_sinks_fraction": round(float(np.mean([r.sink_open.get("palm", 0) > SINK_REPORTED for r in rows])), 3),
         "knuckle_touch_fraction": round(float(np.mean([r.drake.touching["f1_knuckle"] or r.drake.touching["f2_knuckle"]
                                                        for r in rows])), 3),
@@ -570,6 +588,8 @@ def _row_json(r: PoseComparison) -> dict:
                                       for v in np.rad2deg(r.drake.first_touch)],
             "planner_links": [l for l in LINKS if r.planner_touching[l]],
             "drake_links": [p for p in HAND_PARTS if r.drake.touching[p]],
+            "drake_links_settled": None if r.drake.touching_settled is None else
+            [p for p in HAND_PARTS if r.drake.touching_settled[p]],
             "drake_initial_contacts": r.drake.initial_touching,
             "planner_epsilon": round(r.planner_epsilon, 5), "drake_held": r.drake.held,
             "drake_failed_direction": r.drake.failed_direction,
