@@ -703,3 +703,134 @@ def test_contacts_on_a_mesh_take_its_faces_normals():
     grid_n = grid.contact_normals[:, 0][m]
     assert np.degrees(np.arccos(np.clip((grid_n * n).sum(1), -1, 1))).max() > 5.0   # the grid's are not
     np.testing.assert_array_equal(snapped.in_contact, grid.in_contact)
+
+
+# --- Cheaper signed distances and set-up (issue 10: Algorithm 1 end to end) ------------------------
+
+
+@pytest.mark.parametrize("shape, fill", [((80, 80, 80), 0.002), ((17, 23, 31), 0.05), ((17, 23, 31), 0.6),
+                                         ((5, 6, 7), 0.9), ((1, 9, 4), 0.3), ((40, 3, 40), 0.97)])
+def test_distance_transform_is_scipys(shape, fill):
+    """The ``edt`` package's transforms give scipy's signed distances (to float32 rounding)."""
+    from usn_drake.grasping.sdf import _signed_distance_scipy, signed_distance_from_occupancy
+
+    occupied = np.random.default_rng(sum(shape)).random(shape) < fill
+    np.testing.assert_allclose(signed_distance_from_occupancy(occupied, 0.0015),
+                               _signed_distance_scipy(occupied, 0.0015), rtol=1e-6, atol=1e-9)
+
+
+def test_distance_transform_of_solids_touching_the_border():
+    from usn_drake.grasping.sdf import _signed_distance_scipy, signed_distance_from_occupancy
+
+    ball = np.sum(np.square(np.indices((30, 30, 30)) - np.array([4, 15, 26])[:, None, None, None]), axis=0) < 81
+    slab = np.zeros((12, 10, 8), bool)
+    slab[0] = True
+    for occupied in (ball, slab, np.pad(np.ones((4, 4, 4), bool), 1)):
+        out = np.full(occupied.shape, np.nan, np.float32)
+        signed_distance_from_occupancy(occupied, 0.002, out=out)     # every voxel written
+        np.testing.assert_allclose(out, _signed_distance_scipy(occupied, 0.002), rtol=1e-6, atol=1e-9)
+    # All inside: negative everywhere, deepest in the middle (the way out of the grid).
+    solid = signed_distance_from_occupancy(np.ones((6, 6, 6), bool), 0.002)
+    assert solid.max() < 0 and solid[2:4, 2:4, 2:4].min() == solid.min()
+
+
+def test_kernel_normals_are_the_interpolated_gradient(cylinder):
+    """Contact normals come from the distance's central differences, taken where needed: exactly the
+    trilinear interpolation of np.gradient's grids (which the batch no longer keeps)."""
+    import numba
+
+    from usn_drake.grasping import closure_kernels as kernels
+
+    _, sdf = cylinder
+    grid, f = sdf.volume[0, 0].numpy(), sdf.frame
+    gradient = np.stack(np.gradient(grid, f.voxel_size)).astype(np.float32)
+    origin, R, h = np.asarray(f.origin_W, float), np.asarray(f.R_WG, float), float(f.voxel_size)
+
+    @numba.njit
+    def both(points):
+        out = np.empty((len(points), 2, 3))
+        for p in range(len(points)):
+            x, y, z = points[p, 0], points[p, 1], points[p, 2]
+            out[p, 0, 0], out[p, 0, 1], out[p, 0, 2] = kernels._grid_normal(grid, origin, R, h, x, y, z)
+            i0, j0, k0, fi, fj, fk, _ = kernels._cell(grid.shape[0], origin, R, h, x, y, z)
+            g = np.array([kernels._trilinear(gradient[a], i0, j0, k0, fi, fj, fk) for a in range(3)])
+            n = R @ g
+            out[p, 1] = n / max(np.sqrt(np.sum(n * n)), 1e-9)
+        return out
+
+    rng = np.random.default_rng(4)
+    points = f.to_world(rng.uniform(-2, f.size + 2, (3000, 3)))     # faces, edges and outside too
+    normals = both(points)
+    np.testing.assert_allclose(normals[:, 0], normals[:, 1], rtol=0, atol=1e-12)
+
+
+def test_query_normals_are_central_differences(cylinder):
+    """``query``'s normals: inside the grid the same interpolated gradient (to float32 rounding)."""
+    import torch
+
+    _, sdf = cylinder
+    f = sdf.frame
+    rng = np.random.default_rng(5)
+    u = rng.uniform(1, f.size - 2, (2000, 3))            # voxel-centre coordinates, off the grid's faces
+    points = f.to_world(u + 0.5).astype(np.float32)
+    d, n = sdf.query(points[None])
+    gradient = torch.from_numpy(np.stack(np.gradient(sdf.volume[0, 0].numpy(), f.voxel_size))[None])
+    grid = torch.as_tensor((sdf._centre_coords(points[None])[0] / (f.size - 1) * 2 - 1).flip(-1)[:, :, None, None])
+    g = torch.nn.functional.grid_sample(gradient, grid, mode="bilinear", padding_mode="border",
+                                        align_corners=True)[0, :, :, 0, 0].T.numpy() @ np.asarray(f.R_WG).T
+    expected = g / np.linalg.norm(g, axis=1, keepdims=True)
+    np.testing.assert_allclose(n[0].numpy(), expected, atol=2e-5)
+
+
+def test_a_run_of_shapes_is_selected_without_a_copy(cylinder):
+    mesh, _ = cylinder
+    from usn_drake.geometry.grids import solid_voxelize, varley_fit
+
+    frame = varley_fit(mesh.vertices, np.eye(3))
+    grid = solid_voxelize(mesh, frame).astype(np.float32)
+    batch = sdf_from_probability_grids(np.stack([grid, grid * 0.6, grid]), frame)
+    tail = batch.select([1, 2])
+    assert np.shares_memory(tail.volume.numpy(), batch.volume.numpy()) and len(tail) == 2
+    np.testing.assert_array_equal(tail.volume.numpy(), batch.volume.numpy()[1:])
+    picked = batch.select([2, 0])
+    np.testing.assert_array_equal(picked.volume.numpy(), batch.volume.numpy()[[2, 0]])
+
+
+def test_closing_again_reuses_the_hand_set_up_only_for_the_same_spreads(cylinder):
+    """The mean and the samples are closed from the same candidates: the second closure reuses the
+    hand's spheres and clusters, and other spreads get their own."""
+    from usn_drake.grasping import closure
+
+    mesh, sdf = cylinder
+    c = uniform_candidates(mesh.bounds, n_azimuth=4, elevations_deg=(0.0, 40.0), min_height=0.02)
+    first = close_hand(c.X_WP, c.spread, sdf)
+    setup = closure._hand_setup(default_hand(), np.asarray(c.spread, float))
+    again = close_hand(c.X_WP, c.spread, sdf)
+    assert closure._hand_setup(default_hand(), np.asarray(c.spread, float)) is setup
+    for name in ("X_WP", "joints", "contact_points", "contact_normals", "in_contact"):
+        np.testing.assert_array_equal(getattr(first, name), getattr(again, name))
+    other = np.roll(c.spread, 1)
+    cached = close_hand(c.X_WP, other, sdf)
+    closure._SETUPS.clear()
+    fresh = close_hand(c.X_WP, other, sdf)
+    assert not np.array_equal(other, c.spread)
+    for name in ("joints", "contact_points", "in_contact"):
+        np.testing.assert_array_equal(getattr(cached, name), getattr(fresh, name))
+
+
+def test_batched_epsilon_and_volume_do_not_depend_on_the_batch():
+    """Grasps are shared out over the workers in strides; each answer is that grasp's own."""
+    from usn_drake.grasping import wrench_space as E
+
+    grasps = [g for g in _random_grasps(90, seed=9) if len(g[0]) >= 3]
+    L, P = 7, len(grasps)
+    pts, nrm, mask = np.zeros((P, L, 3)), np.ones((P, L, 3)), np.zeros((P, L), bool)
+    for i, (p, n) in enumerate(grasps):
+        pts[i, :len(p)], nrm[i, :len(p)], mask[i, :len(p)] = p, n, True
+    args = (np.tile([0.5, 0.1, 0.2], (P, 1)), np.full(P, 0.05), 1.0, 8)
+    for kernel in (E.epsilon_batch, E.volume_batch):
+        together, status = kernel(pts, nrm, mask, *args)
+        alone = [kernel(pts[i:i + 1], nrm[i:i + 1], mask[i:i + 1], args[0][:1], args[1][:1], 1.0, 8) for i in range(P)]
+        np.testing.assert_array_equal(together, [a[0][0] for a in alone])
+        np.testing.assert_array_equal(status, [a[1][0] for a in alone])
+

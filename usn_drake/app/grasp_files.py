@@ -58,8 +58,10 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     completion = completer.complete(cloud.points, cloud.X_WC[:3, :3], n_samples=samples, seed=seed)
     timings["completion"] = time.perf_counter() - t0
     t = time.perf_counter()
-    mean_sdf = sdf_from_probability_grids(completion.mean, completion.frame, observed_points_W=cloud.points)
-    sample_sdf = sdf_from_probability_grids(completion.samples, completion.frame, observed_points_W=cloud.points)
+    # The mean and the samples in one batch (its threads share out all the shapes), then apart (views).
+    shapes = sdf_from_probability_grids(np.concatenate([np.asarray(completion.mean)[None], completion.samples]),
+                                        completion.frame, observed_points_W=cloud.points)
+    mean_sdf, sample_sdf = shapes.select([0]), shapes.select(np.arange(1, len(shapes)))
     timings["signed_distance"] = time.perf_counter() - t
     # "Up": world z for a world-frame cloud (and keep the palm 3 cm above the table); -y for a camera frame.
     if cloud.frame == "world":
@@ -149,7 +151,7 @@ def read_mesh(path: Path) -> trimesh.Trimesh:
 
 MESH_SDF_VOXEL = 0.0015        # m: sdf_from_mesh's default
 MESH_SDF_MARGIN = 0.03
-MESH_SDF_BYTES_PER_VOXEL = 40  # occupancy, distances, 4-channel volume with gradients, transforms
+MESH_SDF_BYTES_PER_VOXEL = 40  # occupancy, distances, the transforms' float64 scratch, refinement (conservative)
 
 
 def score_on_mesh(mesh_path: Path, grasps_path: Path, mu: float = 1.0, out: Path | None = None) -> dict:

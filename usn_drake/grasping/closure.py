@@ -121,7 +121,7 @@ class ClosureResult:
 
 
 def _grid_args(sdf: SignedDistanceBatch) -> tuple:
-    """The shapes' volume (S x 4 x n^3, shared memory, no copy), each shape's least distance on the
+    """The shapes' distance volume (S x 1 x n^3, shared memory, no copy), each shape's least distance on the
     grid's border (>= 0: the kernels' lower bound outside the grid) and the grid frame."""
     f = sdf.frame
     volume = sdf.volume.numpy()
@@ -130,6 +130,56 @@ def _grid_args(sdf: SignedDistanceBatch) -> tuple:
                                 d[:, :, :, [0, -1]].min(axis=(1, 2, 3))])
     floors = np.maximum(border, 0.0).astype(float)
     return volume, floors, np.asarray(f.origin_W, float), np.asarray(f.R_WG, float), float(f.voxel_size)
+
+
+@dataclass
+class _HandSetup:
+    """Everything of a closure that depends only on the hand and the candidates' spreads (palm
+    frame): the open hand's spheres and their clusters, the fingers' geometry, the palm's contact
+    spheres and their clusters. The same candidates are closed on the mean and on the samples."""
+
+    hand: BarrettHandModel
+    geoms: dict
+    open_points: np.ndarray
+    open_radii: np.ndarray
+    open_groups: object
+    fingers: dict
+    palm: np.ndarray
+    palm_radii: np.ndarray
+    palm_groups: object
+
+
+_SETUPS: dict = {}       # (id(hand), spreads) -> _HandSetup, the last two
+_SETUP_CACHE_SIZE = 2
+
+
+def _hand_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
+    key = (id(hand), spread.shape, spread.tobytes())
+    hit = _SETUPS.get(key)
+    if hit is not None and hit.hand is hand:
+        return hit
+    C = len(spread)
+    geoms = {f: finger_geometry(hand, f, spread) for f in FINGERS}
+    # The approach moves every contact sphere of the open hand: palm, knuckles, housing, links.
+    palm_set = palm_spheres(hand)
+    palm = palm_set.centres(hand, spread)
+    pts, radii, parts = [palm], [palm_set.radii], [palm_set.parts]
+    for f in FINGERS:
+        p1, p2 = finger_points(geoms[f], np.zeros(C), np.full(C, DISTAL_COUPLING_OFFSET))
+        pts += [p1, p2]
+        radii += [np.full(p1.shape[-2], geoms[f].prox_r), np.full(p2.shape[-2], geoms[f].dist_r)]
+        parts += [np.full(p1.shape[-2], 10 + 2 * f), np.full(p2.shape[-2], 11 + 2 * f)]
+    pts, radii, parts = np.concatenate(pts, axis=1), np.concatenate(radii), np.concatenate(parts)
+    open_groups = cluster_spheres(pts, np.broadcast_to(radii, pts.shape[1:2]), parts) if C else None
+    # Each link's contact patch: the palm's spheres in clusters too.
+    groups = cluster_spheres(palm, palm_set.radii, palm_set.parts)
+    setup = _HandSetup(hand, geoms, pts, radii, open_groups, _finger_arrays(geoms),
+                       np.ascontiguousarray(palm[:, groups.order]), np.ascontiguousarray(palm_set.radii[groups.order]),
+                       groups)
+    while len(_SETUPS) >= _SETUP_CACHE_SIZE:
+        _SETUPS.pop(next(iter(_SETUPS)))
+    _SETUPS[key] = setup
+    return setup
 
 
 def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatch,
@@ -148,24 +198,14 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     a = X0[:, :3, 2]
     X0[:, :3, 3] -= START_BACK * a
     spread = np.asarray(spread, dtype=float)
-    geoms = {f: finger_geometry(hand, f, spread) for f in FINGERS}
-
-    # The approach moves every contact sphere of the open hand: palm, knuckles, housing, links.
-    palm_set = palm_spheres(hand)
-    palm = palm_set.centres(hand, spread)
-    pts, radii, parts = [palm], [palm_set.radii], [palm_set.parts]
-    for f in FINGERS:
-        p1, p2 = finger_points(geoms[f], np.zeros(C), np.full(C, DISTAL_COUPLING_OFFSET))
-        pts += [p1, p2]
-        radii += [np.full(p1.shape[-2], geoms[f].prox_r), np.full(p2.shape[-2], geoms[f].dist_r)]
-        parts += [np.full(p1.shape[-2], 10 + 2 * f), np.full(p2.shape[-2], 11 + 2 * f)]
-    pts, radii = np.concatenate(pts, axis=1), np.concatenate(radii)
-    travel, touched = approach_travel(pts, radii, X0, sdf, max_travel, iterations, np.concatenate(parts))
+    setup = _hand_setup(hand, spread)
+    travel, touched = approach_travel(setup.open_points, setup.open_radii, X0, sdf, max_travel, iterations,
+                                      groups=setup.open_groups)
     X = np.repeat(X0[:, None], S, axis=1)
     X[:, :, :3, 3] += travel[..., None] * a[:, None, :]
 
     volume, floors, origin, R, h = _grid_args(sdf)
-    g = _finger_arrays(geoms)
+    g = setup.fingers
     fingers = (g["joint"], g["radial"], g["up"], g["normal"], g["prox_len"], g["prox_s"], g["prox_w"], g["dist_s"],
                g["dist_w"], g["prox_r"], g["dist_r"])
     prox_radii = np.repeat(g["prox_r"][:, None], g["prox_s"].shape[1], axis=1)
@@ -183,11 +223,10 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     joints[..., 0] = spread[:, None]
     joints[..., 1::2], joints[..., 2::2] = theta, phi
     # Each link's contact patch: its extreme touching spheres' surface points and outward normals.
-    groups = cluster_spheres(palm, palm_set.radii, palm_set.parts)
-    palm, palm_radii = np.ascontiguousarray(palm[:, groups.order]), np.ascontiguousarray(palm_set.radii[groups.order])
+    groups = setup.palm_groups
     coarse = (g["coarse_prox_s"], g["coarse_prox_r"], g["coarse_prox_of"].astype(np.int64), g["coarse_dist_s"],
               g["coarse_dist_r"], g["coarse_dist_of"].astype(np.int64))
-    points, normals, in_contact = kernels.link_contacts(X, touched, theta, phi, palm, palm_radii,
+    points, normals, in_contact = kernels.link_contacts(X, touched, theta, phi, setup.palm, setup.palm_radii,
                                                         groups.starts, groups.centres, groups.reach(kernels.PRUNE_RATE),
                                                         *fingers, *coarse, volume, floors, origin, R, h, CONTACT_TOL, PATCH)
     return ClosureResult(X, joints, touched, points, normals, in_contact)
@@ -195,15 +234,15 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
 
 def approach_travel(points: np.ndarray, radius: np.ndarray, X_start: np.ndarray, sdf: SignedDistanceBatch,
                     max_travel: float = 0.6, iterations: int = 64,
-                    parts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    parts: np.ndarray | None = None, groups=None) -> tuple[np.ndarray, np.ndarray]:
     """How far rigid sphere sets can move along their pose's +z before touching each shape.
 
     points: C x M x 3 sphere centres in the frame of ``X_start`` (C x 4 x 4), radii M.
     Sphere tracing: each step is the smallest distance to the surface (less half a
     voxel), so no step can pass through it. The spheres are looked up in clusters
     (``cluster_spheres``; ``parts`` labels the sets that move rigidly, which no cluster mixes),
-    so those far from the shape cost one lookup a cluster. Returns
-    (travel, touched), C x S."""
+    so those far from the shape cost one lookup a cluster; ``groups``: those clusters, if known
+    (``cluster_spheres(points, radius, parts)``). Returns (travel, touched), C x S."""
     volume, floors, origin, R, h = _grid_args(sdf)
     points = np.asarray(points, dtype=float)
     radius = np.broadcast_to(np.asarray(radius, float), points.shape[1:2])
@@ -211,7 +250,7 @@ def approach_travel(points: np.ndarray, radius: np.ndarray, X_start: np.ndarray,
     t_free = np.zeros((C, 1))
     if C == 0:
         return np.zeros((0, len(sdf))), np.zeros((0, len(sdf)), bool)
-    groups = cluster_spheres(points, radius, parts)
+    groups = cluster_spheres(points, radius, parts) if groups is None else groups
     X_start = np.ascontiguousarray(X_start, dtype=float)
     fine = (np.ascontiguousarray(points[:, groups.order]), np.ascontiguousarray(radius[groups.order]), groups.starts,
             groups.offset, groups.centres, groups.reach(kernels.PRUNE_RATE), X_start)

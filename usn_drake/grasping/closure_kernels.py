@@ -269,12 +269,44 @@ def close_fingers(X_WP, touched, joints, radials, ups, normals, prox_len, prox_s
 
 
 @numba.njit(cache=True, inline="always")
-def _grid_normal(vol, n_grid, origin, R, h, x, y, z):
+def _voxel_gradient(grid, axis, i, j, k, h1, h2):
+    """The distance's central difference along grid ``axis`` at voxel (i, j, k), one-sided at the
+    grid's faces: exactly ``np.gradient(grid, h)`` (float32, as the grid; h1 = float32(h),
+    h2 = float32(2 h)), computed where it is needed instead of kept as three more grids."""
+    if axis == 0:
+        lo, hi = max(i - 1, 0), min(i + 1, grid.shape[0] - 1)
+        d = grid[hi, j, k] - grid[lo, j, k]
+    elif axis == 1:
+        lo, hi = max(j - 1, 0), min(j + 1, grid.shape[1] - 1)
+        d = grid[i, hi, k] - grid[i, lo, k]
+    else:
+        lo, hi = max(k - 1, 0), min(k + 1, grid.shape[2] - 1)
+        d = grid[i, j, hi] - grid[i, j, lo]
+    return d / h2 if hi - lo == 2 else d / h1
+
+
+@numba.njit(cache=True, inline="always")
+def _trilinear_gradient(grid, axis, i0, j0, k0, fi, fj, fk, h1, h2):
+    """``_trilinear`` of the voxels' central differences along ``axis``."""
+    c00 = (_voxel_gradient(grid, axis, i0, j0, k0, h1, h2) * (1 - fk)
+           + _voxel_gradient(grid, axis, i0, j0, k0 + 1, h1, h2) * fk)
+    c01 = (_voxel_gradient(grid, axis, i0, j0 + 1, k0, h1, h2) * (1 - fk)
+           + _voxel_gradient(grid, axis, i0, j0 + 1, k0 + 1, h1, h2) * fk)
+    c10 = (_voxel_gradient(grid, axis, i0 + 1, j0, k0, h1, h2) * (1 - fk)
+           + _voxel_gradient(grid, axis, i0 + 1, j0, k0 + 1, h1, h2) * fk)
+    c11 = (_voxel_gradient(grid, axis, i0 + 1, j0 + 1, k0, h1, h2) * (1 - fk)
+           + _voxel_gradient(grid, axis, i0 + 1, j0 + 1, k0 + 1, h1, h2) * fk)
+    return (c00 * (1 - fj) + c01 * fj) * (1 - fi) + (c10 * (1 - fj) + c11 * fj) * fi
+
+
+@numba.njit(cache=True, inline="always")
+def _grid_normal(grid, origin, R, h, x, y, z):
     """Unit outward normal (world) at a world point: the interpolated distance gradient."""
-    i0, j0, k0, fi, fj, fk, _ = _cell(n_grid, origin, R, h, x, y, z)
-    g0 = _trilinear(vol[1], i0, j0, k0, fi, fj, fk)
-    g1 = _trilinear(vol[2], i0, j0, k0, fi, fj, fk)
-    g2 = _trilinear(vol[3], i0, j0, k0, fi, fj, fk)
+    i0, j0, k0, fi, fj, fk, _ = _cell(grid.shape[0], origin, R, h, x, y, z)
+    h1, h2 = np.float32(h), np.float32(2.0 * h)
+    g0 = _trilinear_gradient(grid, 0, i0, j0, k0, fi, fj, fk, h1, h2)
+    g1 = _trilinear_gradient(grid, 1, i0, j0, k0, fi, fj, fk, h1, h2)
+    g2 = _trilinear_gradient(grid, 2, i0, j0, k0, fi, fj, fk, h1, h2)
     nx = R[0, 0] * g0 + R[0, 1] * g1 + R[0, 2] * g2
     ny = R[1, 0] * g0 + R[1, 1] * g1 + R[1, 2] * g2
     nz = R[2, 0] * g0 + R[2, 1] * g1 + R[2, 2] * g2
@@ -337,7 +369,6 @@ def link_contacts(X_WP, touched, theta, phi, palm, palm_r, palm_starts, palm_cen
     for pair in numba.prange(C * S):
         s, c = pair // C, pair % C  # shape-major: one shape's grid stays in cache
         vol, floor = volume[s], floors[s]
-        n_grid = vol.shape[1]
         X = X_WP[c, s]
         centres = np.empty((max(Mp, K1, K2), 3))
         dist = np.empty(max(Mp, K1, K2))
@@ -403,9 +434,9 @@ def link_contacts(X_WP, touched, theta, phi, palm, palm_r, palm_starts, palm_cen
                 wz = X[2, 0] * px + X[2, 1] * py + X[2, 2] * pz + X[2, 3]
                 # From the sphere's centre to its surface point facing the shape, then onto the
                 # shape's surface from there, where the distance grid is most accurate.
-                nx, ny, nz = _grid_normal(vol, n_grid, origin, R, h, wx, wy, wz)
+                nx, ny, nz = _grid_normal(vol[0], origin, R, h, wx, wy, wz)
                 wx, wy, wz = wx - rad[m] * nx, wy - rad[m] * ny, wz - rad[m] * nz
-                nx, ny, nz = _grid_normal(vol, n_grid, origin, R, h, wx, wy, wz)
+                nx, ny, nz = _grid_normal(vol[0], origin, R, h, wx, wy, wz)
                 back = grid_distance(vol[0], floor, origin, R, h, wx, wy, wz)
                 slot = link * patch + q
                 points[c, s, slot, 0] = wx - back * nx

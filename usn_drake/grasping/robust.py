@@ -44,9 +44,11 @@ class RankedGrasps:
 def sdfs_from_samples(samples: np.ndarray, frame: GridFrame, points_W: np.ndarray
                       ) -> tuple[SignedDistanceBatch, SignedDistanceBatch]:
     """Signed distances of the mean grid and of each sampled grid (observed points trusted)."""
-    mean = samples.mean(axis=0)
-    return (sdf_from_probability_grids(mean, frame, observed_points_W=points_W),
-            sdf_from_probability_grids(samples, frame, observed_points_W=points_W))
+    samples = np.asarray(samples)
+    # One batch (its threads share out every shape), then apart: views, no copies.
+    shapes = sdf_from_probability_grids(np.concatenate([samples.mean(axis=0)[None], samples]), frame,
+                                        observed_points_W=points_W)
+    return shapes.select([0]), shapes.select(np.arange(1, len(shapes)))
 
 
 def sdfs_from_mesh(mesh_W: trimesh.Trimesh) -> tuple[SignedDistanceBatch, SignedDistanceBatch]:

@@ -1,12 +1,13 @@
 """Signed-distance grids for fast shape queries: distance and outward normal at any point.
 
-Built from a probability grid (a sampled shape) or a mesh, as Euclidean
-distance transforms (scipy) of the solid on a fine voxel grid, with the
-half-voxel correction that puts the zero level between inside and outside
-voxel centres. Queries interpolate trilinearly with torch's ``grid_sample``,
-batched over many shapes that share one grid frame; outside the grid the
-distance is extended by the distance to the grid's box, so a query far away
-is still a safe (lower-bound) distance.
+Built from a probability grid (a sampled shape) or a mesh, as exact Euclidean
+distance transforms (the ``edt`` package) of the solid on a fine voxel grid,
+with the half-voxel correction that puts the zero level between inside and
+outside voxel centres. Only the distances are kept (float32, one channel);
+normals are their central differences where asked for. Queries interpolate
+trilinearly with torch's ``grid_sample``, batched over many shapes that share
+one grid frame; outside the grid the distance is extended by the distance to
+the grid's box, so a query far away is still a safe (lower-bound) distance.
 """
 
 from __future__ import annotations
@@ -24,18 +25,41 @@ from usn_drake.geometry.grids import GridFrame, solid_voxelize
 from usn_drake.geometry.meshing import upsample2_linear
 
 
-def signed_distance_from_occupancy(occupied: np.ndarray, voxel_size: float) -> np.ndarray:
-    """Signed distance (metres, negative inside) at voxel centres of a boolean grid."""
+def signed_distance_from_occupancy(occupied: np.ndarray, voxel_size: float, out: np.ndarray | None = None
+                                   ) -> np.ndarray:
+    """Signed distance (metres, negative inside) at voxel centres of a boolean grid, float32
+    (into ``out`` if given: a float32 array of the grid's shape).
+
+    Exact Euclidean distance transforms (the ``edt`` package: scipy's values in float32 at
+    about a third of the cost, without float64 temporaries) to the nearest inside centre for
+    outside voxels and to the nearest outside centre for inside ones, less half a voxel."""
+    import edt
+
+    if out is None:
+        out = np.empty(occupied.shape, dtype=np.float32)
     if not occupied.any():
-        return np.full(occupied.shape, 1.0, dtype=np.float32)
-    outside = ndimage.distance_transform_edt(~occupied)   # to the nearest inside centre
-    # To the nearest outside centre: only inside voxels need it, and on the occupied box
-    # grown by one voxel it is exact (that ring of outside voxels is closer than anything beyond).
+        out[...] = 1.0
+        return out
+    occupied = np.ascontiguousarray(occupied, dtype=bool)
+    outside = edt.edt(~occupied, black_border=False, parallel=1)   # to the nearest inside centre
+    # To the nearest outside centre: only inside voxels need it, and on the occupied box grown by
+    # one voxel it is exact (that ring of outside voxels is closer than anything beyond). A grid
+    # that is all inside has no outside centre: the way out of the grid stands in for it.
+    box = _grown_box(occupied)
+    inside = np.zeros(occupied.shape, dtype=np.float32)
+    solid = bool(occupied.all())
+    inside[box] = edt.edt(np.ascontiguousarray(occupied[box]), black_border=solid, parallel=1)
+    np.multiply(np.where(occupied, 0.5 - inside, outside - 0.5), voxel_size, out=out, casting="same_kind")
+    return out
+
+
+def _signed_distance_scipy(occupied: np.ndarray, voxel_size: float) -> np.ndarray:
+    """``signed_distance_from_occupancy`` with scipy's transforms (float64): the reference."""
+    outside = ndimage.distance_transform_edt(~occupied)
     box = _grown_box(occupied)
     inside = np.zeros(occupied.shape)
     inside[box] = ndimage.distance_transform_edt(occupied[box])
-    sdf = np.where(occupied, -(inside - 0.5), outside - 0.5) * voxel_size
-    return sdf.astype(np.float32)
+    return (np.where(occupied, -(inside - 0.5), outside - 0.5) * voxel_size).astype(np.float32)
 
 
 def _grown_box(occupied: np.ndarray, grow: int = 1) -> tuple[slice, ...]:
@@ -58,15 +82,17 @@ class SignedDistanceBatch:
 
     def __init__(self, sdf: np.ndarray, frame: GridFrame, stats: list[ShapeStats]):
         sdf = np.asarray(sdf, dtype=np.float32)
+        if sdf.ndim == 5:      # already S x 1 x n^3
+            sdf = sdf[:, 0]
         if sdf.ndim == 3:
             sdf = sdf[None]
         self.frame = frame
         self.stats = stats
         self.n = sdf.shape[-1]
-        grad = np.stack(np.gradient(sdf, frame.voxel_size, axis=(1, 2, 3)), axis=1)  # S x 3 x n^3 (grid axes)
-        # One tensor: channel 0 distance, 1..3 gradient in grid axes. Layout for grid_sample: (S, C, D, H, W)
+        # The distances alone (no copy): normals are their central differences, taken where they
+        # are needed (``query``; ``closure_kernels._grid_normal``). Layout for grid_sample: (S, 1, D, H, W)
         # with D the grid's i axis; grid_sample's (x, y, z) coordinates index (W, H, D) = (k, j, i).
-        self.volume = torch.from_numpy(np.concatenate([sdf[:, None], grad], axis=1))
+        self.volume = torch.from_numpy(sdf[:, None])
         self.box_lo = frame.origin_W
         self.R = frame.R_WG
 
@@ -80,7 +106,10 @@ class SignedDistanceBatch:
             return self
         out = object.__new__(SignedDistanceBatch)
         out.__dict__.update(self.__dict__)
-        out.volume = self.volume[torch.as_tensor(index)]
+        if index.ndim == 1 and len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+            out.volume = self.volume[int(index[0]):int(index[0]) + len(index)]   # a run of shapes: a view
+        else:
+            out.volume = self.volume[torch.as_tensor(index)]
         out._flat = None
         out.stats = [self.stats[i] for i in index]
         return out
@@ -125,14 +154,21 @@ class SignedDistanceBatch:
         With ``shape_index`` (length S'), row s of the points is queried on shape
         ``shape_index[s]`` instead of shape s (a copy per call: prefer ``select``)."""
         clamped, outside = self._centre_coords(points_W)
-        # grid_sample (align_corners=True) maps -1..1 onto voxel centres 0..n-1.
-        clamped = clamped / (self.n - 1) * 2 - 1
         vol = self.volume if shape_index is None else self.volume[torch.as_tensor(shape_index)]
-        grid = clamped.flip(-1)[:, :, None, None, :]  # (S, P, 1, 1, 3) in (k, j, i) order
+        # Each point and its neighbours a voxel away along each grid axis (clamped to the grid):
+        # the normal is the distance's central difference, which inside the grid is exactly the
+        # trilinear interpolation of its voxels' central differences (np.gradient), as the
+        # closure kernels take it.
+        offsets = torch.cat([torch.zeros(1, 3), torch.eye(3), -torch.eye(3)])
+        at = (clamped[:, :, None, :] + offsets).clamp(0, self.n - 1)           # S x P x 7 x 3
+        # grid_sample (align_corners=True) maps -1..1 onto voxel centres 0..n-1.
+        grid = (at / (self.n - 1) * 2 - 1).flip(-1)[:, :, :, None, :]           # (k, j, i) order
         sampled = torch.nn.functional.grid_sample(vol, grid, mode="bilinear", padding_mode="border",
-                                                  align_corners=True)[:, :, :, 0, 0]  # S x 4 x P
-        dist = self._lower_bound(sampled[:, 0], outside)
-        normal = sampled[:, 1:].transpose(1, 2) @ torch.as_tensor(self.R, dtype=torch.float32).T  # grid -> world
+                                                  align_corners=True)[:, 0, :, :, 0]  # S x P x 7
+        dist = self._lower_bound(sampled[:, :, 0], outside)
+        span = (at[:, :, 1:4] - at[:, :, 4:7]).diagonal(dim1=-2, dim2=-1).clamp_min(1e-9)   # S x P x 3
+        gradient = (sampled[:, :, 1:4] - sampled[:, :, 4:7]) / span
+        normal = gradient @ torch.as_tensor(self.R, dtype=torch.float32).T  # grid -> world
         normal = normal / normal.norm(dim=-1, keepdim=True).clamp_min(1e-9)
         return dist, normal
 
@@ -177,14 +213,17 @@ def sdf_from_probability_grids(grids: np.ndarray, frame: GridFrame, level: float
 
         seen, _ = occupancy_from_points(observed_points_W, fine)
 
-    def one_shape(g: np.ndarray) -> tuple[np.ndarray, ShapeStats]:
-        occ = ((upsample2_linear(g) if upsample else g) >= level) | seen
-        return signed_distance_from_occupancy(occ, fine.voxel_size), _stats_from_occupancy(occ, fine)
+    volume = np.empty((len(grids),) + (fine.size,) * 3, dtype=np.float32)
 
-    # scipy's distance transforms release the GIL: threads use every core.
+    def one_shape(s: int) -> ShapeStats:
+        occ = ((upsample2_linear(grids[s]) if upsample else grids[s]) >= level) | seen
+        signed_distance_from_occupancy(occ, fine.voxel_size, out=volume[s])
+        return _stats_from_occupancy(occ, fine)
+
+    # The distance transforms release the GIL: threads use every core.
     with ThreadPoolExecutor(max(1, min(len(grids), len(os.sched_getaffinity(0))))) as pool:
-        sdfs, stats = zip(*pool.map(one_shape, grids))
-    return SignedDistanceBatch(np.stack(sdfs), fine, list(stats))
+        stats = list(pool.map(one_shape, range(len(grids))))
+    return SignedDistanceBatch(volume, fine, stats)
 
 
 def sdf_from_mesh(mesh: trimesh.Trimesh, voxel_size: float = 0.0015, margin: float = 0.03) -> SignedDistanceBatch:

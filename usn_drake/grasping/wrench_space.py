@@ -591,9 +591,11 @@ def _batch(points, normals, in_contact, centroids, radii, mu, edges, whole):
     out = np.zeros(P)
     status = np.zeros(P, np.int64)
     chunks = min(P, 64)
+    # numba hands each thread an equal run of chunks; a chunk takes every chunks-th grasp, so a
+    # run of dear grasps (one candidate's shapes, say) is shared out instead of landing on one thread.
     for chunk in numba.prange(chunks):
         work = _workspace()
-        for g in range(chunk * P // chunks, (chunk + 1) * P // chunks):
+        for g in range(chunk, P, chunks):
             W = _grasp_wrenches(points[g], normals[g], in_contact[g], centroids[g], radii[g], mu, edges)
             if W.shape[0] == 0:  # fewer than two contacts
                 status[g] = DEGENERATE if whole else NO_CLOSURE
