@@ -281,3 +281,47 @@ def test_monitor_takes_the_in_hand_reference_when_the_fingers_have_closed():
     assert outcome.status == "success", outcome
     assert outcome.moved_before_grasp == pytest.approx(0.04, abs=1e-3)
     assert outcome.max_shift_in_hand < POSE_TOLERANCE
+
+
+def test_low_box_gets_force_closure_grasps_from_a_stand_off():
+    """A 6 cm cube on the table (the Rubik's cube's size) is lower than the open hand is deep:
+    with the palm on it every grasp would put the open fingertips through the table. Stopped
+    short where the open hand just clears, the hand closes its fingers from there: executable
+    grasps with force closure, every one clear of the table, each palm at or above its stand-off."""
+    import trimesh
+
+    from usn_drake.grasping.clearance import check_table_clearance, hand_lowest_height, open_hand_joints
+    from usn_drake.grasping.robust import RobustGraspSettings, rank_executable_grasps, sdfs_from_mesh
+
+    cube = trimesh.creation.box(extents=(0.06, 0.06, 0.06)).apply_translation([0.55, 0.0, 0.03])
+    mean_sdf, sample_sdf = sdfs_from_mesh(cube)
+    settings = RobustGraspSettings(candidates=600, top=20)
+    ranked = rank_executable_grasps(mean_sdf, sample_sdf, 0.0, settings)
+    assert len(ranked.grasps) == 20
+    assert sum(float(np.mean(g.epsilon)) > 0 for g in ranked.grasps) >= 3
+    for g in ranked.grasps:
+        assert check_table_clearance(g.X_WP[None], g.joints[None], np.array([g.spread]), 0.0,
+                                     settings.table_clearance, settings.pregrasp_distance).ok.all()
+        assert hand_lowest_height(g.X_WP, open_hand_joints(np.array([g.spread]))[0]) >= settings.table_clearance
+
+
+def test_stand_off_stops_the_palm_and_the_fingers_close_from_there():
+    """``close_hand(stop_travel=...)``: a palm held back 3 cm short of where it would touch stops
+    there (counted as placed) and its fingers still close; one whose touch comes first keeps it."""
+    import trimesh
+
+    from usn_drake.grasping.candidates import palm_pose
+    from usn_drake.grasping.closure import START_BACK, close_hand
+    from usn_drake.grasping.sdf import sdf_from_mesh
+
+    sdf = sdf_from_mesh(trimesh.creation.box(extents=(0.06, 0.06, 0.06)))
+    X = np.stack([palm_pose(np.array([0.0, 0.0, 0.12]), np.array([0.0, 0.0, -1.0]), 0.0)] * 2)
+    free = close_hand(X, np.zeros(2), sdf)
+    travel = START_BACK + 0.12 - free.X_WP[0, 0, 2, 3]      # the palm moves down from 0.32
+    held = close_hand(X, np.zeros(2), sdf, stop_travel=np.array([travel - 0.03, travel + 0.05]))
+    assert held.touched.all()
+    assert held.X_WP[0, 0, 2, 3] == pytest.approx(free.X_WP[0, 0, 2, 3] + 0.03, abs=1e-9)
+    np.testing.assert_allclose(held.X_WP[1, 0], free.X_WP[1, 0])       # touched before its stop
+    # From 3 cm higher the fingers close onto the cube's top edges instead of down its sides.
+    assert held.link_touching[0, 0, 1:].any() and not held.link_touching[0, 0, 0]     # fingers, not the palm
+    assert np.abs(held.joints[0, 0, 1:] - free.joints[0, 0, 1:]).max() > 0.1

@@ -16,6 +16,7 @@ import numpy as np
 class Candidates:
     X_WP: np.ndarray      # C x 4 x 4 palm poses on the ellipsoid (+z = approach, towards the centre)
     spread: np.ndarray    # C
+    stop_travel: np.ndarray | None = None   # C: stand-off along the approach (closure.close_hand), NaN: none
 
     def __len__(self) -> int:
         return len(self.spread)

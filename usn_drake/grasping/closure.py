@@ -184,8 +184,13 @@ def _hand_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
 
 def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatch,
                shape_ids: np.ndarray | None = None, hand: BarrettHandModel | None = None,
-               max_travel: float = 0.6, iterations: int = 64) -> ClosureResult:
+               max_travel: float = 0.6, iterations: int = 64, stop_travel: np.ndarray | None = None
+               ) -> ClosureResult:
     """Close the hand for C candidates on S shapes.
+
+    ``stop_travel`` (C, NaN: none) stops a candidate's palm that far along its approach from
+    the start (``START_BACK`` behind the aim) even if nothing touches yet, and its fingers close
+    from there: a stand-off that keeps the open hand above a table (``robust``).
 
     ``X_WP_aim`` (C x 4 x 4): palm poses on the approach line (+z = approach);
     the hand starts ``START_BACK`` behind them. ``shape_ids`` picks which shapes
@@ -201,6 +206,11 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     setup = _hand_setup(hand, spread)
     travel, touched = approach_travel(setup.open_points, setup.open_radii, X0, sdf, max_travel, iterations,
                                       groups=setup.open_groups)
+    if stop_travel is not None:
+        stop = np.asarray(stop_travel, float).reshape(C, 1)
+        held_back = np.isfinite(stop) & (~touched | (travel > stop))
+        travel = np.where(held_back, stop, travel)
+        touched = touched | held_back
     X = np.repeat(X0[:, None], S, axis=1)
     X[:, :, :3, 3] += travel[..., None] * a[:, None, :]
 

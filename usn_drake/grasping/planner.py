@@ -158,8 +158,8 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
         raise ValueError(f"unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
     timings = {}
     t = time.perf_counter()
-    mean_closure = close_hand(candidates.X_WP, candidates.spread, mean_sdf)
-    sample_closure = close_hand(candidates.X_WP, candidates.spread, sample_sdf)
+    mean_closure = close_hand(candidates.X_WP, candidates.spread, mean_sdf, stop_travel=candidates.stop_travel)
+    sample_closure = close_hand(candidates.X_WP, candidates.spread, sample_sdf, stop_travel=candidates.stop_travel)
     timings["closure"] = time.perf_counter() - t
     t = time.perf_counter()
     scores = score_closures(sample_closure, sample_sdf, mu, volume=metric == "volume")

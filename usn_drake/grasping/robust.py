@@ -5,6 +5,15 @@ around the mean (approaching from above the table, never from under it),
 Algorithm 1 over the samples, filtered by the table check of ``clearance``: a
 grasp whose open hand at the pre-grasp, on the way in, or whose closed hand at
 the grasp would cut the table is dropped and the next ranked one moves up.
+
+Objects lower than the open hand is deep (its curled fingertips stand about
+4 cm out along the approach) cannot be grasped with the palm on them: every
+candidate would put the open fingers through the table (measured: all 600 on
+the tuna can, the banana, the Rubik's cube and the cups). A candidate whose open
+hand at its contact pose on the mean shape is under the table's clearance
+therefore stops short, at the stand-off where it just clears
+(``standoff_travel``), and closes its fingers from there, on the mean and on
+every sample alike: a fingertip grasp, which the table check then judges as any other.
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ import numpy as np
 import trimesh
 
 from usn_drake.geometry.grids import GridFrame
+from usn_drake.grasping.candidates import Candidates
 from usn_drake.grasping.planner import default_candidates, plan_grasps
 from usn_drake.grasping.sdf import SignedDistanceBatch, occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
 
@@ -57,6 +67,31 @@ def sdfs_from_mesh(mesh_W: trimesh.Trimesh) -> tuple[SignedDistanceBatch, Signed
     return sdf, sdf
 
 
+STANDOFF_MARGIN = 0.002   # m: a stand-off clears the table's clearance by this much more
+STANDOFF_MIN_DESCENT = 0.3   # approach's downward share below which no stand-off is tried (side grasps)
+
+
+def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: float, clearance: float
+                    ) -> np.ndarray:
+    """(C,) stand-off travel for ``close_hand`` (NaN where none is needed or none helps): for
+    each candidate whose open hand at its contact pose on the mean shape is below ``table_z +
+    clearance``, the travel from the start at which it is ``STANDOFF_MARGIN`` above that instead.
+    Only approaches heading down by at least ``STANDOFF_MIN_DESCENT`` (of a unit) back off:
+    backing a side approach off moves the hand sideways, not up."""
+    from usn_drake.grasping.clearance import hand_lowest_height, open_hand_joints
+    from usn_drake.grasping.closure import START_BACK, close_hand
+
+    closure = close_hand(cands.X_WP, cands.spread, mean_sdf)
+    X = closure.X_WP[:, 0]
+    lowest = hand_lowest_height(X, open_hand_joints(cands.spread))
+    descent = -X[:, 2, 2]                       # the approach's downward share (world z up)
+    short = table_z + clearance + STANDOFF_MARGIN - lowest
+    travel = np.linalg.norm(X[:, :3, 3] - (cands.X_WP[:, :3, 3] - START_BACK * cands.X_WP[:, :3, 2]), axis=1)
+    stop = travel - short / np.maximum(descent, 1e-9)
+    useful = closure.touched[:, 0] & (short > 0) & (descent >= STANDOFF_MIN_DESCENT) & (stop > 0)
+    return np.where(useful, stop, np.nan)
+
+
 def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, table_z: float,
                            settings: RobustGraspSettings) -> RankedGrasps:
     """Algorithm 1 on world-frame shapes standing on a table at height ``table_z``."""
@@ -67,6 +102,7 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
     bounds = occupied_bounds(mean_sdf)
     cands = default_candidates(bounds, settings.candidates, min_height=table_z + CANDIDATE_FLOOR,
                                            up=(0.0, 0.0, 1.0))
+    cands.stop_travel = standoff_travel(cands, mean_sdf, table_z, settings.table_clearance)
     timings["candidates"] = time.perf_counter() - t
 
     def clear_of_table(X_WP, joints, spread):
