@@ -44,9 +44,12 @@ def old_result(tmp_path_factory, can_cloud) -> Path:
 def _kill_while_writing(cloud: Path, out: Path, sig: int) -> subprocess.CompletedProcess | None:
     """Run `complete` into ``out`` and send ``sig`` once its temporary folder exists; None when the
     run finished before the signal could land."""
+    # SIGINT back to its default in the child: a suite started in the background by a shell
+    # without job control inherits SIGINT ignored, and Python then never installs its handler.
     proc = subprocess.Popen([sys.executable, "-m", "usn_drake.cli", "complete", "--cloud", str(cloud),
                              "--samples", str(NEW_SAMPLES), "--out", str(out)], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     prefix = f".{out.name}.{proc.pid}."
     sent = False
     deadline = time.monotonic() + 120

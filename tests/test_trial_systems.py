@@ -325,3 +325,25 @@ def test_stand_off_stops_the_palm_and_the_fingers_close_from_there():
     # From 3 cm higher the fingers close onto the cube's top edges instead of down its sides.
     assert held.link_touching[0, 0, 1:].any() and not held.link_touching[0, 0, 0]     # fingers, not the palm
     assert np.abs(held.joints[0, 0, 1:] - free.joints[0, 0, 1:]).max() > 0.1
+
+
+def test_stand_off_grasps_rank_after_every_grasp_with_the_palm_on_the_object():
+    """A 10 cm cube: some approaches need a stand-off, most do not. In Drake, fingertip grasps from a
+    stand-off lifted estimated shapes less often (E3), so they come after every other executable grasp."""
+    import trimesh
+
+    from usn_drake.grasping.planner import default_candidates
+    from usn_drake.grasping.robust import (CANDIDATE_FLOOR, RobustGraspSettings, rank_executable_grasps,
+                                           sdfs_from_mesh, standoff_travel)
+    from usn_drake.grasping.sdf import occupied_bounds
+
+    cube = trimesh.creation.box(extents=(0.10, 0.10, 0.10)).apply_translation([0.55, 0.0, 0.05])
+    mean_sdf, sample_sdf = sdfs_from_mesh(cube)
+    settings = RobustGraspSettings(top=None)
+    ranked = rank_executable_grasps(mean_sdf, sample_sdf, 0.0, settings)
+    cands = default_candidates(occupied_bounds(mean_sdf), settings.candidates, min_height=CANDIDATE_FLOOR)
+    held_back = np.isfinite(standoff_travel(cands, mean_sdf, 0.0, settings.table_clearance))
+    flags = [bool(held_back[g.candidate]) for g in ranked.grasps]
+    assert any(flags) and not all(flags)
+    assert flags == sorted(flags), "a stand-off grasp ranks above a grasp with the palm on the object"
+    assert [g.rank for g in ranked.grasps] == sorted(g.rank for g in ranked.grasps)

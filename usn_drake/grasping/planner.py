@@ -153,7 +153,8 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
 
     ``accept(X_WP (K,4,4), joints (K,7), spread (K,)) -> (ok (K,) bool, reasons)`` filters the
     ranked grasps before the ``top`` are kept (e.g. the table check), so refused grasps never
-    crowd out executable ones; a grasp's ``rank`` stays its place in the whole ranking."""
+    crowd out executable ones; a grasp's ``rank`` stays its place in the whole ranking. Candidates
+    with a stand-off (``Candidates.stop_travel``) rank after all the others."""
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
     timings = {}
@@ -167,6 +168,11 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
     order = rank_candidates(scores, metric)
     # A grasp that does not reach the mean shape is no grasp at all.
     order = [c for c in order if mean_closure.touched[c, 0]]
+    if candidates.stop_travel is not None:
+        # Stand-off grasps (fingertips only, closed from short of the shape) come after every
+        # grasp that reaches it: measured in Drake, they lift estimated shapes less often (E3).
+        held_back = np.isfinite(candidates.stop_travel)
+        order = [c for c in order if not held_back[c]] + [c for c in order if held_back[c]]
     reached = len(order)
     ranks = list(range(reached))
     rejected = []
