@@ -85,10 +85,11 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
     X = closure.X_WP[:, 0]
     lowest = hand_lowest_height(X, open_hand_joints(cands.spread))
     descent = -X[:, 2, 2]                       # the approach's downward share (world z up)
+    below = lowest < table_z + clearance        # needs a stand-off: the margin only sets how far back
     short = table_z + clearance + STANDOFF_MARGIN - lowest
     travel = np.linalg.norm(X[:, :3, 3] - (cands.X_WP[:, :3, 3] - START_BACK * cands.X_WP[:, :3, 2]), axis=1)
     stop = travel - short / np.maximum(descent, 1e-9)
-    useful = closure.touched[:, 0] & (short > 0) & (descent >= STANDOFF_MIN_DESCENT) & (stop > 0)
+    useful = closure.touched[:, 0] & below & (descent >= STANDOFF_MIN_DESCENT) & (stop > 0)
     return np.where(useful, stop, np.nan)
 
 
