@@ -262,6 +262,7 @@ CASES = [
     case("bench-scenario-overlay-value", "bench station --scenario {d}/typo.yaml", "typo.yaml", "unknown key"),
     case("bench-out-png", "bench station --out {d}/b.png", "b.png", ".json"),
     case("bench-out-in-run", "bench meshing --out {d}/run_result/b.json", "run_result", "`run` result"),
+    case("bench-fidelity-modulus", "bench fidelity --object-modulus -1", "--object-modulus", "above 0"),
     case("bench-repeats-0", "bench meshing --repeats 0", "--repeats"),
     # --- the scenario loader: an overlay's value is reported against the overlay ---------------
     case("loader-overlay-rotation", "load_scenario {d}/ov_rotation.yaml", "ov_rotation.yaml:4",
@@ -276,6 +277,8 @@ CASES = [
     case("loader-overlay-table-margin", "load_scenario {d}/ov_margin.yaml", "ov_margin.yaml",
          "perception.table_margin"),
     case("loader-overlay-density", "load_scenario {d}/ov_density.yaml", "ov_density.yaml:3", "object.density"),
+    case("loader-overlay-modulus", "load_scenario {d}/ov_modulus.yaml", "ov_modulus.yaml",
+         "object.hydroelastic_modulus"),
     case("loader-overlay-workspace", "load_scenario {d}/ov_workspace.yaml", "ov_workspace.yaml",
          "perception.workspace_min"),
     case("loader-overlay-camera", "load_scenario {d}/ov_camera.yaml", "ov_camera.yaml", "'camera_top'"),
@@ -431,7 +434,7 @@ def workspace(tmp_path_factory) -> Path:
         "ov_mesh_missing": "object:\n  source: mesh\n  mesh_file: gone.obj\n",
         "ov_depth": "cameras:\n  camera_left:\n    name: camera_left\n    depth: false\n",
         "ov_top": "grasping:\n  top: 0\n", "ov_margin": "perception:\n  table_margin: -0.01\n",
-        "ov_density": "object:\n  density: 0.0\n",
+        "ov_density": "object:\n  density: 0.0\n", "ov_modulus": "object:\n  hydroelastic_modulus: -5.0e5\n",
         "ov_workspace": "perception:\n  workspace_min: [1.0, 1.0, 1.0]\n",
         "ov_camera": "perception:\n  camera: camera_top\n", "ov_fine": "grasping:\n  top: 5\n",
     }

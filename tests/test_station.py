@@ -108,3 +108,20 @@ def test_cli_reports_camera_that_misses_the_object(tmp_path, capsys):
     bad.write_text(DEFAULT_SCENARIO.read_text() + "\nobject:\n  name: 006_mustard_bottle\n  x: -0.3\n")
     assert main(["run", str(bad), "--until", "perception", "--out", str(tmp_path / "o")]) == 2
     assert "sees only" in capsys.readouterr().err
+
+
+def _object_moduli(station) -> set[float]:
+    plant, inspector = station.plant, station.scene_graph.model_inspector()
+    body = plant.GetBodyByName("object")
+    ids = plant.GetCollisionGeometriesForBody(body)
+    return {inspector.GetProximityProperties(g).GetProperty("hydroelastic", "hydroelastic_modulus") for g in ids}
+
+
+def test_object_modulus_comes_from_the_scenario(station, default_scenario):
+    """``object.hydroelastic_modulus`` reaches every collision piece of the object in the plant."""
+    from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS
+
+    assert _object_moduli(station) == {OBJECT_HYDROELASTIC_MODULUS}
+    stiff = dataclasses.replace(default_scenario,
+                                object=dataclasses.replace(default_scenario.object, hydroelastic_modulus=3.0e7))
+    assert _object_moduli(build_station(stiff, DEFAULT_SCENARIO)) == {3.0e7}

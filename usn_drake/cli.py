@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from usn_drake.arg_types import non_negative_int, positive_int
+from usn_drake.arg_types import non_negative_int, positive_float, positive_int
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
 from usn_drake.fileio import OutputError, check_output_file, check_output_folder
 from usn_drake.station.yaml_check import ScenarioError
@@ -326,7 +326,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 raise UserError(f"--objects: {exc}") from None
         progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
         result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
-                                progress=progress, object_motion=args.object_motion)
+                                progress=progress, object_motion=args.object_motion,
+                                object_modulus=args.object_modulus)
     elif args.what == "trial":
         result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
                                    out_dir=Path(args.keep) if args.keep else None)
@@ -481,6 +482,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--object-motion", choices=("free", "still"), default="free",
                        help="fidelity: the object is free while the fingers close (default) or held still, "
                             "as the planner assumes, and freed for the hold test")
+    bench.add_argument("--object-modulus", type=positive_float, metavar="PA",
+                       help="fidelity: the objects' hydroelastic modulus in Pa (default: the station's, "
+                            "object.hydroelastic_modulus)")
     bench.set_defaults(func=_cmd_bench)
 
     from usn_drake.experiments.command import add_experiment_parser

@@ -222,18 +222,21 @@ def _hold_settings():
 class DrakeHandJudge:
     """Closes the simulated BH8-282 on one object at given palm poses."""
 
-    def __init__(self, name: str, mesh: trimesh.Trimesh, hold: bool = True, object_motion: str = "free"):
+    def __init__(self, name: str, mesh: trimesh.Trimesh, hold: bool = True, object_motion: str = "free",
+                 object_modulus: float | None = None):
         """``object_motion`` (``OBJECT_MOTIONS``): ``free``, the fingers may push the object while
         they close; ``still``, its floating joint is locked while they close and unlocked for the
         hold test (the planner's static-object assumption, so the closure's geometry is judged
-        apart from the object's motion); ``welded``, welded where it is, no hold test."""
-        from usn_drake.data.object_model import build_object_model
+        apart from the object's motion); ``welded``, welded where it is, no hold test.
+        ``object_modulus``: the object's hydroelastic modulus (Pa; default: the station's)."""
+        from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, ObjectModelOptions, build_object_model
 
         if object_motion not in OBJECT_MOTIONS:
             raise ValueError(f"object_motion must be one of {', '.join(OBJECT_MOTIONS)}, not {object_motion!r}")
         self.name, self.mesh, self.object_motion = name, mesh, object_motion
         self.hold = hold and object_motion != "welded"
-        self.model = build_object_model(name, mesh)
+        self.object_modulus = float(object_modulus or OBJECT_HYDROELASTIC_MODULUS)
+        self.model = build_object_model(name, mesh, ObjectModelOptions(hydroelastic_modulus=self.object_modulus))
         self.plant_config, self.driver, self.trial = _hold_settings()
 
     def _build(self, X_WP: np.ndarray, spread: float):
@@ -514,12 +517,12 @@ def _reason_counts(rows: list[PoseComparison]) -> dict[str, int]:
 
 
 def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0, progress=None,
-                   object_motion: str = "free") -> dict:
+                   object_motion: str = "free", object_modulus: float | None = None) -> dict:
     """Planner vs Drake on ``poses`` palm poses of one object: per-pose comparisons and timings."""
     t = time.perf_counter()
     planned, sdf = planner_poses(mesh, poses, mu)
     t_planner = time.perf_counter() - t
-    judge = DrakeHandJudge(name, mesh, object_motion=object_motion)
+    judge = DrakeHandJudge(name, mesh, object_motion=object_motion, object_modulus=object_modulus)
     rows = []
     for k in range(len(planned.index)):
         drake = judge.close(planned.X_WP[k], planned.spread[k])
@@ -600,22 +603,30 @@ def _row_json(r: PoseComparison) -> dict:
             "diagnosis": r.diagnosis}
 
 
-def _compare_named(name: str, poses: int, mu: float, object_motion: str) -> dict:
+def _compare_named(name: str, poses: int, mu: float, object_motion: str, object_modulus: float | None) -> dict:
     from usn_drake.data import catalog
 
-    return compare_object(name, catalog.load_object(name), poses, mu, object_motion=object_motion)
+    return compare_object(name, catalog.load_object(name), poses, mu, object_motion=object_motion,
+                          object_modulus=object_modulus)
 
 
 def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFAULT_POSES, mu: float = 1.0,
-                   worst: int = 15, workers: int = 1, progress=None, object_motion: str = "free") -> dict:
+                   worst: int = 15, workers: int = 1, progress=None, object_motion: str = "free",
+                   object_modulus: float | None = None) -> dict:
     """Planner vs Drake closure on ``objects`` x ``poses``: the JSON of ``usn-drake bench fidelity``.
 
     ``workers`` > 1 closes the objects in that many processes (one object each at a time);
-    ``object_motion`` is the judge's (``DrakeHandJudge``): ``free`` or ``still`` while closing."""
+    ``object_motion`` is the judge's (``DrakeHandJudge``): ``free`` or ``still`` while closing;
+    ``object_modulus`` the objects' hydroelastic modulus in Pa (default: the station's)."""
     if object_motion not in OBJECT_MOTIONS[:2]:
         raise ValueError(f"object_motion must be free or still, not {object_motion!r}")
     from usn_drake.app.machine import machine_info
     from usn_drake.data import catalog
+    from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, ObjectModelOptions
+
+    object_modulus = float(object_modulus or OBJECT_HYDROELASTIC_MODULUS)
+    if not np.isfinite(object_modulus) or object_modulus <= 0:
+        raise ValueError(f"object_modulus must be a positive number of Pa, not {object_modulus!r}")
 
     t0 = time.perf_counter()
     per_object, rows, timings = {}, [], {}
@@ -627,9 +638,9 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
         for name in objects:
             from usn_drake.data.object_model import build_object_model
 
-            build_object_model(name, catalog.load_object(name))
+            build_object_model(name, catalog.load_object(name), ObjectModelOptions(hydroelastic_modulus=object_modulus))
         with ProcessPoolExecutor(min(workers, len(objects)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_compare_named, name, poses, mu, object_motion) for name in objects]
+            futures = [pool.submit(_compare_named, name, poses, mu, object_motion, object_modulus) for name in objects]
             results = []
             for name, future in zip(objects, futures):
                 results.append(future.result())
@@ -637,7 +648,7 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
                     progress(f"{name}: {len(results[-1]['rows'])} poses closed in Drake "
                              f"({results[-1]['drake_s']:.0f} s), {time.perf_counter() - t0:.0f} s so far")
     else:
-        results = (compare_object(name, catalog.load_object(name), poses, mu, progress, object_motion)
+        results = (compare_object(name, catalog.load_object(name), poses, mu, progress, object_motion, object_modulus)
                    for name in objects)
     for name, result in zip(objects, results):
         p = result["planned"]
@@ -653,7 +664,7 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
     worst_rows = sorted(rows, key=lambda r: -r.badness)[:worst]
     total = time.perf_counter() - t0
     return {"benchmark": "fidelity", "objects": list(objects), "poses_per_object": poses, "mu": mu,
-            "workers": workers, "object_motion": object_motion,
+            "workers": workers, "object_motion": object_motion, "object_hydroelastic_modulus_pa": object_modulus,
             "setup": {"hold_directions": list(HOLD_DIRECTIONS), "hold_duration_s": HOLD_DURATION,
                       "hold_tolerance_m": HOLD_TOLERANCE, "contact_force_min_N": CONTACT_FORCE_MIN,
                       "close": "flexion motors ramped to the trial's finger_close_angle over close_duration, "

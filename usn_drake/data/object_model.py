@@ -25,12 +25,15 @@ from usn_drake.fileio import cache_root
 CACHE_VERSION = 2  # 2: convex pieces simplified to max_hull_vertices
 
 
+OBJECT_HYDROELASTIC_MODULUS = 5.0e5   # Pa
+
+
 @dataclass(frozen=True)
 class ObjectModelOptions:
     mass: float | None = None          # kg; None: from density and volume
     density: float = 500.0             # kg/m^3, used when mass is None
     friction: float = 1.0              # the paper's GraspIt value (rubber on wood/plastic)
-    hydroelastic_modulus: float = 5.0e5  # Pa; soft enough to hold, stiff enough not to sink
+    hydroelastic_modulus: float = OBJECT_HYDROELASTIC_MODULUS
     max_convex_pieces: int = 16
     decomposition_threshold: float = 0.08  # CoACD concavity threshold
     # Vertices kept per convex piece. Every hull face the hand touches becomes a contact

@@ -136,7 +136,8 @@ def _add_object(plant: MultibodyPlant, parser: Parser, scenario: Scenario, scena
     name, mesh = load_object_mesh(scenario, scenario_path)
     o = scenario.object
     model = build_object_model(name, mesh, ObjectModelOptions(
-        mass=o.mass or None, density=o.density, friction=o.friction))
+        mass=o.mass or None, density=o.density, friction=o.friction,
+        hydroelastic_modulus=o.hydroelastic_modulus))
     (object_instance,) = parser.AddModels(str(model.sdf_path))
     return model, mesh, plant.GetBodyByName("object", object_instance)
 
