@@ -330,3 +330,32 @@ def test_make_example_applies_the_augmentation_to_the_view(effect, expected):
         counts[name] = np.mean([len(make_example(mesh, np.random.default_rng(s), spec, augmentation=aug).points_W)
                                 for s in range(6)])
     assert counts["on"] / counts["plain"] == pytest.approx(expected, abs=0.1)
+
+
+def test_changing_stiffness_or_friction_reuses_the_convex_decomposition(tmp_path, monkeypatch):
+    """The convex pieces depend only on the mesh and the decomposition settings: a model with
+    another modulus or friction reuses them (CoACD takes tens of seconds an object) and gets the
+    same collision meshes, with its own properties in its SDF."""
+    import trimesh
+
+    from usn_drake.data import object_model
+    from usn_drake.data.object_model import ObjectModelOptions, build_object_model
+
+    monkeypatch.setenv("USN_DRAKE_CACHE", str(tmp_path))
+    # An L-shaped block: not convex, so it goes through CoACD.
+    mesh = trimesh.boolean.union([trimesh.creation.box((0.08, 0.02, 0.02)),
+                                  trimesh.creation.box((0.02, 0.02, 0.06)).apply_translation((0.03, 0, 0.02))],
+                                 engine="manifold")
+    soft = build_object_model("ell", mesh, ObjectModelOptions())
+
+    def no_decomposition(*args, **kwargs):
+        raise AssertionError("the decomposition ran again")
+
+    monkeypatch.setattr(object_model, "convex_pieces", no_decomposition)
+    stiff = build_object_model("ell", mesh, ObjectModelOptions(hydroelastic_modulus=2.0e7, friction=0.5))
+    assert stiff.sdf_path != soft.sdf_path and len(stiff.collision_paths) == len(soft.collision_paths) > 1
+    for a, b in zip(soft.collision_paths, stiff.collision_paths):
+        np.testing.assert_allclose(trimesh.load_mesh(a).bounds, trimesh.load_mesh(b).bounds, atol=1e-9)
+    assert "<drake:hydroelastic_modulus>2e+07<" in stiff.sdf_path.read_text()
+    with pytest.raises(AssertionError, match="ran again"):   # other decomposition settings do re-run it
+        build_object_model("ell", mesh, ObjectModelOptions(max_convex_pieces=4))

@@ -31,10 +31,11 @@ POSES = {  # name: (palm position on the approach line, approach, roll about it)
 # 2.2 rad/s: up to 1.3 deg late; the planner's 1 mm contact tolerance is 0.4-0.8 deg at the
 # links' 7-13 cm levers. Measured: within 0.7 deg on both poses.
 FIRST_TOUCH_TOL_DEG = 2.0
-# After the first touch Drake's fingers squeeze on into the compliant box (hydroelastic
-# modulus 5e5 Pa, up to 5 N m per proximal joint): measured 2-6 deg proximal, 0.3-8 deg
-# distal on these poses. Never less than the planner's angle (less the first-touch tolerance).
-SQUEEZE_MAX_DEG = 10.0
+# After the first touch Drake's fingers squeeze on a little into the compliant box (the
+# station's hydroelastic modulus, 5e6 Pa; up to 5 N m per proximal joint): measured -0.3 to
+# 1.6 deg proximal, 0.7-3.5 deg distal on these poses (2-6 and 0.3-8 deg at 5e5 Pa, which
+# fails this bound). Never less than the planner's angle (less the first-touch tolerance).
+SQUEEZE_MAX_DEG = 5.0
 FINGER_LINKS = [l for l in LINKS if l != "palm"]
 
 

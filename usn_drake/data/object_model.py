@@ -25,7 +25,13 @@ from usn_drake.fileio import cache_root
 CACHE_VERSION = 2  # 2: convex pieces simplified to max_hull_vertices
 
 
-OBJECT_HYDROELASTIC_MODULUS = 5.0e5   # Pa
+# Pa. YCB objects are cans, bottles and boxes, nearly rigid like the planner's shapes. At 5e5 Pa
+# (rubber-soft) Drake's fingers sank on after touching, most where a link touched near its joint:
+# planner and Drake closed angles 4.2 deg apart (median, `bench fidelity --object-motion still`,
+# 100 poses); 0.95 deg at 5e6, 0.7 deg at 2e7. Trials (48 at yaw 0): sn 11 of 21 held at both 5e5
+# and 5e6; the oracle's fingertip grasps on the apple and the cups slip at 5e6 (12 -> 9 of 20) and
+# more at 2e7 (7). The simulation runs 1.8x faster at 5e6 than at 5e5.
+OBJECT_HYDROELASTIC_MODULUS = 5.0e6
 
 
 @dataclass(frozen=True)
@@ -52,12 +58,41 @@ class ObjectModel:
     bounds: np.ndarray  # 2x3, object frame
 
 
-def _key(name: str, mesh: trimesh.Trimesh, options: ObjectModelOptions) -> str:
+def _key(name: str, mesh: trimesh.Trimesh, settings: dict) -> str:
     h = hashlib.sha1()
-    h.update(f"{CACHE_VERSION}|{name}|{json.dumps(asdict(options), sort_keys=True)}".encode())
+    h.update(f"{CACHE_VERSION}|{name}|{json.dumps(settings, sort_keys=True)}".encode())
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     return h.hexdigest()[:16]
+
+
+def _decomposition_settings(options: ObjectModelOptions) -> dict:
+    """The options the convex pieces depend on: mass, friction and stiffness do not, so changing
+    those reuses the (slow) decomposition."""
+    return {"max_convex_pieces": options.max_convex_pieces, "decomposition_threshold": options.decomposition_threshold,
+            "max_hull_vertices": options.max_hull_vertices}
+
+
+def cached_convex_pieces(name: str, mesh: trimesh.Trimesh, options: ObjectModelOptions) -> list[trimesh.Trimesh]:
+    """``convex_pieces``, computed once per mesh and decomposition settings and kept on disk."""
+    folder = cache_root() / "objects" / "pieces" / f"{name}-{_key(name, mesh, _decomposition_settings(options))}"
+    if (folder / "count.json").exists():
+        count = json.loads((folder / "count.json").read_text())["pieces"]
+        return [trimesh.load_mesh(folder / f"piece_{i}.obj", force="mesh") for i in range(count)]
+    pieces = convex_pieces(mesh, options)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+    try:
+        for i, piece in enumerate(pieces):
+            piece.export(tmp / f"piece_{i}.obj")
+        (tmp / "count.json").write_text(json.dumps({"pieces": len(pieces)}))
+        try:
+            os.rename(tmp, folder)
+        except OSError:  # another process got there first: its pieces are the same
+            pass
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return pieces
 
 
 def convex_pieces(mesh: trimesh.Trimesh, options: ObjectModelOptions) -> list[trimesh.Trimesh]:
@@ -140,7 +175,7 @@ def build_object_model(name: str, mesh: trimesh.Trimesh,
     """Write (or reuse from the cache) ``object.sdf`` with its visual and collision meshes."""
     if not mesh.is_watertight or mesh.volume <= 0:
         raise ValueError(f"object {name!r}: mesh is not watertight with positive volume; clean it first")
-    folder = cache_root() / "objects" / f"{name}-{_key(name, mesh, options)}"
+    folder = cache_root() / "objects" / f"{name}-{_key(name, mesh, asdict(options))}"
     meta_path = folder / "meta.json"
     if not meta_path.exists():
         print(f"usn-drake: building the object model of {name} (convex decomposition, cached in {folder.parent})",
@@ -163,7 +198,7 @@ def _write_model_folder(folder: Path, name: str, mesh: trimesh.Trimesh, options:
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
     try:
         mass = options.mass if options.mass is not None else options.density * mesh.volume
-        pieces = convex_pieces(mesh, options)
+        pieces = cached_convex_pieces(name, mesh, options)
         mesh.export(tmp / "visual.obj", include_normals=True)
         for i, piece in enumerate(pieces):
             piece.export(tmp / f"collision_{i}.obj", include_normals=True)
