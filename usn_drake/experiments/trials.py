@@ -70,7 +70,7 @@ class TrialsConfig:
 def items(config: TrialsConfig, out: Path | None = None) -> list[tuple[str, dict[str, Any]]]:
     """Yaw-major, then viewpoint, object, method: a --limit prefix is whole paired sets (every
     method on the same scene) spread over every object, the first yaw of all of them first (a
-    full E3 is 480 trials, 8-9 h on 2 cores; ``--limit 96`` is every object and view at yaw 0)."""
+    full E3 is 480 trials, about 1.5 h on 2 workers; ``--limit 96`` is every object and view at yaw 0)."""
     from usn_drake.data.ycb import ycb_names
     from usn_drake.experiments.store import ExperimentError
 
