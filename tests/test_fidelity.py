@@ -203,3 +203,22 @@ def test_core_refuses_nan_mu():
     result, sdf = _sphere_grasp(4)
     with pytest.raises(ValueError, match="mu"):
         planner.score_closures(result, sdf, mu=float("nan"), volume=False)
+
+
+def test_hold_prediction_from_the_planner_contacts():
+    """``bench fidelity``'s hold prediction: a grasp with force closure resists the hold test's six
+    loads as point contacts; torsional friction only adds (a pose held at one radius is held at
+    every larger one); and some pose without force closure holds once its contacts resist twists."""
+    from usn_drake.app.fidelity import TORSION_RADII, planner_holds_with_torsion, planner_poses
+
+    mesh = trimesh.creation.box(extents=BOX)
+    planned, _ = planner_poses(mesh, 12)
+    radii = (0.0,) + TORSION_RADII
+    verdicts = [planner_holds_with_torsion(planned, k, mesh, 1.0) for k in range(len(planned.index))]
+    assert all(list(v) == list(radii) for v in verdicts)
+    for eps, v in zip(planned.epsilon, verdicts):
+        if eps > 0:
+            assert v[0.0], "force closure resists any load"
+        held = [v[r] for r in radii]
+        assert held == sorted(held), f"torsion took a hold away: {v}"
+    assert any(v[TORSION_RADII[-1]] and not v[0.0] for v in verdicts)

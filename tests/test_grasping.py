@@ -834,3 +834,23 @@ def test_batched_epsilon_and_volume_do_not_depend_on_the_batch():
         np.testing.assert_array_equal(together, [a[0][0] for a in alone])
         np.testing.assert_array_equal(status, [a[1][0] for a in alone])
 
+
+
+def test_resisting_given_loads_with_and_without_torsional_friction():
+    """Two fingertips pinching a sphere across x (mu = 1) hold its weight in any direction, but
+    point contacts on the pinch axis cannot resist a twist about it; soft fingers can. One contact
+    cannot even resist a push away from it."""
+    from usn_drake.grasping.quality import resists_loads
+
+    r = 0.04
+    points = np.array([[r, 0, 0], [-r, 0, 0]])
+    normals = np.array([[1.0, 0, 0], [-1.0, 0, 0]])
+    weights = np.hstack([np.vstack([np.eye(3), -np.eye(3)]), np.zeros((6, 3))])
+    twist = np.array([[0, 0, 0, 1.0, 0, 0]])
+    assert resists_loads(points, normals, np.zeros(3), weights)
+    assert not resists_loads(points, normals, np.zeros(3), twist)
+    assert resists_loads(points, normals, np.zeros(3), twist, torsion_radius=0.005)
+    assert not resists_loads(points[:1], normals[:1], np.zeros(3), weights)
+    assert not resists_loads(points, normals, np.zeros(3), weights, mu=0.0)   # frictionless: not along y
+    with pytest.raises(ValueError, match="torsion_radius"):
+        resists_loads(points, normals, np.zeros(3), weights, torsion_radius=-1.0)

@@ -54,6 +54,7 @@ HOLD_DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0,
                    "+z": (0, 0, 1), "-z": (0, 0, -1)}
 GRAVITY = 9.81               # m/s^2: the hold test's load, along each direction in turn
 HOLD_DURATION = 0.5          # s per direction
+TORSION_RADII = (0.003, 0.006, 0.01)   # m: soft-finger patch radii the hold prediction is also tried with
 HOLD_TOLERANCE = 0.01        # m: the object's centre of mass may move this far and count as held
 HOLD_CHECK_EVERY = 0.05      # s: a direction stops as soon as the object has left
 RELEASE_SETTLE = 0.2         # s: ``still``: the freed object settles in the grip before the hold test
@@ -100,6 +101,9 @@ class PlannerPoses:
     candidates: int = 0
     reached: int = 0
     closure_fraction: float = 0.0   # of the reached candidates
+    contact_points: np.ndarray | None = None    # K x slots x 3 on the mesh (NaN where none)
+    contact_normals: np.ndarray | None = None   # K x slots x 3, outward
+    contact_slots: np.ndarray | None = None     # K x slots bool: in contact
 
 
 def choose_poses(closure: ClosureResult, epsilon: np.ndarray, count: int) -> np.ndarray:
@@ -134,7 +138,9 @@ def planner_poses(mesh: trimesh.Trimesh, count: int, mu: float = 1.0) -> tuple[P
     reached = closure.touched[:, 0]
     return PlannerPoses(pick, closure.X_WP[pick, 0], cands.spread[pick], closure.joints[pick, 0],
                         closure.link_touching[pick, 0], eps[pick], len(cands), int(reached.sum()),
-                        float((eps[reached] > 0).mean()) if reached.any() else 0.0), sdf
+                        float((eps[reached] > 0).mean()) if reached.any() else 0.0,
+                        closure.contact_points[pick, 0], closure.contact_normals[pick, 0],
+                        closure.in_contact[pick, 0]), sdf
 
 
 # --------------------------------------------------------------------------- geometry: what sinks
@@ -420,6 +426,8 @@ class PoseComparison:
     sink_planned: dict[str, float]      # depth (m) of each part at the planner's closed pose
     sink_open: dict[str, float]         # ... with the hand open at the planned palm pose
     diagnosis: list[str] = field(default_factory=list)
+    # Torsion radius (m) -> can the planner's contacts, as soft fingers, resist the hold test's loads?
+    planner_holds_with_torsion: dict[float, bool] = field(default_factory=dict)
 
     @property
     def joint_error_deg(self) -> np.ndarray:
@@ -516,6 +524,18 @@ def _reason_counts(rows: list[PoseComparison]) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
+def planner_holds_with_torsion(planned: PlannerPoses, k: int, mesh: trimesh.Trimesh, mu: float) -> dict[float, bool]:
+    """Whether pose ``k``'s planner contacts resist the hold test's six loads (the object's weight
+    along +-x, +-y, +-z at its centre of mass) as point contacts (0) and as soft fingers of each
+    ``TORSION_RADII``: Drake's contact patches resist twists that epsilon's point contacts do not."""
+    from usn_drake.grasping.quality import resists_loads
+
+    m = planned.contact_slots[k]
+    loads = np.hstack([np.asarray(list(HOLD_DIRECTIONS.values()), float), np.zeros((len(HOLD_DIRECTIONS), 3))])
+    return {r: resists_loads(planned.contact_points[k][m], planned.contact_normals[k][m], mesh.center_mass,
+                             loads, mu, r) for r in (0.0,) + TORSION_RADII}
+
+
 def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0, progress=None,
                    object_motion: str = "free", object_modulus: float | None = None) -> dict:
     """Planner vs Drake on ``poses`` palm poses of one object: per-pose comparisons and timings."""
@@ -530,7 +550,8 @@ def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0
         open_joints = np.concatenate([[j[0]], np.tile([0.0, DISTAL_COUPLING_OFFSET], 3)])
         c = PoseComparison(name, int(planned.index[k]), float(planned.spread[k]), j[1:].copy(), drake.joints,
                            dict(zip(LINKS, map(bool, planned.in_contact[k]))), drake, float(planned.epsilon[k]),
-                           penetration(sdf, planned.X_WP[k], j), penetration(sdf, planned.X_WP[k], open_joints))
+                           penetration(sdf, planned.X_WP[k], j), penetration(sdf, planned.X_WP[k], open_joints),
+                           planner_holds_with_torsion=planner_holds_with_torsion(planned, k, mesh, mu))
         c.diagnosis = diagnose(c)
         rows.append(c)
         if progress:
@@ -570,6 +591,12 @@ def _summary(rows: list[PoseComparison]) -> dict:
         # Of the poses the planner calls force closure, the share Drake holds (what ranking relies on).
         "drake_holds_when_planner_closes": round(float(held[planner_c].mean()), 3) if planner_c.any() else None,
         "closure_agreement": round(float((planner_c == held).mean()), 3),
+        # The same verdict from the hold test's own six loads, the planner's contacts as point
+        # contacts (0 mm: no twist resisted) and as soft fingers of each radius.
+        "hold_agreement_by_torsion_radius_mm": {
+            f"{1000 * radius:g}": round(float(np.mean([r.planner_holds_with_torsion[radius] == bool(r.drake.held)
+                                                       for r in rows])), 3)
+            for radius in (0.0,) + TORSION_RADII if all(radius in r.planner_holds_with_torsion for r in rows)},
         "closure_confusion": {"planner_yes_drake_held": int((planner_c & held).sum()),
                               "planner_yes_drake_dropped": int((planner_c & ~held).sum()),
                               "planner_no_drake_held": int((~planner_c & held).sum()),
@@ -595,6 +622,7 @@ def _row_json(r: PoseComparison) -> dict:
             [p for p in HAND_PARTS if r.drake.touching_settled[p]],
             "drake_initial_contacts": r.drake.initial_touching,
             "planner_epsilon": round(r.planner_epsilon, 5), "drake_held": r.drake.held,
+            "planner_holds_by_torsion_radius_mm": {f"{1000 * k:g}": v for k, v in r.planner_holds_with_torsion.items()},
             "drake_failed_direction": r.drake.failed_direction,
             "drake_pushed_cm": round(100 * r.drake.pushed, 2),
             "drake_released_shift_mm": round(1000 * r.drake.released_shift, 2),

@@ -91,3 +91,35 @@ def grasp_quality(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndar
     distances = -hull.equations[:, -1]
     epsilon = float(distances.min()) if np.all(distances > 1e-12) else 0.0
     return Quality(epsilon, float(hull.volume))
+
+
+def resists_loads(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndarray, loads: np.ndarray,
+                  mu: float = 1.0, torsion_radius: float = 0.0, edges: int = CONE_EDGES) -> bool:
+    """Can the contacts balance each of ``loads`` (K x 6: force, torque about ``centroid``) with
+    forces inside their friction cones, however hard the hand squeezes? Unlike epsilon, which asks
+    this of every wrench, it asks only of the given ones, e.g. the object's weight in six directions
+    (``bench fidelity``'s hold test). ``torsion_radius`` > 0 makes each contact a soft finger: it
+    also resists a twist about its normal of up to ``mu * torsion_radius`` times its normal force,
+    as a contact patch of about that radius does (linear programs, scipy's HiGHS)."""
+    from scipy.optimize import linprog
+
+    points, normals_out = np.asarray(points, float), np.asarray(normals_out, float)
+    centroid = np.asarray(centroid, float)
+    if not np.isfinite(mu) or mu < 0:
+        raise ValueError(f"friction coefficient mu must be finite and >= 0, got {mu}")
+    if not np.isfinite(torsion_radius) or torsion_radius < 0:
+        raise ValueError(f"torsion_radius must be finite and >= 0, got {torsion_radius}")
+    if len(points) == 0:
+        return False
+    twists = (0.0,) if torsion_radius == 0 else (mu * torsion_radius, -mu * torsion_radius)
+    columns = []
+    for p, n in zip(points, normals_out):
+        inward = -n / np.linalg.norm(n)
+        for f in friction_cone(n, mu, edges, reference=(p - centroid,)):
+            tau = np.cross(p - centroid, f)
+            columns += [np.hstack([f, tau + t * inward]) for t in twists]
+    G = np.array(columns).T
+    for load in np.atleast_2d(np.asarray(loads, float)):
+        if linprog(np.zeros(G.shape[1]), A_eq=G, b_eq=-load, bounds=(0, None), method="highs").status != 0:
+            return False
+    return True
