@@ -133,3 +133,14 @@ def test_unknown_table_frame_is_reported(tmp_path, default_scenario):
     bad = dataclasses.replace(default_scenario, table_frame="table::tabletop")
     with pytest.raises(ScenarioError, match="table_frame: no frame 'table::tabletop'"):
         build_station(bad)
+
+
+def test_object_stiffness_is_a_scenario_setting(tmp_path, default_scenario):
+    """``object.hydroelastic_modulus`` defaults to the object models' and an overlay can set it."""
+    from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS
+
+    assert default_scenario.object.hydroelastic_modulus == OBJECT_HYDROELASTIC_MODULUS
+    overlay = tmp_path / "stiff.yaml"
+    overlay.write_text("object:\n  hydroelastic_modulus: 2.0e7\n")
+    s = load_scenario(DEFAULT_SCENARIO, overlay)
+    assert s.object.hydroelastic_modulus == 2.0e7 and s.object.friction == default_scenario.object.friction
