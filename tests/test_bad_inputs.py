@@ -263,6 +263,7 @@ CASES = [
     case("bench-out-png", "bench station --out {d}/b.png", "b.png", ".json"),
     case("bench-out-in-run", "bench meshing --out {d}/run_result/b.json", "run_result", "`run` result"),
     case("bench-fidelity-modulus", "bench fidelity --object-modulus -1", "--object-modulus", "above 0"),
+    case("bench-fidelity-modulus-range", "bench fidelity --object-modulus 1e12", "--object-modulus", "between"),
     case("bench-repeats-0", "bench meshing --repeats 0", "--repeats"),
     # --- the scenario loader: an overlay's value is reported against the overlay ---------------
     case("loader-overlay-rotation", "load_scenario {d}/ov_rotation.yaml", "ov_rotation.yaml:4",

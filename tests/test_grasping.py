@@ -851,6 +851,10 @@ def test_resisting_given_loads_with_and_without_torsional_friction():
     assert not resists_loads(points, normals, np.zeros(3), twist)
     assert resists_loads(points, normals, np.zeros(3), twist, torsion_radius=0.005)
     assert not resists_loads(points[:1], normals[:1], np.zeros(3), weights)
+    # The contact at +x pushes towards -x: it balances a load along +x, not one along -x.
+    assert resists_loads(points[:1], normals[:1], np.zeros(3), weights[:1])
+    assert not resists_loads(points[:1], normals[:1], np.zeros(3), weights[3:4])
+    assert resists_loads(np.vstack([points, [[0, r, 0]]]), np.vstack([normals, [[0, 0, 0]]]), np.zeros(3), weights)
     assert not resists_loads(points, normals, np.zeros(3), weights, mu=0.0)   # frictionless: not along y
     with pytest.raises(ValueError, match="torsion_radius"):
         resists_loads(points, normals, np.zeros(3), weights, torsion_radius=-1.0)

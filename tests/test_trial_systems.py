@@ -352,25 +352,27 @@ def test_stand_off_grasps_rank_after_every_grasp_with_the_palm_on_the_object():
 def test_only_hands_below_the_clearance_get_a_stand_off():
     """The stand-off margin sets how far back a held-back hand stops, not which hands are held back:
     an open hand that clears the table at its contact pose, even by less than the margin, keeps its
-    palm-on grasp (and its place in the ranking)."""
+    palm-on grasp (so it is not ranked with the stand-offs)."""
     import trimesh
 
     from usn_drake.grasping.clearance import hand_lowest_height, open_hand_joints
     from usn_drake.grasping.closure import close_hand
     from usn_drake.grasping.planner import default_candidates
-    from usn_drake.grasping.robust import CANDIDATE_FLOOR, STANDOFF_MARGIN, RobustGraspSettings, standoff_travel
+    from usn_drake.grasping.robust import (CANDIDATE_FLOOR, STANDOFF_MARGIN, STANDOFF_MIN_DESCENT, RobustGraspSettings,
+                                           standoff_travel)
     from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh
 
     cube = trimesh.creation.box(extents=(0.10, 0.10, 0.10)).apply_translation([0.55, 0.0, 0.05])
     sdf = sdf_from_mesh(cube)
     cands = default_candidates(occupied_bounds(sdf), 600, min_height=CANDIDATE_FLOOR)
-    lowest = hand_lowest_height(close_hand(cands.X_WP, cands.spread, sdf).X_WP[:, 0],
-                                open_hand_joints(cands.spread))
+    closure = close_hand(cands.X_WP, cands.spread, sdf)
+    lowest = hand_lowest_height(closure.X_WP[:, 0], open_hand_joints(cands.spread))
+    could_back_off = closure.touched[:, 0] & (-closure.X_WP[:, 0, 2, 2] >= STANDOFF_MIN_DESCENT)
     clearance = RobustGraspSettings().table_clearance
     # Put the table where some touched hands clear it by less than the margin.
     table_z = float(np.median(lowest)) - clearance - STANDOFF_MARGIN / 2
-    near = (lowest >= table_z + clearance) & (lowest < table_z + clearance + STANDOFF_MARGIN)
-    assert near.any()
+    near = (lowest >= table_z + clearance) & (lowest < table_z + clearance + STANDOFF_MARGIN) & could_back_off
+    assert near.sum() >= 3
     held_back = np.isfinite(standoff_travel(cands, sdf, table_z, clearance))
     assert not held_back[lowest >= table_z + clearance].any()
     assert held_back.any()

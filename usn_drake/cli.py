@@ -324,6 +324,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 catalog.load_object(name)
             except (KeyError, ValueError) as exc:
                 raise UserError(f"--objects: {exc}") from None
+        if args.object_modulus is not None:
+            from usn_drake.app.fidelity import check_object_modulus
+
+            try:
+                check_object_modulus(args.object_modulus)
+            except ValueError as exc:
+                raise UserError(f"--object-modulus: {exc}") from None
         progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
         result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
                                 progress=progress, object_motion=args.object_motion,
@@ -483,8 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fidelity: the object is free while the fingers close (default) or held still, "
                             "as the planner assumes, and freed for the hold test")
     bench.add_argument("--object-modulus", type=positive_float, metavar="PA",
-                       help="fidelity: the objects' hydroelastic modulus in Pa (default: the station's, "
-                            "object.hydroelastic_modulus)")
+                       help="fidelity: the objects' hydroelastic modulus in Pa, 1e4-1e10 (default: the "
+                            "object models' default, as in scenarios' object.hydroelastic_modulus)")
     bench.set_defaults(func=_cmd_bench)
 
     from usn_drake.experiments.command import add_experiment_parser

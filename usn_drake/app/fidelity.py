@@ -241,7 +241,8 @@ class DrakeHandJudge:
             raise ValueError(f"object_motion must be one of {', '.join(OBJECT_MOTIONS)}, not {object_motion!r}")
         self.name, self.mesh, self.object_motion = name, mesh, object_motion
         self.hold = hold and object_motion != "welded"
-        self.object_modulus = float(object_modulus or OBJECT_HYDROELASTIC_MODULUS)
+        self.object_modulus = float(OBJECT_HYDROELASTIC_MODULUS if object_modulus is None else object_modulus)
+        check_object_modulus(self.object_modulus)
         self.model = build_object_model(name, mesh, ObjectModelOptions(hydroelastic_modulus=self.object_modulus))
         self.plant_config, self.driver, self.trial = _hold_settings()
 
@@ -524,6 +525,15 @@ def _reason_counts(rows: list[PoseComparison]) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
+def check_object_modulus(modulus: float) -> None:
+    """The range scenarios accept for ``object.hydroelastic_modulus``."""
+    from usn_drake.data.object_model import OBJECT_MODULUS_RANGE
+
+    lo, hi = OBJECT_MODULUS_RANGE
+    if not np.isfinite(modulus) or not lo <= modulus <= hi:
+        raise ValueError(f"object modulus must be between {lo:g} and {hi:g} Pa, not {modulus!r}")
+
+
 def planner_holds_with_torsion(planned: PlannerPoses, k: int, mesh: trimesh.Trimesh, mu: float) -> dict[float, bool]:
     """Whether pose ``k``'s planner contacts resist the hold test's six loads (the object's weight
     along +-x, +-y, +-z at its centre of mass) as point contacts (0) and as soft fingers of each
@@ -652,9 +662,8 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
     from usn_drake.data import catalog
     from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, ObjectModelOptions
 
-    object_modulus = float(object_modulus or OBJECT_HYDROELASTIC_MODULUS)
-    if not np.isfinite(object_modulus) or object_modulus <= 0:
-        raise ValueError(f"object_modulus must be a positive number of Pa, not {object_modulus!r}")
+    object_modulus = float(OBJECT_HYDROELASTIC_MODULUS if object_modulus is None else object_modulus)
+    check_object_modulus(object_modulus)
 
     t0 = time.perf_counter()
     per_object, rows, timings = {}, [], {}

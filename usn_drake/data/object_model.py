@@ -32,6 +32,7 @@ CACHE_VERSION = 2  # 2: convex pieces simplified to max_hull_vertices
 # and 5e6; the oracle's fingertip grasps on the apple and the cups slip at 5e6 (12 -> 9 of 20) and
 # more at 2e7 (7). The simulation runs 1.8x faster at 5e6 than at 5e5.
 OBJECT_HYDROELASTIC_MODULUS = 5.0e6
+OBJECT_MODULUS_RANGE = (1.0e4, 1.0e10)   # Pa: what scenarios and `bench fidelity` accept
 
 
 @dataclass(frozen=True)

@@ -99,8 +99,10 @@ def resists_loads(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndar
     forces inside their friction cones, however hard the hand squeezes? Unlike epsilon, which asks
     this of every wrench, it asks only of the given ones, e.g. the object's weight in six directions
     (``bench fidelity``'s hold test). ``torsion_radius`` > 0 makes each contact a soft finger: it
-    also resists a twist about its normal of up to ``mu * torsion_radius`` times its normal force,
-    as a contact patch of about that radius does (linear programs, scipy's HiGHS)."""
+    also resists a twist about its normal of up to ``mu * torsion_radius`` times its normal force
+    (an effective radius: a uniform disc of radius a gives 2/3 mu a). Each cone edge is paired with
+    either extreme twist, a box that overestimates the elliptic limit surface by up to sqrt(2).
+    Contacts with a zero or non-finite normal are left out. Linear programs, scipy's HiGHS."""
     from scipy.optimize import linprog
 
     points, normals_out = np.asarray(points, float), np.asarray(normals_out, float)
@@ -109,6 +111,9 @@ def resists_loads(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndar
         raise ValueError(f"friction coefficient mu must be finite and >= 0, got {mu}")
     if not np.isfinite(torsion_radius) or torsion_radius < 0:
         raise ValueError(f"torsion_radius must be finite and >= 0, got {torsion_radius}")
+    keep = np.all(np.isfinite(points), axis=1) & np.all(np.isfinite(normals_out), axis=1)
+    keep[keep] = np.linalg.norm(normals_out[keep], axis=1) > 1e-12
+    points, normals_out = points[keep], normals_out[keep]
     if len(points) == 0:
         return False
     twists = (0.0,) if torsion_radius == 0 else (mu * torsion_radius, -mu * torsion_radius)
@@ -120,6 +125,9 @@ def resists_loads(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndar
             columns += [np.hstack([f, tau + t * inward]) for t in twists]
     G = np.array(columns).T
     for load in np.atleast_2d(np.asarray(loads, float)):
-        if linprog(np.zeros(G.shape[1]), A_eq=G, b_eq=-load, bounds=(0, None), method="highs").status != 0:
+        result = linprog(np.zeros(G.shape[1]), A_eq=G, b_eq=-load, bounds=(0, None), method="highs")
+        if result.status == 2:      # infeasible: these contacts cannot balance this load
             return False
+        if result.status != 0:
+            raise RuntimeError(f"the load-balance linear program did not finish: {result.message}")
     return True

@@ -23,7 +23,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
-from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS
+from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, OBJECT_MODULUS_RANGE
 from usn_drake.data.ycb import ycb_names
 from usn_drake.geometry.cloud_io import MIN_CLOUD_POINTS
 from usn_drake.station.yaml_check import ScenarioError, check_yaml_against_schema
@@ -336,7 +336,7 @@ def validate_scenario(s: Scenario, path: "Path | KeyOrigins") -> None:
     _in_range(path, "object.mass", o.mass, 0.0, 20.0)
     _in_range(path, "object.density", o.density, 1.0, 25000.0)
     _in_range(path, "object.friction", o.friction, 0.0, 10.0, lo_open=True)
-    _in_range(path, "object.hydroelastic_modulus", o.hydroelastic_modulus, 1.0e4, 1.0e10)
+    _in_range(path, "object.hydroelastic_modulus", o.hydroelastic_modulus, *OBJECT_MODULUS_RANGE)
     for name, driver in s.model_drivers.items():
         key = f"model_drivers.{name}"
         if driver.lcm_bus != "default" and driver.lcm_bus not in s.lcm_buses:
