@@ -227,3 +227,25 @@ def test_trials_experiment_runs_one_real_trial(tmp_path):
     [row] = [json.loads(x) for x in (out / "rows.jsonl").read_text().splitlines()]
     assert row["status"] in ("success", "failure") and row["t_grasp_evaluation"] > 0
     assert (out / "per_object_success.png").exists()
+
+
+def _pid(params: dict) -> dict:
+    import os
+
+    return {"pid": os.getpid()}
+
+
+def test_workers_are_replaced_after_their_items():
+    """``FanOut(items_per_worker=N)`` (for work that leaks, like Drake trials) runs even one worker in
+    a child process and replaces it after N items; without it one worker is this process."""
+    import os
+
+    from usn_drake.experiments.fanout import FanOut, fan_out
+
+    items = [(f"k{i}", {"i": i}) for i in range(5)]
+    here = {row["pid"] for row in fan_out(_pid, items, FanOut())}
+    assert here == {os.getpid()}
+    recycled = [row["pid"] for row in fan_out(_pid, items, FanOut(items_per_worker=2))]
+    assert len(recycled) == 5 and os.getpid() not in recycled
+    assert len(set(recycled)) == 3            # 2 + 2 + 1 items
+    assert FanOut(items_per_worker=2).describe() == "1 local process(es)"

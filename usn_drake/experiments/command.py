@@ -108,13 +108,14 @@ def run_experiment_command(args: argparse.Namespace) -> int:
         return 2
 
 
-def _fanout(args: argparse.Namespace) -> FanOut:
-    return FanOut(workers=args.workers, ray_address=args.ray)
+def _fanout(args: argparse.Namespace, items_per_worker: int | None = None) -> FanOut:
+    return FanOut(workers=args.workers, ray_address=args.ray, items_per_worker=items_per_worker)
 
 
 def run_and_report(args: argparse.Namespace, name: str, config: dict[str, Any], items: list, work: Callable,
-                   summarize: Callable, write_outputs: Callable) -> dict[str, Any]:
-    """The shared flow: store, run the missing items, summarise all stored rows, write the outputs."""
+                   summarize: Callable, write_outputs: Callable, items_per_worker: int | None = None) -> dict[str, Any]:
+    """The shared flow: store, run the missing items, summarise all stored rows, write the outputs
+    (``items_per_worker``: see ``FanOut``)."""
     from usn_drake.app.machine import machine_info
     from usn_drake.experiments.runner import ordered_rows, run_items
     from usn_drake.experiments.store import ResultStore
@@ -122,7 +123,7 @@ def run_and_report(args: argparse.Namespace, name: str, config: dict[str, Any], 
 
     out = Path(args.out)
     store = ResultStore(out, name, config)
-    how = _fanout(args)
+    how = _fanout(args, items_per_worker)
     t0 = time.perf_counter()
     stats = run_items(work, items, store, how, limit=args.limit, desc=name, progress=not args.quiet)
     rows = ordered_rows(store, items)
@@ -167,7 +168,7 @@ def _trials(args: argparse.Namespace) -> int:
         for key, params in items:
             params["files_dir"] = str(Path(args.out) / "trials" / key.replace("/", "__"))
     run_and_report(args, "trials", config.as_json(), items, trials.trial_item, trials.summarize,
-                   trials.write_outputs)
+                   trials.write_outputs, items_per_worker=trials.TRIALS_PER_WORKER)
     return 0
 
 

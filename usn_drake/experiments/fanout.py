@@ -6,6 +6,9 @@ so the same item gives the same row wherever it runs. Each worker process
 caps its thread pools (torch, numba, BLAS) at ``threads``: N workers on N cores
 then do not fight over them. An item that raises comes back as an error row
 (``error`` holds the exception) instead of stopping the other items.
+``items_per_worker`` replaces a worker process after that many items, for work
+that leaks (a Drake trial leaves its diagram behind, see ``trials``); with it,
+even one worker runs in a child process.
 """
 
 from __future__ import annotations
@@ -30,11 +33,14 @@ class FanOut:
     workers: int = 1
     ray_address: str | None = None
     threads_per_worker: int = 1
+    items_per_worker: int | None = None   # a fresh pool of workers after this many items each
 
     def describe(self) -> str:
         if self.ray_address is not None:
             return f"ray ({self.ray_address})"
-        return "this process" if self.workers <= 1 else f"{self.workers} local processes"
+        if self.workers <= 1 and self.items_per_worker is None:
+            return "this process"
+        return f"{max(self.workers, 1)} local process(es)"
 
 
 _THREADS_SET: int | None = None
@@ -82,23 +88,33 @@ def fan_out(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterato
         return
     if how.ray_address is not None:
         yield from _on_ray(fn, items, how)
-    elif how.workers <= 1:
+    elif how.workers <= 1 and how.items_per_worker is None:
         for key, params in items:
             yield call_item(fn, key, params, None)
     else:
-        # spawn, not fork: torch's and numba's thread pools do not survive a fork safely.
-        with ProcessPoolExecutor(how.workers, mp_context=get_context("spawn"), initializer=_init_worker,
-                                 initargs=(how.threads_per_worker,)) as pool:
-            pending = {pool.submit(call_item, fn, key, params, how.threads_per_worker) for key, params in items}
-            try:
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in done:
-                        yield future.result()
-            except BaseException:
-                for future in pending:
-                    future.cancel()
-                raise
+        workers = max(how.workers, 1)
+        # A fresh pool for each batch of items_per_worker items a worker (ProcessPoolExecutor's own
+        # max_tasks_per_child can hang on Python 3.11).
+        batch = len(items) if how.items_per_worker is None else how.items_per_worker * workers
+        for start in range(0, len(items), batch):
+            yield from _in_pool(fn, items[start:start + batch], workers,
+                                how.threads_per_worker if how.workers > 1 else None)
+
+
+def _in_pool(fn: WorkFn, items: list[tuple[str, Params]], workers: int, threads: int | None) -> Iterator[dict[str, Any]]:
+    # spawn, not fork: torch's and numba's thread pools do not survive a fork safely.
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
+                             initargs=(threads or os.cpu_count() or 1,)) as pool:
+        pending = {pool.submit(call_item, fn, key, params, threads) for key, params in items}
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    yield future.result()
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            raise
 
 
 def _on_ray(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterator[dict[str, Any]]:
@@ -112,7 +128,10 @@ def _on_ray(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterato
             ray.init(address=how.ray_address, log_to_driver=False)
         started_here = True
     try:
-        remote = ray.remote(num_cpus=how.threads_per_worker)(call_item)
+        options = {"num_cpus": how.threads_per_worker}
+        if how.items_per_worker is not None:
+            options["max_calls"] = how.items_per_worker
+        remote = ray.remote(**options)(call_item)
         pending = [remote.remote(fn, key, params, how.threads_per_worker) for key, params in items]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)

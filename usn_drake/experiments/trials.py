@@ -104,6 +104,13 @@ def trial_overlay(params: dict[str, Any]) -> str:
             f"random_seed: {params['random_seed']}\n")
 
 
+# Each trial's Drake diagram outlives it: Python systems that keep the plant (e.g. the gravity
+# compensation) and pybind11's keep-alive links form a cycle the garbage collector cannot see,
+# and each station holds two cameras' LCM sockets and pipes (12 file descriptors). A worker died
+# at its ~83rd trial ("bit out of range 0 - FD_SETSIZE on fd_set"), so workers are replaced
+# after this many trials.
+TRIALS_PER_WORKER = 20
+
 _COMPLETERS: dict[str, Any] = {}
 
 
