@@ -249,3 +249,24 @@ def test_workers_are_replaced_after_their_items():
     assert len(recycled) == 5 and os.getpid() not in recycled
     assert len(set(recycled)) == 3            # 2 + 2 + 1 items
     assert FanOut(items_per_worker=2).describe() == "1 local process(es)"
+
+
+def _abort_on_two(params: dict) -> dict:
+    import os
+
+    if params["i"] == 2:
+        os.abort()            # as a C++ assertion in Drake does: no Python exception
+    return {"i": params["i"]}
+
+
+def test_a_dying_worker_costs_only_its_batch():
+    """A worker killed mid-item (SIGABRT) breaks its pool: that batch's unfinished items come back
+    as error rows (the next run retries them) and later batches run in a fresh pool."""
+    from usn_drake.experiments.fanout import FanOut, fan_out
+
+    items = [(f"k{i}", {"i": i}) for i in range(6)]
+    rows = list(fan_out(_abort_on_two, items, FanOut(items_per_worker=2)))
+    assert sorted(r["key"] for r in rows) == [f"k{i}" for i in range(6)]
+    errors = {r["key"] for r in rows if "error" in r}
+    assert "k2" in errors and errors <= {"k2", "k3"}
+    assert {r["i"] for r in rows if "error" not in r} >= {0, 1, 4, 5}

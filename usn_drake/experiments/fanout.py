@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, Callable, Iterator
@@ -103,14 +104,22 @@ def fan_out(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterato
 
 def _in_pool(fn: WorkFn, items: list[tuple[str, Params]], workers: int, threads: int | None) -> Iterator[dict[str, Any]]:
     # spawn, not fork: torch's and numba's thread pools do not survive a fork safely.
+    # A worker that dies (a C++ abort in Drake, the out-of-memory killer) breaks the pool: its items
+    # and every one not yet finished come back as error rows (retried by the next run), and the
+    # next batch gets a fresh pool.
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
                              initargs=(threads or os.cpu_count() or 1,)) as pool:
-        pending = {pool.submit(call_item, fn, key, params, threads) for key, params in items}
+        item_of = {pool.submit(call_item, fn, key, params, threads): (key, params) for key, params in items}
+        pending = set(item_of)
         try:
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
-                    yield future.result()
+                    try:
+                        yield future.result()
+                    except BrokenProcessPool as exc:
+                        key, params = item_of[future]
+                        yield {"key": key, "error": f"worker process died: {exc}", "params": params}
         except BaseException:
             for future in pending:
                 future.cancel()
