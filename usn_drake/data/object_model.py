@@ -25,12 +25,12 @@ from usn_drake.fileio import cache_root
 CACHE_VERSION = 2  # 2: convex pieces simplified to max_hull_vertices
 
 
-# Pa. YCB objects are cans, bottles and boxes, nearly rigid like the planner's shapes. At 5e5 Pa
-# (rubber-soft) Drake's fingers sank on after touching, most where a link touched near its joint:
+# Pa, an effective contact stiffness (not Young's modulus). YCB objects are cans, bottles and
+# boxes, nearly rigid like the planner's shapes. At 5e5 Pa Drake's fingers sank on after touching, most where a link touched near its joint:
 # planner and Drake closed angles 4.2 deg apart (median, `bench fidelity --object-motion still`,
 # 100 poses); 0.95 deg at 5e6, 0.7 deg at 2e7. Trials (48 at yaw 0): sn 11 of 21 held at both 5e5
 # and 5e6; the oracle's fingertip grasps on the apple and the cups slip at 5e6 (12 -> 9 of 20) and
-# more at 2e7 (7). The simulation runs 1.8x faster at 5e6 than at 5e5.
+# more at 2e7 (7). The trials' simulation runs 1.7-1.8x faster at 5e6 than at 5e5.
 OBJECT_HYDROELASTIC_MODULUS = 5.0e6
 OBJECT_MODULUS_RANGE = (1.0e4, 1.0e10)   # Pa: what scenarios and `bench fidelity` accept
 
