@@ -270,3 +270,16 @@ def test_a_dying_worker_costs_only_its_batch():
     errors = {r["key"] for r in rows if "error" in r}
     assert "k2" in errors and errors <= {"k2", "k3"}
     assert {r["i"] for r in rows if "error" not in r} >= {0, 1, 4, 5}
+
+
+def _exits(params: dict) -> dict:
+    raise SystemExit("Failure at multibody_plant.h: condition 'AllFinite(q_v)' failed.")
+
+
+def test_an_item_raising_system_exit_is_an_error_row():
+    """pydrake raises a C++ failure inside a Python system as SystemExit: one item's error row,
+    not the end of the run."""
+    from usn_drake.experiments.fanout import call_item
+
+    row = call_item(_exits, "k", {"i": 0}, None)
+    assert row["key"] == "k" and "AllFinite" in row["error"]

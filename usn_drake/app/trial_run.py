@@ -252,12 +252,18 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     if meshcat is not None:
         _draw_planning(meshcat, points_W, estimate, selection, plan)
     sim_seconds = 0.0
+    simulation_error = None
     if plan.ok and execute:
         say(f"executing grasp #{plan.chosen_rank} ({plan.motion.duration:.1f} s of motion)")
         t = time.perf_counter()
         end = plan.start_time + plan.motion.duration + 2 * MONITOR_PERIOD
         sim_seconds = end - context.get_time()
-        simulator.AdvanceTo(end)
+        try:
+            simulator.AdvanceTo(end)
+        except (RuntimeError, SystemExit) as exc:
+            # The physics went non-finite (seen once, the hammer in E3); pydrake raises a C++
+            # failure inside a Python system as SystemExit. A failed trial, not a dead run.
+            simulation_error = str(exc)
         timings["simulation"] = time.perf_counter() - t
         timings["real_time_factor"] = sim_seconds / max(timings["simulation"], 1e-9)
     from usn_drake.systems.outcome_monitor import TrialOutcome
@@ -269,6 +275,10 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
             TrialOutcome("failure", "plan_failed", "planning", 0.0, 0.0, 0.0, None)
     if not execute and plan.ok:
         outcome = TrialOutcome("planned", None, None, 0.0, 0.0, 0.0, None)
+    if simulation_error is not None:
+        t_plan = context.get_time() - plan.start_time
+        stage = next((st.name for st in plan.motion.stages if st.start <= t_plan < st.end), None)
+        outcome = TrialOutcome("failure", "simulation_failed", stage, 0.0, 0.0, 0.0, None)
     # The ranking is Algorithm 1's over every grasp that reached the mean shape. What the user
     # needs is why the better-ranked grasps were not executed; the table check's verdicts on
     # the rest of the ranking are only counted.
@@ -292,6 +302,7 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
                      "note": "grasps ranked above the executed one, and why each was not executed"},
         "table_check_rejections_in_whole_ranking": sum(why.endswith("below_table") for _, why in everything),
         "plan_failure": plan.failure,
+        "simulation_error": simulation_error,
         "stages": [] if plan.motion is None else [
             {"name": st.name, "start": round(plan.start_time + st.start, 4), "end": round(plan.start_time + st.end, 4)}
             for st in plan.motion.stages],

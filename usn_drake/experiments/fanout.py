@@ -72,7 +72,8 @@ def call_item(fn: WorkFn, key: str, params: Params, threads: int | None) -> dict
         limit_threads(threads)
     try:
         row = fn(params)
-    except Exception as exc:   # reported per item; the run goes on
+    except (Exception, SystemExit) as exc:   # reported per item; the run goes on (pydrake raises
+        # SystemExit for a C++ failure inside a Python system)
         return {"key": key, "error": f"{type(exc).__name__}: {exc}",
                 "traceback": traceback.format_exc(limit=-4), "params": params}
     return {"key": key, **row}

@@ -10,7 +10,8 @@ person (or another sensor) judges the outcome.
 
 Reasons: ``plan_failed``, ``never_grasped``, ``slipped`` (held, but moved more
 than the tolerance), ``dropped_during_lift``, ``dropped_during_return``,
-``dropped_during_rotation``; ``incomplete`` when asked before the end.
+``dropped_during_rotation``; ``incomplete`` when asked before the end. The trial itself reports
+``simulation_failed`` when the physics goes non-finite (not this monitor).
 """
 
 from __future__ import annotations
