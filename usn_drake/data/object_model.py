@@ -81,18 +81,13 @@ def cached_convex_pieces(name: str, mesh: trimesh.Trimesh, options: ObjectModelO
         count = json.loads((folder / "count.json").read_text())["pieces"]
         return [trimesh.load_mesh(folder / f"piece_{i}.obj", force="mesh") for i in range(count)]
     pieces = convex_pieces(mesh, options)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
-    try:
+
+    def fill(tmp: Path) -> None:
         for i, piece in enumerate(pieces):
             piece.export(tmp / f"piece_{i}.obj")
         (tmp / "count.json").write_text(json.dumps({"pieces": len(pieces)}))
-        try:
-            os.rename(tmp, folder)
-        except OSError:  # another process got there first: its pieces are the same
-            pass
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+
+    _publish_folder(folder, fill, "count.json")
     return pieces
 
 
@@ -195,11 +190,10 @@ def build_object_model(name: str, mesh: trimesh.Trimesh,
 
 def _write_model_folder(folder: Path, name: str, mesh: trimesh.Trimesh, options: ObjectModelOptions) -> None:
     """Build in a temporary folder and rename it into place: never half a model."""
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
-    try:
-        mass = options.mass if options.mass is not None else options.density * mesh.volume
-        pieces = cached_convex_pieces(name, mesh, options)
+    mass = options.mass if options.mass is not None else options.density * mesh.volume
+    pieces = cached_convex_pieces(name, mesh, options)
+
+    def fill(tmp: Path) -> None:
         mesh.export(tmp / "visual.obj", include_normals=True)
         for i, piece in enumerate(pieces):
             piece.export(tmp / f"collision_{i}.obj", include_normals=True)
@@ -207,10 +201,21 @@ def _write_model_folder(folder: Path, name: str, mesh: trimesh.Trimesh, options:
         meta = {"name": name, "mass": mass, "pieces": len(pieces), "bounds": mesh.bounds.tolist(),
                 "volume": mesh.volume, "options": asdict(options)}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2))
+
+    _publish_folder(folder, fill, "meta.json")
+
+
+def _publish_folder(folder: Path, fill, marker: str) -> None:
+    """``fill`` a temporary sibling folder, then rename it to ``folder``: readers never see half of
+    it. If another process got there first, its folder (complete once ``marker`` exists) stays."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+    try:
+        fill(tmp)
         try:
             os.rename(tmp, folder)
         except OSError:
-            if not (folder / "meta.json").exists():  # lost a race with nothing usable: retry once
+            if not (folder / marker).exists():  # lost a race with nothing usable: retry once
                 shutil.rmtree(folder, ignore_errors=True)
                 os.rename(tmp, folder)
     finally:
