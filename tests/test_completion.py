@@ -159,10 +159,12 @@ def test_short_training_run_lowers_the_loss(tmp_path):
                        views_holdout_view=1, views_holdout_model=1, shard_size=64)
     build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
     config = TrainConfig(data=str(tmp_path / "ds"), out=str(tmp_path / "run"), model="usn",
-                         network={"width": 0.125}, epochs=3, batch_size=8, lr=2e-3, val_examples=16, threads=2)
+                         network={"width": 0.125}, epochs=3, batch_size=8, lr=2e-3, val_examples=16, threads=2,
+                         lr_schedule="cosine")
     result = train(config, progress=False)
     log = result["log"]
     assert len(log) == 3
+    assert log[0]["lr_end"] > log[1]["lr_end"] > log[2]["lr_end"]      # the schedule reaches the optimiser
     assert log[-1]["train_bce"] < log[0]["train_bce"]
     assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 4
     # Resume: asking for one more epoch continues from the checkpoint.
@@ -212,3 +214,25 @@ def test_fine_tuning_starts_from_the_checkpoint_and_drops_inputs(tmp_path, monke
     # lr 0: Adam leaves the weights where init put them (BatchNorm's running statistics move).
     for (name, a), b in zip(model.named_parameters(), start.parameters()):
         assert torch.equal(a, b), name
+
+
+def test_cosine_schedule_decays_to_its_floor_and_resumes_on_the_curve():
+    from usn_drake.completion.training import TrainConfig, learning_rate
+
+    config = TrainConfig(data="d", out="o", epochs=4, lr=1e-3, lr_schedule="cosine", lr_final_fraction=0.1)
+    rates = [learning_rate(config, e, s, 10) for e in range(4) for s in range(10)]
+    assert rates[0] == pytest.approx(1e-3)
+    assert all(b < a for a, b in zip(rates, rates[1:]))             # strictly falling
+    assert rates[-1] == pytest.approx(1e-4, rel=0.02)               # reaches lr * final fraction
+    assert learning_rate(config, 2, 0, 10) == pytest.approx(0.55e-3)  # half way: the mid point
+    assert learning_rate(TrainConfig(data="d", out="o", lr=3e-4), 3, 7, 10) == 3e-4
+    with pytest.raises(ValueError, match="lr_schedule"):
+        learning_rate(TrainConfig(data="d", out="o", lr_schedule="step"), 0, 0, 10)
+
+
+def test_training_log_keeps_columns_a_resumed_run_adds(tmp_path):
+    from usn_drake.completion.training import _write_log
+
+    _write_log(tmp_path / "log.csv", [{"epoch": 1, "bce": 0.5}, {"epoch": 2, "bce": 0.4, "lr_end": 1e-4}])
+    lines = (tmp_path / "log.csv").read_text().splitlines()
+    assert lines == ["epoch,bce,lr_end", "1,0.5,", "2,0.4,0.0001"]

@@ -230,6 +230,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.model != "usn" or not 0 <= args.dropout < 1:
             raise UserError(f"--dropout applies to --model usn and must be in [0, 1), got {args.dropout}")
         network["dropout"] = args.dropout
+    if not 0 < args.lr_final_fraction <= 1:
+        raise UserError(f"--lr-final-fraction must be in (0, 1], got {args.lr_final_fraction}")
     if not 0 <= args.input_dropout < 1:
         raise UserError(f"--input-dropout must be in [0, 1), got {args.input_dropout}")
     out = args.out or f"runs/train_{args.model}"
@@ -237,7 +239,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     config = TrainConfig(data=args.data, out=out, model=args.model, network=network or None, epochs=args.epochs,
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed, val_examples=args.val_examples,
                          max_steps_per_epoch=args.max_steps, threads=args.threads, device=args.device,
-                         init=args.init, input_dropout=args.input_dropout)
+                         init=args.init, input_dropout=args.input_dropout, lr_schedule=args.lr_schedule,
+                         lr_final_fraction=args.lr_final_fraction)
     result = train(config)
     print(f"{out}: {result['epochs']} epochs, best holdout-model Jaccard {result['best_holdout_model_jaccard']:.3f}"
           f" ({result['parameters']:,} parameters, {result['device']}); log in {out}/log.csv")
@@ -448,6 +451,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--epochs", type=positive_int, default=5)
     tr.add_argument("--batch-size", type=positive_int, default=32)
     tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--lr-schedule", choices=["constant", "cosine"], default="constant",
+                    help="cosine: decay from --lr to --lr * --lr-final-fraction over all --epochs (resumable)")
+    tr.add_argument("--lr-final-fraction", type=float, default=0.05, help="the cosine schedule's last lr over --lr")
     tr.add_argument("--seed", type=seed_value, default=0)
     tr.add_argument("--width", type=float, help="USN width multiplier (1.0 = the paper's 35.5 M parameters)")
     tr.add_argument("--va-filters", type=positive_int, help="VA convolution filters")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -52,6 +53,23 @@ class TrainConfig:
     device: str = "auto"
     init: str | None = None            # checkpoint to fine-tune from (weights and network config)
     input_dropout: float = 0.0         # up to this fraction of occupied input voxels dropped per example
+    lr_schedule: str = "constant"      # "constant" | "cosine" (lr to lr * lr_final_fraction over all epochs)
+    lr_final_fraction: float = 0.05
+
+
+def learning_rate(config: TrainConfig, epoch: int, step: int, steps_per_epoch: int) -> float:
+    """The step's learning rate; a function of the position alone, so a resumed run continues the curve.
+
+    Cosine decay over the whole run lets a long fine-tune settle instead of hovering at the
+    starting rate (the constant-rate fine-tune of issue 11 was still noisy after 4 epochs).
+    """
+    if config.lr_schedule == "constant":
+        return config.lr
+    if config.lr_schedule != "cosine":
+        raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {config.lr_schedule!r}")
+    progress = min(1.0, (epoch * steps_per_epoch + step) / max(1, config.epochs * steps_per_epoch))
+    floor = config.lr * config.lr_final_fraction
+    return floor + 0.5 * (config.lr - floor) * (1.0 + math.cos(math.pi * progress))
 
 
 def _device(name: str) -> torch.device:
@@ -128,7 +146,8 @@ def _write_log(path: Path, rows: list[dict]) -> None:
     if not rows:
         return
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    # A resumed run may log columns its first epochs did not (every key, first seen first).
+    writer = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for row in rows for k in row)), restval="")
     writer.writeheader()
     writer.writerows(rows)
     write_atomically(path, buf.getvalue())
@@ -195,6 +214,8 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             idx = np.sort(order[step * config.batch_size:(step + 1) * config.batch_size])
             x = augment_inputs(batch_tensor(train_data, "inputs", idx, device), config.input_dropout, aug_gen)
             y = batch_tensor(train_data, "targets", idx, device)
+            for group in optimiser.param_groups:
+                group["lr"] = learning_rate(config, epoch, step, steps_per_epoch)
             loss = bce_clamped(model(x), y)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
@@ -218,6 +239,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
                "holdout_model_jaccard": round(metrics["holdout_model"]["jaccard"], 4),
                **{f"{g}_jaccard": round(metrics[g]["jaccard"], 4) for g in ("holdout_ycb", "holdout_unseen_family")
                   if g in metrics},
+               "lr_end": float(f"{optimiser.param_groups[0]['lr']:.3g}"),
                "epoch_wall_s": round(wall, 1), "train_examples_per_s": round(seen / max(wall, 1e-9), 1)}
         rows.append(row)
         print("  ".join(f"{k} {v}" for k, v in row.items()), flush=True)
