@@ -283,3 +283,63 @@ def test_an_item_raising_system_exit_is_an_error_row():
 
     row = call_item(_exits, "k", {"i": 0}, None)
     assert row["key"] == "k" and "AllFinite" in row["error"]
+
+
+_NAPPER = '''
+import os, sys, time
+from pathlib import Path
+
+def nap(params):
+    Path(params["dir"], f"worker_{os.getpid()}").write_text("")
+    time.sleep(120)
+    return {}
+
+if __name__ == "__main__":
+    from usn_drake.experiments.fanout import FanOut, fan_out
+    import napper
+    items = [(f"k{i}", {"dir": sys.argv[1]}) for i in range(2)]
+    try:
+        for row in fan_out(napper.nap, items, FanOut(workers=2)):
+            pass
+    except KeyboardInterrupt:
+        sys.exit(130)
+'''
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as f:       # a zombie is as good as gone
+        return f.read().split(")")[-1].split()[0] != "Z"
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_stopping_a_pooled_run_stops_its_workers(tmp_path, sig):
+    """SIGTERM to the parent stops the items in progress; SIGKILL (no cleanup possible) still
+    leaves no worker running on: each notices its parent is gone."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    (tmp_path / "napper.py").write_text(_NAPPER)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(Path(__file__).parents[1])])}
+    parent = subprocess.Popen([sys.executable, str(tmp_path / "napper.py"), str(tmp_path)], env=env)
+    deadline = time.monotonic() + 60
+    while len(list(tmp_path.glob("worker_*"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    workers = [int(p.name.split("_")[1]) for p in tmp_path.glob("worker_*")]
+    assert len(workers) == 2, "the workers never started"
+    parent.send_signal(getattr(signal, sig))
+    rc = parent.wait(timeout=30)
+    assert rc == (130 if sig == "SIGTERM" else -signal.SIGKILL)   # SIGTERM: the interrupt path ran
+    deadline = time.monotonic() + 10
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(w) for w in workers), f"workers still running after {sig} to their parent"

@@ -9,11 +9,20 @@ then do not fight over them. An item that raises comes back as an error row
 ``items_per_worker`` replaces a worker process after that many items, for work
 that leaks (a Drake trial leaves its diagram behind, see ``trials``); with it,
 even one worker runs in a child process.
+
+Stopping a pooled run stops its workers: Ctrl+C or SIGTERM in the parent ends
+the items in progress (the store keeps every finished row; the next run redoes
+the rest), and a worker whose parent has died (even by SIGKILL) exits within a
+second instead of finishing its item for nobody.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import threading
+import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -79,9 +88,47 @@ def call_item(fn: WorkFn, key: str, params: Params, threads: int | None) -> dict
     return {"key": key, **row}
 
 
-def _init_worker(threads: int) -> None:
+PARENT_POLL_S = 1.0
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)   # the parent is gone: no one will read this worker's result
+
+
+def _init_worker(threads: int, parent: int) -> None:
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
         os.environ[var] = str(threads)
+    threading.Thread(target=_exit_when_orphaned, args=(parent,), name="orphan-watch", daemon=True).start()
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts():
+    """SIGTERM raises KeyboardInterrupt here while the pool runs, so the pool's workers are stopped
+    on the way out (the default action would end this process alone and orphan them)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """End the pool's processes now. Python 3.11's executor has no public way to (shutdown waits for
+    the running items, which for a Drake trial is minutes), hence its process table."""
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.terminate()
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.join(5.0)
 
 
 def fan_out(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterator[dict[str, Any]]:
@@ -108,8 +155,9 @@ def _in_pool(fn: WorkFn, items: list[tuple[str, Params]], workers: int, threads:
     # A worker that dies (a C++ abort in Drake, the out-of-memory killer) breaks the pool: its items
     # and every one not yet finished come back as error rows (retried by the next run), and the
     # next batch gets a fresh pool.
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
-                             initargs=(threads or os.cpu_count() or 1,)) as pool:
+    with _sigterm_interrupts(), ProcessPoolExecutor(
+            workers, mp_context=get_context("spawn"), initializer=_init_worker,
+            initargs=(threads or os.cpu_count() or 1, os.getpid())) as pool:
         item_of = {pool.submit(call_item, fn, key, params, threads): (key, params) for key, params in items}
         pending = set(item_of)
         try:
@@ -121,9 +169,10 @@ def _in_pool(fn: WorkFn, items: list[tuple[str, Params]], workers: int, threads:
                     except BrokenProcessPool as exc:
                         key, params = item_of[future]
                         yield {"key": key, "error": f"worker process died: {exc}", "params": params}
-        except BaseException:
+        except BaseException:   # Ctrl+C, SIGTERM, or the reader stopped early (GeneratorExit)
             for future in pending:
                 future.cancel()
+            _stop_workers(pool)
             raise
 
 
