@@ -92,6 +92,16 @@ def test_grasp_sim_end_to_end_resumes_and_rows_rerun_alone(tmp_path, capsys):
     # Other settings into the same folder are refused with exit status 2.
     assert main(["experiment", "grasp-sim", "--out", str(out), "--quiet", *TINY[:-1], "usn"]) == 2
     assert "other settings" in capsys.readouterr().err
+    # So is the same command after the shipped network changed (its digest is a setting).
+    from usn_drake.completion.sampler import DEFAULT_CHECKPOINTS
+
+    retrained = tmp_path / "retrained.pt"
+    retrained.write_bytes(DEFAULT_CHECKPOINTS["usn"].read_bytes() + b"\0")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(DEFAULT_CHECKPOINTS, "usn", retrained)
+        assert main(["experiment", "grasp-sim", "--out", str(out), "--quiet", *TINY]) == 2
+    assert "networks differ" in capsys.readouterr().err
+    assert json.loads((out / "config.json").read_text())["networks"]["usn"] == doc["config"]["networks"]["usn"]
     # The stored row carries its seeds: the item re-runs alone to the same numbers.
     config = grasp_sim.GraspSimConfig(objects=("013_apple",), views=1, candidates=12, samples=(2,),
                                       methods=("usn", "sn"))

@@ -112,6 +112,24 @@ def _fanout(args: argparse.Namespace, items_per_worker: int | None = None) -> Fa
     return FanOut(workers=args.workers, ray_address=args.ray, items_per_worker=items_per_worker)
 
 
+def network_digests(config: dict[str, Any]) -> dict[str, str]:
+    """SHA-256 (first 16 hex digits) of the USN and VA weights the experiment uses: part of its
+    settings, so a folder made with one checkpoint never resumes with another (a new ``usn.pt``
+    would otherwise mix two networks' rows in one table)."""
+    import hashlib
+
+    from usn_drake.completion.sampler import DEFAULT_CHECKPOINTS
+
+    digests = {}
+    for kind in ("usn", "va"):
+        path = Path(config.get(f"{kind}_checkpoint") or DEFAULT_CHECKPOINTS[kind])
+        try:
+            digests[kind] = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+        except OSError as exc:
+            raise ExperimentError(f"{path}: cannot read the {kind} checkpoint ({exc.strerror})") from None
+    return digests
+
+
 def run_and_report(args: argparse.Namespace, name: str, config: dict[str, Any], items: list, work: Callable,
                    summarize: Callable, write_outputs: Callable, items_per_worker: int | None = None) -> dict[str, Any]:
     """The shared flow: store, run the missing items, summarise all stored rows, write the outputs
@@ -122,6 +140,7 @@ def run_and_report(args: argparse.Namespace, name: str, config: dict[str, Any], 
     from usn_drake.fileio import write_json
 
     out = Path(args.out)
+    config = {**config, "networks": network_digests(config)}
     store = ResultStore(out, name, config)
     how = _fanout(args, items_per_worker)
     t0 = time.perf_counter()
