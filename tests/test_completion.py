@@ -152,6 +152,7 @@ def test_completion_of_a_cloud_gives_meshes_in_its_frame():
 
 
 def test_short_training_run_lowers_the_loss(tmp_path):
+    from usn_drake.completion.checkpoints import CheckpointError
     from usn_drake.completion.training import TrainConfig, train
     from usn_drake.data.dataset import DatasetSpec, build_dataset
 
@@ -167,9 +168,16 @@ def test_short_training_run_lowers_the_loss(tmp_path):
     assert log[0]["lr_end"] > log[1]["lr_end"] > log[2]["lr_end"]      # the schedule reaches the optimiser
     assert log[-1]["train_bce"] < log[0]["train_bce"]
     assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 4
-    # Resume: asking for one more epoch continues from the checkpoint.
-    more = train(TrainConfig(**{**config.__dict__, "epochs": 4}), progress=False)
-    assert [r["epoch"] for r in more["log"]] == [1, 2, 3, 4]
+    # A cosine run cannot be lengthened: its learning rate would jump back up the curve.
+    with pytest.raises(CheckpointError, match="epochs"):
+        train(TrainConfig(**{**config.__dict__, "epochs": 4}), progress=False)
+    # A constant-rate run resumes: asking for one more epoch continues from the checkpoint.
+    constant = TrainConfig(**{**config.__dict__, "out": str(tmp_path / "flat"), "epochs": 1,
+                              "lr_schedule": "constant"})
+    train(constant, progress=False)
+    more = train(TrainConfig(**{**constant.__dict__, "epochs": 2}), progress=False)
+    assert [r["epoch"] for r in more["log"]] == [1, 2]
+    assert {r["lr_end"] for r in more["log"]} == {2e-3}
     model, _ = load_checkpoint(tmp_path / "run" / "best.pt", expect_kind="usn")
     assert isinstance(model, USN)
 

@@ -323,8 +323,11 @@ def _alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    with open(f"/proc/{pid}/stat") as f:       # a zombie is as good as gone
-        return f.read().split(")")[-1].split()[0] != "Z"
+    try:
+        with open(f"/proc/{pid}/stat") as f:   # a zombie is as good as gone
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:                  # reaped in between
+        return False
 
 
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
@@ -341,15 +344,24 @@ def test_stopping_a_pooled_run_stops_its_workers(tmp_path, sig):
     (tmp_path / "napper.py").write_text(_NAPPER)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(Path(__file__).parents[1])])}
     parent = subprocess.Popen([sys.executable, str(tmp_path / "napper.py"), str(tmp_path)], env=env)
-    deadline = time.monotonic() + 60
-    while len(list(tmp_path.glob("worker_*"))) < 2 and time.monotonic() < deadline:
-        time.sleep(0.2)
-    workers = [int(p.name.split("_")[1]) for p in tmp_path.glob("worker_*")]
-    assert len(workers) == 2, "the workers never started"
-    parent.send_signal(getattr(signal, sig))
-    rc = parent.wait(timeout=30)
-    assert rc == (130 if sig == "SIGTERM" else -signal.SIGKILL)   # SIGTERM: the interrupt path ran
-    deadline = time.monotonic() + 10
-    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert not any(_alive(w) for w in workers), f"workers still running after {sig} to their parent"
+    workers = []
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(tmp_path.glob("worker_*"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        workers = [int(p.name.split("_")[1]) for p in tmp_path.glob("worker_*")]
+        assert len(workers) == 2, "the workers never started"
+        parent.send_signal(getattr(signal, sig))
+        rc = parent.wait(timeout=30)
+        assert rc == (130 if sig == "SIGTERM" else -signal.SIGKILL)   # SIGTERM: the interrupt path ran
+        deadline = time.monotonic() + 10
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(_alive(w) for w in workers), f"workers still running after {sig} to their parent"
+    finally:   # a failure leaves nothing sleeping behind
+        parent.kill()
+        for pid in workers:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

@@ -72,6 +72,22 @@ def learning_rate(config: TrainConfig, epoch: int, step: int, steps_per_epoch: i
     return floor + 0.5 * (config.lr - floor) * (1.0 + math.cos(math.pi * progress))
 
 
+SCHEDULE_FIELDS = ("lr", "lr_final_fraction", "epochs", "batch_size", "max_steps_per_epoch")
+
+
+def _check_schedule_resumes(last: Path, saved: dict, config: TrainConfig) -> None:
+    """A cosine run's curve is fixed by its length and rates: resuming it with others would jump
+    the learning rate (e.g. one more epoch puts the end of the curve back near its middle)."""
+    if saved.get("lr_schedule") != "cosine":
+        return   # a constant rate can go on under any schedule
+    changed = [f for f in ("lr_schedule", *SCHEDULE_FIELDS) if saved.get(f) != getattr(config, f)]
+    if changed:
+        raise CheckpointError(
+            f"{last}: a cosine-schedule run; resuming it with other {', '.join(changed)} would jump its "
+            f"learning rate (it had {', '.join(f'{f}={saved.get(f)!r}' for f in changed)}); "
+            "use the same options, or a new --out with --init")
+
+
 def _device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -185,6 +201,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         record = read_checkpoint(last)
         if record.get("train_config", {}).get("model") != config.model:
             raise ValueError(f"{last}: a {record.get('kind')} run; use another --out for {config.model}")
+        _check_schedule_resumes(last, record.get("train_config", {}), config)
         model.load_state_dict(record["state_dict"])
         optimiser.load_state_dict(record["optimizer"])
         epoch, step_in_epoch = record["epoch"], record["step_in_epoch"]

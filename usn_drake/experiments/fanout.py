@@ -107,14 +107,17 @@ def _init_worker(threads: int, parent: int) -> None:
 def _sigterm_interrupts():
     """SIGTERM raises KeyboardInterrupt here while the pool runs, so the pool's workers are stopped
     on the way out (the default action would end this process alone and orphan them)."""
-    if threading.current_thread() is not threading.main_thread():
+    previous = signal.getsignal(signal.SIGTERM)
+    # Off the main thread no handler can be set; a handler from C (None) cannot be restored; an
+    # ignored SIGTERM was ignored on purpose.
+    if threading.current_thread() is not threading.main_thread() or previous in (None, signal.SIG_IGN):
         yield
         return
 
     def interrupt(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
 
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
     try:
         yield
     finally:
@@ -129,6 +132,9 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
             process.terminate()
     for process in list((getattr(pool, "_processes", None) or {}).values()):
         process.join(5.0)
+        if process.is_alive():   # it handled SIGTERM itself (e.g. a pool of its own) and kept going
+            process.kill()
+            process.join(1.0)
 
 
 def fan_out(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterator[dict[str, Any]]:
@@ -158,9 +164,12 @@ def _in_pool(fn: WorkFn, items: list[tuple[str, Params]], workers: int, threads:
     with _sigterm_interrupts(), ProcessPoolExecutor(
             workers, mp_context=get_context("spawn"), initializer=_init_worker,
             initargs=(threads or os.cpu_count() or 1, os.getpid())) as pool:
-        item_of = {pool.submit(call_item, fn, key, params, threads): (key, params) for key, params in items}
-        pending = set(item_of)
+        item_of, pending = {}, set()
         try:
+            # submit starts the workers, so an interrupt during it must stop them too.
+            for key, params in items:
+                item_of[pool.submit(call_item, fn, key, params, threads)] = (key, params)
+            pending = set(item_of)
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
@@ -170,7 +179,7 @@ def _in_pool(fn: WorkFn, items: list[tuple[str, Params]], workers: int, threads:
                         key, params = item_of[future]
                         yield {"key": key, "error": f"worker process died: {exc}", "params": params}
         except BaseException:   # Ctrl+C, SIGTERM, or the reader stopped early (GeneratorExit)
-            for future in pending:
+            for future in item_of:   # (a finished one ignores it)
                 future.cancel()
             _stop_workers(pool)
             raise

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -34,8 +35,8 @@ def run_items(fn: WorkFn, items: list[tuple[str, Params]], store: ResultStore, h
     t0 = time.perf_counter()
     ran = failed = 0
     with tqdm(total=len(selected), initial=len(selected) - len(todo), desc=desc, unit="item",
-              disable=not progress, smoothing=0.1) as bar:
-        for row in fan_out(fn, todo, how):
+              disable=not progress, smoothing=0.1) as bar, contextlib.closing(fan_out(fn, todo, how)) as rows:
+        for row in rows:   # closing: an interrupt here stops a pool's workers now, not at garbage collection
             if "error" in row:
                 store.append_error(row)
                 failed += 1
