@@ -5,9 +5,9 @@ the dataset's spec, and the view is re-rendered from that seed with the
 dataset's code, which gives the partial cloud and the grid frame the meshes
 need (the shards keep only the grids). With ``--data`` the spec is the
 folder's and every re-rendered input is checked against the stored one;
-without it, the spec is the shipped checkpoint's training data (the model
-card's ``data make --views 24``), so ``train`` examples are the very views the
-network was trained on. The networks are loaded once per process.
+without it, the spec is the shipped USN's training data (the model card's
+``data make --views 24 --augment``), so ``train`` examples are the very
+(augmented) views the network was trained on. The networks are loaded once per process.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-TRAINING_SPEC = {"views_train": 24}    # models/completion/README.md: the shipped networks' data
+TRAINING_SPEC = {"views_train": 24, "augment": True}   # models/completion/README.md: the shipped USN's data
 
 
 @dataclass(frozen=True)
