@@ -168,6 +168,30 @@ def test_jaccard_and_uncertainty_end_to_end(tmp_path):
     assert sum(row["var_bin_wrong"]) <= row["wrong_voxels"]
 
 
+def test_jaccard_on_an_augmented_dataset_rerenders_its_training_views(tmp_path):
+    """E1's items re-render each view from its seed; an augmented train view must be re-rendered
+    with the augmentation (and scored against the rescaled object), else it is not the stored one."""
+    from usn_drake.cli import main
+    from usn_drake.data.dataset import DatasetSpec, build_dataset
+    from usn_drake.experiments import completion_items
+
+    spec = DatasetSpec(procedural_per_family=1, procedural_holdout_per_family=1, use_ycb=False, views_train=1,
+                       views_holdout_view=1, views_holdout_model=1, shard_size=64, augment=True)
+    build_dataset(tmp_path / "aug", spec, workers=1, progress=False)
+    args = ["--data", str(tmp_path / "aug"), "--splits", "train", "--per-split", "2", "--samples", "2", "--quiet"]
+    assert main(["experiment", "jaccard", "--out", str(tmp_path / "e1"), *args]) == 0
+    doc = json.loads((tmp_path / "e1" / "summary.json").read_text())
+    assert doc["complete"] and doc["errors"] == []
+    # The truth is the mesh that was rendered: rescaled, so not the catalogue's.
+    config = completion_items.CompletionItemsConfig(data=str(tmp_path / "aug"), per_split=2, splits=("train",))
+    [(_, params), _] = completion_items.items(config)
+    truth, ex = completion_items.render(params)
+    from usn_drake.data import catalog
+
+    plain = catalog.load_object(params["object"])
+    assert not np.allclose(truth.extents, plain.extents)
+
+
 def test_trial_items_load_as_the_named_scenario(tmp_path):
     from usn_drake.experiments import trials
     from usn_drake.station.scenario import SCENARIO_DIR, load_scenario

@@ -85,6 +85,12 @@ class Example:
     frame: GridFrame
     X_WC: np.ndarray
     points_W: np.ndarray = field(repr=False)
+    mesh: object = field(default=None, repr=False)   # the mesh rendered (rescaled when augmented): the truth
+
+
+def augmentation_for(spec: DatasetSpec, split: str) -> ViewAugmentation | None:
+    """Only training views are randomised: the holdout splits keep the station's camera model."""
+    return ViewAugmentation() if spec.augment and split == "train" else None
 
 
 def make_example(mesh, rng: np.random.Generator, spec: DatasetSpec,
@@ -115,7 +121,7 @@ def make_example(mesh, rng: np.random.Generator, spec: DatasetSpec,
     frame = varley_fit(view.points_W, X_WC[:3, :3], size=spec.grid_size)
     inputs, _ = occupancy_from_points(view.points_W, frame)
     targets = solid_voxelize(mesh, frame)
-    return Example(inputs, targets, frame, X_WC, view.points_W)
+    return Example(inputs, targets, frame, X_WC, view.points_W, mesh)
 
 
 def shard_path(out: Path, split: str, index: int) -> Path:
@@ -125,8 +131,7 @@ def shard_path(out: Path, split: str, index: int) -> Path:
 def _build_shard(args: tuple[DatasetSpec, str, int, list[Job], str]) -> tuple[str, int, int]:
     spec, split, index, jobs, out = args
     inputs, targets, frames, poses, object_ids = [], [], [], [], []
-    # Only training views are randomised: the holdout splits keep the station's camera model.
-    augmentation = ViewAugmentation() if spec.augment and split == "train" else None
+    augmentation = augmentation_for(spec, split)
     for job in jobs:
         mesh = catalog.load_object(job.object_name)
         ex = make_example(mesh, np.random.default_rng(job.seed), spec, augmentation=augmentation)

@@ -103,13 +103,16 @@ def network(kind: str, checkpoint: str = ""):
 def render(params: dict[str, Any]):
     """The example's truth mesh and its re-rendered view (checked against the stored input with --data)."""
     from usn_drake.data import catalog
-    from usn_drake.data.dataset import make_example
+    from usn_drake.data.dataset import augmentation_for, make_example
 
     cfg = params["config"]
     spec = spec_of(CompletionItemsConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()
                                             if k in {f.name for f in fields(CompletionItemsConfig)}}))
-    truth = catalog.load_object(params["object"])
-    ex = make_example(truth, np.random.default_rng(params["view_seed"]), spec)
+    # As the dataset rendered it: an augmented train view rescales the object, so the truth is the
+    # rescaled mesh.
+    ex = make_example(catalog.load_object(params["object"]), np.random.default_rng(params["view_seed"]), spec,
+                      augmentation=augmentation_for(spec, params["split"]))
+    truth = ex.mesh
     if cfg["data"]:
         stored = _stored(cfg["data"], params["split"], params["index"])
         if not np.array_equal(stored[0], ex.inputs):
