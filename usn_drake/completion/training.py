@@ -231,8 +231,9 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
             idx = np.sort(order[step * config.batch_size:(step + 1) * config.batch_size])
             x = augment_inputs(batch_tensor(train_data, "inputs", idx, device), config.input_dropout, aug_gen)
             y = batch_tensor(train_data, "targets", idx, device)
+            rate = learning_rate(config, epoch, step, steps_per_epoch)
             for group in optimiser.param_groups:
-                group["lr"] = learning_rate(config, epoch, step, steps_per_epoch)
+                group["lr"] = rate
             loss = bce_clamped(model(x), y)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()

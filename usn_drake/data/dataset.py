@@ -20,6 +20,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from usn_drake.data import catalog
 from usn_drake.data.views import (CameraIntrinsics, DepthNoise, ViewAugmentation, render_partial_view,
@@ -85,7 +86,7 @@ class Example:
     frame: GridFrame
     X_WC: np.ndarray
     points_W: np.ndarray = field(repr=False)
-    mesh: object = field(default=None, repr=False)   # the mesh rendered (rescaled when augmented): the truth
+    mesh: trimesh.Trimesh | None = field(default=None, repr=False)   # the mesh rendered (rescaled when augmented)
 
 
 def augmentation_for(spec: DatasetSpec, split: str) -> ViewAugmentation | None:
