@@ -359,3 +359,93 @@ def test_changing_stiffness_or_friction_reuses_the_convex_decomposition(tmp_path
     assert "<drake:hydroelastic_modulus>2e+07<" in stiff.sdf_path.read_text()
     with pytest.raises(AssertionError, match="ran again"):   # other decomposition settings do re-run it
         build_object_model("ell", mesh, ObjectModelOptions(max_convex_pieces=4))
+
+
+def _own_meshes(folder):
+    """Three closed meshes in metres, as a user would export them: two to train on, one held out."""
+    (folder / "mine").mkdir(parents=True)
+    (folder / "held").mkdir()
+    trimesh.creation.box((0.06, 0.04, 0.12)).export(folder / "mine" / "block.obj")
+    trimesh.creation.cylinder(0.03, 0.10).export(folder / "mine" / "can.stl")
+    trimesh.creation.icosphere(radius=0.04).export(folder / "held" / "ball.ply")
+    (folder / "mine" / "notes.txt").write_text("not a mesh")
+
+
+def test_own_meshes_make_a_dataset_split_by_object(tmp_path):
+    """``--meshes`` objects are trained on and seen again from new views; ``--meshes-holdout``
+    ones only in holdout_model. Each example's target is the file's closed shape, re-centred on
+    its footprint like the YCB objects."""
+    from usn_drake.data.user_meshes import find_mesh_files
+
+    _own_meshes(tmp_path)
+    spec = DatasetSpec(procedural_per_family=0, procedural_holdout_per_family=0, use_ycb=False, views_train=2,
+                       views_holdout_view=1, views_holdout_model=2,
+                       meshes_train=find_mesh_files(str(tmp_path / "mine"), "--meshes"),
+                       meshes_holdout=find_mesh_files(str(tmp_path / "held" / "ball.ply"), "--meshes-holdout"))
+    build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
+    train, held = load_split(tmp_path / "ds", "train"), load_split(tmp_path / "ds", "holdout_model")
+    block, can = (f"mesh:{(tmp_path / 'mine' / n).resolve()}" for n in ("block.obj", "can.stl"))
+    assert train.object_names == [block, block, can, can]
+    assert set(load_split(tmp_path / "ds", "holdout_view").object_names) == {block, can}
+    assert held.object_names == [f"mesh:{(tmp_path / 'held' / 'ball.ply').resolve()}"] * 2
+    mesh = catalog.load_object(block)
+    np.testing.assert_allclose(mesh.bounds, [[-0.03, -0.02, 0.0], [0.03, 0.02, 0.12]], atol=1e-9)
+    for data, volume in ((train, 0.06 * 0.04 * 0.12), (held, 4 / 3 * np.pi * 0.04 ** 3)):
+        solid = data.unpack("targets", 0).sum() * data.frame(0).voxel_size ** 3
+        assert abs(solid / volume - 1) < 0.15
+    # The training log's own-mesh subset and evaluate's group know them apart from YCB objects.
+    from usn_drake.app.completion_eval import object_family, object_group
+    from usn_drake.completion.training import holdout_subsets
+
+    assert set(holdout_subsets(held.object_names)) == {"holdout_own_meshes"}
+    assert object_group(block) == object_family(block) == "own_mesh"
+    assert object_group("025_mug") == "ycb"
+
+
+def test_own_meshes_are_checked_before_any_example_and_on_resume(tmp_path):
+    from usn_drake.data.user_meshes import find_mesh_files
+
+    _own_meshes(tmp_path)
+    mm = tmp_path / "mine_mm" / "block_mm.obj"
+    mm.parent.mkdir()
+    trimesh.creation.box((60, 40, 120)).export(mm)
+    good = str((tmp_path / "mine" / "block.obj").resolve())
+    with pytest.raises(DatasetError, match=r"block_mm\.obj: the mesh spans 120 m.*millimetres"):
+        build_dataset(tmp_path / "bad", DatasetSpec(procedural_per_family=0, procedural_holdout_per_family=0,
+                                                    use_ycb=False, views_train=1, shard_size=1,
+                                                    meshes_train=(good, str(mm))), workers=1, progress=False)
+    assert not (tmp_path / "bad").exists()     # not even the good mesh's shard or a manifest
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "block.txt").write_text("not a mesh")
+    with pytest.raises(DatasetError, match=r"--meshes .*docs: no mesh files in this folder"):
+        find_mesh_files(str(tmp_path / "mine_mm") + "," + str(tmp_path / "docs"), "--meshes")
+    with pytest.raises(DatasetError, match="--meshes .*no such file"):
+        find_mesh_files(str(tmp_path / "nowhere"), "--meshes")
+    with pytest.raises(DatasetError, match="both a training mesh and a holdout mesh"):
+        DatasetSpec(meshes_train=(str(mm),), meshes_holdout=(str(mm),))
+    # A file edited between two runs of one build would put two shapes under one name.
+    spec = DatasetSpec(procedural_per_family=0, procedural_holdout_per_family=0, use_ycb=False, views_train=1,
+                       views_holdout_view=0, views_holdout_model=1,
+                       meshes_train=find_mesh_files(str(tmp_path / "mine"), "--meshes"))
+    build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
+    build_dataset(tmp_path / "ds", spec, workers=1, progress=False)       # unchanged: resumes
+    trimesh.creation.box((0.05, 0.05, 0.05)).export(tmp_path / "mine" / "block.obj")
+    with pytest.raises(DatasetError, match=r"block\.obj: changed since"):
+        build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
+
+
+def test_a_dataset_made_before_own_meshes_still_resumes(tmp_path):
+    """dataset.json files written before the spec had mesh lists resume, as the same spec."""
+    spec = DatasetSpec(procedural_per_family=1, procedural_holdout_per_family=0, use_ycb=False, views_train=1,
+                       views_holdout_view=0, views_holdout_model=0, shard_size=64)
+    build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
+    path = tmp_path / "ds" / "dataset.json"
+    manifest = json.loads(path.read_text())
+    for key in ("meshes_train", "meshes_holdout"):
+        del manifest["spec"][key]
+    path.write_text(json.dumps(manifest))
+    build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
+    with pytest.raises(DatasetError, match="other settings"):
+        build_dataset(tmp_path / "ds", DatasetSpec(procedural_per_family=2, procedural_holdout_per_family=0,
+                                                   use_ycb=False, views_train=1, views_holdout_view=0,
+                                                   views_holdout_model=0, shard_size=64), workers=1, progress=False)

@@ -125,14 +125,21 @@ def _cmd_objects(args: argparse.Namespace) -> int:
 def _cmd_data_make(args: argparse.Namespace) -> int:
     from usn_drake.data.dataset import SPLITS, DatasetSpec, build_dataset
 
+    from usn_drake.data.user_meshes import find_mesh_files
+
     spec = DatasetSpec(procedural_per_family=args.procedural, procedural_holdout_per_family=args.procedural_holdout,
                        use_ycb=not args.no_ycb, views_train=args.views, views_holdout_view=args.views_holdout_view,
                        views_holdout_model=args.views_holdout_model, noise=not args.no_noise, seed=args.seed,
-                       shard_size=args.shard_size, augment=args.augment)
+                       shard_size=args.shard_size, augment=args.augment,
+                       meshes_train=find_mesh_files(args.meshes, "--meshes") if args.meshes else (),
+                       meshes_holdout=(find_mesh_files(args.meshes_holdout, "--meshes-holdout")
+                                       if args.meshes_holdout else ()))
     splits = args.splits.split(",") if args.splits else list(SPLITS)
     for s in splits:
         if s not in SPLITS:
             raise UserError(f"--splits: unknown split {s!r} (splits: {', '.join(SPLITS)})")
+    if "train" in splits and not spec.models("train"):
+        raise UserError("no training objects: --procedural 0 with --no-ycb needs --meshes")
     check_output_folder(args.out, "data make")    # resumable in place: new, empty or a dataset
     t = time.perf_counter()
     manifest = build_dataset(Path(args.out), spec, splits=splits, workers=args.workers)
@@ -382,9 +389,14 @@ def build_parser() -> argparse.ArgumentParser:
     data = sub.add_parser("data", help="shape-completion datasets").add_subparsers(dest="data_command", required=True)
     make = data.add_parser("make", help="render partial views and voxel grids into compressed shards (resumable)")
     make.add_argument("--out", required=True, help="dataset folder (rerun the same command to resume)")
-    make.add_argument("--procedural", type=positive_int, default=40, help="training models per procedural family")
+    make.add_argument("--procedural", type=non_negative_int, default=40, help="training models per procedural family")
     make.add_argument("--procedural-holdout", type=non_negative_int, default=4, help="holdout models per procedural family")
-    make.add_argument("--no-ycb", action="store_true", help="procedural objects only")
+    make.add_argument("--no-ycb", action="store_true", help="no YCB objects")
+    make.add_argument("--meshes", metavar="PATHS",
+                      help="your own objects to train on: comma-separated mesh files or folders of them "
+                           "(.obj, .stl, .ply, .off, .glb; metres, closed), in the train and holdout_view splits")
+    make.add_argument("--meshes-holdout", metavar="PATHS",
+                      help="your own objects never trained on, in the holdout_model split (same form as --meshes)")
     make.add_argument("--views", type=positive_int, default=16, help="views per training model (train split)")
     make.add_argument("--views-holdout-view", type=non_negative_int, default=2, help="new views per training model")
     make.add_argument("--views-holdout-model", type=non_negative_int, default=8, help="views per holdout model")

@@ -33,23 +33,28 @@ from usn_drake.geometry.shape_metrics import (completion_mesh, grid_jaccard, mes
                                               variance_error_auroc, visible_hull_mesh)
 
 SPLIT_ORDER = ("train", "holdout_view", "holdout_model")
-GROUPS = ("ycb", "seen_family", "unseen_family")
+GROUPS = ("ycb", "seen_family", "unseen_family", "own_mesh")
 
 
 def object_group(name: str) -> str:
-    """'ycb', 'seen_family' (a new seed of a training family) or 'unseen_family' (holdout-only family)."""
+    """'ycb', 'seen_family' (a new seed of a training family), 'unseen_family' (holdout-only
+    family) or 'own_mesh' (the user's mesh file)."""
+    from usn_drake.data.catalog import object_source
     from usn_drake.data.procedural import HOLDOUT_FAMILIES, parse_procedural_name
 
-    if not name.startswith("proc_"):
-        return "ycb"
+    source = object_source(name)
+    if source != "procedural":
+        return "own_mesh" if source == "mesh" else "ycb"
     return "unseen_family" if parse_procedural_name(name).family in HOLDOUT_FAMILIES else "seen_family"
 
 
 def object_family(name: str) -> str:
-    """A procedural object's family; 'ycb' for YCB objects."""
+    """A procedural object's family; 'ycb' for YCB objects, 'own_mesh' for the user's mesh files."""
+    from usn_drake.data.catalog import object_source
     from usn_drake.data.procedural import parse_procedural_name
 
-    return parse_procedural_name(name).family if name.startswith("proc_") else "ycb"
+    source = object_source(name)
+    return parse_procedural_name(name).family if source == "procedural" else "own_mesh" if source == "mesh" else "ycb"
 
 
 def holdout_groups(names: list[str]) -> dict[str, np.ndarray]:
@@ -220,18 +225,20 @@ LABELS = {"va": "VA (Varley)", "sn": "SN (dropout off)", "usn": "USN (mean of {n
 
 def table_markdown(result: dict) -> str:
     """The grid table, then (when present) the holdout-model mesh table and the AUROC lines."""
-    head = list(SPLIT_ORDER) + [f"holdout_model: {g}" for g in GROUPS]
+    found = result.get("holdout_model_groups", {}).values()
+    groups = [k for k in GROUPS if k != "own_mesh" or any(k in g for g in found)]   # own meshes: when there are some
+    head = list(SPLIT_ORDER) + [f"holdout_model: {g}" for g in groups]
     rows = ["Grid Jaccard", "", "| method | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
     for name, splits in result["table"].items():
         label = LABELS[name].format(n=result["usn_samples"])
         g = result.get("holdout_model_groups", {}).get(name, {})
         cells = [f"{splits[s]['jaccard']:.3f}" for s in SPLIT_ORDER]
-        cells += [f"{g[k]['jaccard']:.3f} (n={g[k]['examples']})" if k in g else "-" for k in GROUPS]
+        cells += [f"{g[k]['jaccard']:.3f} (n={g[k]['examples']})" if k in g else "-" for k in groups]
         rows.append(f"| {label} | " + " | ".join(cells) + " |")
     holdout = result.get("holdout_model")
     if holdout and "hull_mesh_jaccard" in holdout["all"]:
         rows += ["", "Mesh Jaccard on holdout models (observed points merged), by group and family", ""]
-        cols = ["all"] + list(holdout["groups"]) + sorted(holdout["families"])
+        cols = ["all"] + list(holdout["groups"]) + sorted(set(holdout["families"]) - set(holdout["groups"]))
         stats = {"all": holdout["all"], **holdout["groups"], **holdout["families"]}
         rows += ["| method | " + " | ".join(f"{c} (n={stats[c]['examples']})" for c in cols) + " |",
                  "|---|" + "---|" * len(cols)]

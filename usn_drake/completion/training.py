@@ -149,13 +149,18 @@ def evaluate_split(model, data: SplitData, device: torch.device, limit: int | No
 
 
 def holdout_subsets(names: list[str]) -> dict[str, np.ndarray]:
-    """Holdout-model example indices of the YCB objects and of the holdout-only families."""
+    """Holdout-model example indices of the YCB objects, of the holdout-only families and of
+    the user's own meshes."""
+    from usn_drake.data.catalog import object_source
     from usn_drake.data.procedural import HOLDOUT_FAMILIES, parse_procedural_name
 
-    ycb = [i for i, n in enumerate(names) if not n.startswith("proc_")]
-    unseen = [i for i, n in enumerate(names) if n.startswith("proc_")
+    sources = [object_source(n) for n in names]
+    ycb = [i for i, s in enumerate(sources) if s == "ycb"]
+    unseen = [i for i, (n, s) in enumerate(zip(names, sources)) if s == "procedural"
               and parse_procedural_name(n).family in HOLDOUT_FAMILIES]
-    return {k: np.array(v) for k, v in (("holdout_ycb", ycb), ("holdout_unseen_family", unseen)) if v}
+    own = [i for i, s in enumerate(sources) if s == "mesh"]
+    return {k: np.array(v) for k, v in (("holdout_ycb", ycb), ("holdout_unseen_family", unseen),
+                                        ("holdout_own_meshes", own)) if v}
 
 
 def _write_log(path: Path, rows: list[dict]) -> None:
@@ -255,8 +260,8 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
                "holdout_view_jaccard": round(metrics["holdout_view"]["jaccard"], 4),
                "holdout_model_bce": round(metrics["holdout_model"]["bce"], 5),
                "holdout_model_jaccard": round(metrics["holdout_model"]["jaccard"], 4),
-               **{f"{g}_jaccard": round(metrics[g]["jaccard"], 4) for g in ("holdout_ycb", "holdout_unseen_family")
-                  if g in metrics},
+               **{f"{g}_jaccard": round(metrics[g]["jaccard"], 4) for g in ("holdout_ycb", "holdout_unseen_family",
+                                                                            "holdout_own_meshes") if g in metrics},
                "lr_end": float(f"{optimiser.param_groups[0]['lr']:.3g}"),
                "epoch_wall_s": round(wall, 1), "train_examples_per_s": round(seen / max(wall, 1e-9), 1)}
         rows.append(row)

@@ -23,6 +23,7 @@ import numpy as np
 import trimesh
 
 from usn_drake.data import catalog
+from usn_drake.data.user_meshes import file_digest, mesh_file_problem, mesh_object_name
 from usn_drake.data.views import (CameraIntrinsics, DepthNoise, ViewAugmentation, render_partial_view,
                                   sample_viewpoint)
 from usn_drake.errors import DatasetError  # noqa: F401 (re-exported)
@@ -47,14 +48,26 @@ class DatasetSpec:
     shard_size: int = 256
     grid_size: int = GRID_SIZE
     augment: bool = False                  # randomised training views (ViewAugmentation); train split only
+    meshes_train: tuple[str, ...] = ()     # the user's own mesh files (absolute paths) trained on
+    meshes_holdout: tuple[str, ...] = ()   # ... and kept for the holdout_model split
+
+    def __post_init__(self):
+        # From a dataset.json the lists come back as lists: the spec stays hashable and comparable.
+        for name in ("meshes_train", "meshes_holdout"):
+            object.__setattr__(self, name, tuple(str(p) for p in getattr(self, name)))
+        both = sorted(set(self.meshes_train) & set(self.meshes_holdout))
+        if both:
+            raise DatasetError(f"{both[0]}: both a training mesh and a holdout mesh (the split is by object)")
 
     def models(self, split: str) -> tuple[str, ...]:
         ycb_train = catalog.ycb_training() if self.use_ycb else ()
         ycb_hold = catalog.YCB_HOLDOUT if self.use_ycb else ()
         if split in ("train", "holdout_view"):
-            return catalog.procedural_training(self.procedural_per_family) + ycb_train
+            return (catalog.procedural_training(self.procedural_per_family) + ycb_train
+                    + tuple(mesh_object_name(p) for p in self.meshes_train))
         if split == "holdout_model":
-            return catalog.procedural_holdout(self.procedural_holdout_per_family) + ycb_hold
+            return (catalog.procedural_holdout(self.procedural_holdout_per_family) + ycb_hold
+                    + tuple(mesh_object_name(p) for p in self.meshes_holdout))
         raise DatasetError(f"unknown split {split!r} (splits: {', '.join(SPLITS)})")
 
     def views(self, split: str) -> int:
@@ -165,13 +178,20 @@ def build_dataset(out: Path, spec: DatasetSpec, splits=SPLITS, workers: int | No
 
     out = Path(out)
     manifest_path = out / "dataset.json"
+    digests = _check_mesh_files(spec)
     if manifest_path.exists():
         old = read_manifest(out)
-        if old.get("spec") != asdict(spec):
+        if {**_spec_json(DatasetSpec()), **old.get("spec", {})} != _spec_json(spec):
             raise DatasetError(f"{out} holds a dataset made with other settings ({manifest_path}); "
                                "use another --out or the same options")
-    manifest = {"version": FORMAT_VERSION, "spec": asdict(spec), "complete": False,
+        changed = [p for p, d in old.get("mesh_files", {}).items() if digests.get(p) != d]
+        if changed:
+            raise DatasetError(f"{changed[0]}: changed since {out} was started (its digest in {manifest_path} "
+                               "differs); use another --out, or put the file back")
+    manifest = {"version": FORMAT_VERSION, "spec": _spec_json(spec), "complete": False,
                 "objects": {s: list(spec.models(s)) for s in splits}, "splits": {}}
+    if digests:
+        manifest["mesh_files"] = digests
     write_json(manifest_path, manifest)
 
     tasks, done = [], 0
@@ -199,6 +219,26 @@ def build_dataset(out: Path, spec: DatasetSpec, splits=SPLITS, workers: int | No
     manifest["complete"] = True
     write_json(manifest_path, manifest)
     return manifest
+
+
+def _spec_json(spec: DatasetSpec) -> dict:
+    """The spec as dataset.json holds it (tuples as lists)."""
+    return json.loads(json.dumps(asdict(spec)))
+
+
+def _check_mesh_files(spec: DatasetSpec) -> dict[str, str]:
+    """Every user mesh file's digest, after checking each can be an object: DatasetError names
+    every file at fault, before any example is made."""
+    problems, digests = [], {}
+    for path in spec.meshes_train + spec.meshes_holdout:
+        problem = mesh_file_problem(path) if Path(path).is_file() else "not found"
+        if problem:
+            problems.append(f"{path}: {problem}")
+        else:
+            digests[path] = file_digest(path)
+    if problems:
+        raise DatasetError("; ".join(problems))
+    return digests
 
 
 @dataclass
@@ -266,6 +306,9 @@ def read_manifest(data_dir: Path) -> dict:
         names = manifest["objects"].get(split)
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
             bad(f"objects.{split}", "expected a list of object names")
+    files = manifest.get("mesh_files", {})
+    if not isinstance(files, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in files.items()):
+        bad("mesh_files", "expected an object of mesh file paths and their digests")
     return manifest
 
 

@@ -70,16 +70,14 @@ def load_object_mesh(scenario: Scenario, scenario_path: Path | None) -> tuple[st
     o = scenario.object
     if o.source == "ycb":
         return o.name, load_ycb(o.name)
-    from usn_drake.data.ycb import centre_on_footprint, clean_mesh
+    from usn_drake.data.user_meshes import load_mesh_object
+    from usn_drake.errors import DatasetError
 
     path = Path(o.mesh_file)  # made absolute by load_scenario
     try:
-        mesh = trimesh.load_mesh(path, force="mesh")
-    except Exception as exc:  # trimesh raises many types for unreadable files
-        raise ScenarioError(f"object.mesh_file: cannot read {path}: {exc}") from None
-    mesh = centre_on_footprint(clean_mesh(mesh))
-    if not mesh.is_watertight:
-        raise ScenarioError(f"object.mesh_file: {path} is not watertight; the station needs a closed mesh")
+        mesh = load_mesh_object(path)
+    except DatasetError as exc:
+        raise ScenarioError(f"object.mesh_file: {exc}") from None
     return o.name or path.stem, mesh
 
 

@@ -356,28 +356,10 @@ COMPLETION_METHODS = ("usn", "sn", "va", "oracle")
 
 
 def _object_mesh_problem(mesh_file: Path) -> "str | None":
-    """Why the object's mesh file cannot be the object (None: it can), as the station will see it
-    after cleaning: readable, in metres, watertight."""
-    import trimesh
+    """Why the object's mesh file cannot be the object (None: it can), as the station will see it."""
+    from usn_drake.data.user_meshes import mesh_file_problem
 
-    from usn_drake.data.ycb import clean_mesh
-    from usn_drake.geometry.cloud_io import mesh_problem
-
-    try:
-        mesh = trimesh.load_mesh(mesh_file, force="mesh")
-    except Exception as exc:  # trimesh raises many types for unreadable files
-        return f"cannot read it ({type(exc).__name__}: {exc})"
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        return "holds no triangles"
-    too_big = mesh_problem(mesh)
-    if too_big and "spans" in too_big:       # units first: cleaning a millimetre mesh is no help
-        return f"the mesh {too_big}"
-    try:
-        cleaned = clean_mesh(mesh)
-    except Exception as exc:
-        return f"cannot be cleaned into a closed mesh ({type(exc).__name__}: {exc})"
-    problem = mesh_problem(cleaned)
-    return f"the mesh {problem}" if problem else None
+    return mesh_file_problem(mesh_file)
 
 
 def _in_range(path: Path, key: str, value, lo=None, hi=None, lo_open=False) -> None:
