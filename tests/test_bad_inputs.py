@@ -267,6 +267,10 @@ CASES = [
     case("evaluate-usn-missing", f"evaluate --data {DATA} --usn {{d}}/none.pt --no-va", "none.pt", "not found"),
     case("evaluate-samples-0", f"evaluate --data {DATA} --samples 0", "--samples"),
     case("evaluate-limit-negative", f"evaluate --data {DATA} --limit -1", "--limit"),
+    case("exp-usn-missing", "experiment jaccard --out {d}/new_exp --usn {d}/none.pt", "--usn", "none.pt",
+         "not found"),
+    case("exp-va-wrong-kind", "experiment grasp-sim --out {d}/new_exp --va {d}/small_usn.pt", "--va",
+         "small_usn.pt", "'usn' network"),
     # --- bench -------------------------------------------------------------------------------
     case("bench-unknown", "bench everything", "'everything'"),
     case("bench-scenario-missing", "bench station --scenario {d}/nowhere.yaml", "nowhere.yaml", "not found"),

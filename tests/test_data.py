@@ -449,3 +449,16 @@ def test_a_dataset_made_before_own_meshes_still_resumes(tmp_path):
         build_dataset(tmp_path / "ds", DatasetSpec(procedural_per_family=2, procedural_holdout_per_family=0,
                                                    use_ycb=False, views_train=1, views_holdout_view=0,
                                                    views_holdout_model=0, shard_size=64), workers=1, progress=False)
+
+
+def test_building_other_splits_later_keeps_the_ones_built_before(tmp_path):
+    """``--splits holdout_model`` into a dataset that has a train split adds the holdout split
+    and leaves train listed and loadable (it used to drop it from dataset.json)."""
+    spec = DatasetSpec(procedural_per_family=1, procedural_holdout_per_family=1, use_ycb=False, views_train=1,
+                       views_holdout_view=1, views_holdout_model=1, shard_size=64)
+    build_dataset(tmp_path / "ds", spec, splits=("train",), workers=1, progress=False)
+    train = load_split(tmp_path / "ds", "train")
+    manifest = build_dataset(tmp_path / "ds", spec, splits=("holdout_model",), workers=1, progress=False)
+    assert list(manifest["splits"]) == ["train", "holdout_model"]
+    assert np.array_equal(load_split(tmp_path / "ds", "train").inputs, train.inputs)
+    assert len(load_split(tmp_path / "ds", "holdout_model")) == len(jobs_for(spec, "holdout_model"))

@@ -389,3 +389,33 @@ def test_stopping_a_pooled_run_stops_its_workers(tmp_path, sig):
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+def test_jaccard_scores_a_given_network_on_own_meshes(tmp_path):
+    """``--usn`` reaches the workers (a barely trained network scores far below the shipped
+    one on the same views) and is a setting (its digest); own meshes are the group own_mesh."""
+    import hashlib
+
+    import trimesh
+
+    from usn_drake.cli import main
+    from usn_drake.completion.checkpoints import save_checkpoint
+    from usn_drake.completion.networks import USN, USNConfig
+
+    trimesh.creation.box((0.06, 0.05, 0.10)).export(tmp_path / "block.obj")
+    assert main(["data", "make", "--out", str(tmp_path / "ds"), "--procedural", "0", "--procedural-holdout", "0",
+                 "--no-ycb", "--meshes-holdout", str(tmp_path / "block.obj"), "--views", "1",
+                 "--views-holdout-model", "2", "--splits", "holdout_model", "--workers", "1"]) == 0
+    save_checkpoint(tmp_path / "untrained.pt", USN(USNConfig(width=0.125)))
+    args = ["--data", str(tmp_path / "ds"), "--splits", "holdout_model", "--per-split", "2", "--samples", "2",
+            "--quiet"]
+    scores = {}
+    for name, extra in (("shipped", []), ("untrained", ["--usn", str(tmp_path / "untrained.pt")])):
+        assert main(["experiment", "jaccard", "--out", str(tmp_path / name), *args, *extra]) == 0
+        rows = [json.loads(line) for line in (tmp_path / name / "rows.jsonl").read_text().splitlines()]
+        assert {r["group"] for r in rows} == {"own_mesh"} and len(rows) == 2
+        scores[name] = np.mean([r["sn_grid_jaccard"] for r in rows])
+        config = json.loads((tmp_path / name / "config.json").read_text())
+    assert scores["untrained"] < scores["shipped"] - 0.2
+    digest = hashlib.sha256((tmp_path / "untrained.pt").read_bytes()).hexdigest()[:16]
+    assert config["usn_checkpoint"] == str(tmp_path / "untrained.pt") and config["networks"]["usn"] == digest

@@ -106,6 +106,24 @@ def test_mesh_file_is_relative_to_the_file_naming_it(tmp_path):
     overlay.write_text("object:\n  source: mesh\n  name: block\n  mesh_file: block.obj\n")
     s = load_scenario(DEFAULT_SCENARIO, overlay)
     assert Path(s.object.mesh_file) == (tmp_path / "block.obj").resolve()
+    assert s.object.name == "block"
+
+
+def test_a_mesh_object_is_not_called_by_the_name_an_earlier_file_gave_another_object(tmp_path):
+    """The default scenario names the mustard bottle; an overlay that swaps in a mesh without
+    a name of its own gets the file's stem, not the bottle's name (in every output and cache)."""
+    import trimesh
+
+    from usn_drake.station.builder import load_object_mesh
+
+    trimesh.creation.box(extents=[0.05, 0.05, 0.1]).export(tmp_path / "block.obj")
+    overlay = tmp_path / "mesh.yaml"
+    overlay.write_text("object:\n  source: mesh\n  mesh_file: block.obj\n")
+    s = load_scenario(DEFAULT_SCENARIO, overlay)
+    assert load_object_mesh(s, overlay)[0] == "block"
+    renamed = tmp_path / "name.yaml"
+    renamed.write_text("object:\n  name: my_block\n")
+    assert load_object_mesh(load_scenario(DEFAULT_SCENARIO, overlay, renamed), renamed)[0] == "my_block"
 
 
 def test_trial_sections_default_to_the_paper_protocol(default_scenario):

@@ -179,6 +179,7 @@ def build_dataset(out: Path, spec: DatasetSpec, splits=SPLITS, workers: int | No
     out = Path(out)
     manifest_path = out / "dataset.json"
     digests = _check_mesh_files(spec)
+    old = None
     if manifest_path.exists():
         old = read_manifest(out)
         if {**_spec_json(DatasetSpec()), **old.get("spec", {})} != _spec_json(spec):
@@ -188,8 +189,11 @@ def build_dataset(out: Path, spec: DatasetSpec, splits=SPLITS, workers: int | No
         if changed:
             raise DatasetError(f"{changed[0]}: changed since {out} was started (its digest in {manifest_path} "
                                "differs); use another --out, or put the file back")
+    # Splits built by an earlier run with other --splits stay listed (their shards are on disk).
+    kept = [s for s in SPLITS if s not in splits and old is not None and s in old["splits"]]
     manifest = {"version": FORMAT_VERSION, "spec": _spec_json(spec), "complete": False,
-                "objects": {s: list(spec.models(s)) for s in splits}, "splits": {}}
+                "objects": {s: old["objects"][s] for s in kept}, "splits": {s: old["splits"][s] for s in kept}}
+    manifest["objects"].update({s: list(spec.models(s)) for s in splits})
     if digests:
         manifest["mesh_files"] = digests
     write_json(manifest_path, manifest)
@@ -205,7 +209,7 @@ def build_dataset(out: Path, spec: DatasetSpec, splits=SPLITS, workers: int | No
                 done += len(chunk)
             else:
                 tasks.append((spec, split, i, chunk, str(out)))
-    total = sum(v["examples"] for v in manifest["splits"].values())
+    total = sum(manifest["splits"][s]["examples"] for s in splits)
     workers = workers or min(len(os.sched_getaffinity(0)), max(1, len(tasks)))
     bar = tqdm(total=total, initial=done, unit="ex", desc="dataset", disable=not progress, smoothing=0.1)
     if workers <= 1:

@@ -47,6 +47,31 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _networks(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--usn", metavar="CHECKPOINT", help="USN (and SN) weights, e.g. your fine-tuned best.pt "
+                                                       "(default: the shipped models/completion/usn.pt)")
+    p.add_argument("--va", metavar="CHECKPOINT", help="VA weights (default: the shipped models/completion/va.pt)")
+
+
+def checkpoint_options(args: argparse.Namespace) -> dict[str, str]:
+    """``usn_checkpoint`` / ``va_checkpoint`` settings from ``--usn`` / ``--va``, each checked to
+    be a readable checkpoint of that kind before any work starts (absolute paths, so workers and
+    a resumed run find them)."""
+    from usn_drake.completion.checkpoints import load_checkpoint
+    from usn_drake.errors import CheckpointError
+
+    out = {}
+    for kind in ("usn", "va"):
+        path = getattr(args, kind, None)
+        if path:
+            try:
+                load_checkpoint(path, expect_kind=kind)
+            except CheckpointError as exc:
+                raise ExperimentError(f"--{kind}: {exc}") from None
+            out[f"{kind}_checkpoint"] = str(Path(path).resolve())
+    return out
+
+
 def add_experiment_parser(sub) -> argparse.ArgumentParser:
     """Add ``experiment`` and its four experiments to the ``usn-drake`` sub-command set."""
     ex = sub.add_parser("experiment", help="the paper's experiments: CSV, markdown tables and PNG figures "
@@ -68,6 +93,7 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
     gs.add_argument("--volume-shortlist", type=non_negative_int, default=60,
                     help="candidates (largest volume on the mean shape) scored by volume on every sample; 0: all")
     gs.add_argument("--mu", type=float, default=1.0)
+    _networks(gs)
     gs.set_defaults(experiment_func=_grasp_sim)
 
     tr = which.add_parser("trials", help="E3 (Table III): full Drake trials per object, yaw, viewpoint and method")
@@ -91,6 +117,7 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
         p.add_argument("--per-split", type=positive_int, default=100, help="examples per split (default 100)")
         p.add_argument("--samples", type=positive_int, default=10, help="USN samples (default 10)")
         p.add_argument("--splits", type=_names, default=("train", "holdout_view", "holdout_model"))
+        _networks(p)
         p.set_defaults(experiment_func=func)
     ex.set_defaults(func=run_experiment_command)
     return ex
@@ -171,7 +198,7 @@ def _grasp_sim(args: argparse.Namespace) -> int:
         split=args.split, objects=args.objects or YCB_HOLDOUT, views=args.views, candidates=args.candidates,
         samples=tuple(sorted(set(args.samples))), seed=args.seed, dropout_seed=args.dropout_seed,
         dropout_rate=args.dropout_rate, mu=args.mu, volume_shortlist=args.volume_shortlist,
-        methods=tuple(args.methods))
+        methods=tuple(args.methods), **checkpoint_options(args))
     items = grasp_sim.items(config)
     run_and_report(args, "grasp-sim", config.as_json(), items, grasp_sim.grasp_sim_item,
                    lambda rows: grasp_sim.summarize(rows, config), grasp_sim.write_outputs)

@@ -42,8 +42,10 @@ class CompletionItemsConfig:
 
     @classmethod
     def from_args(cls, args):
+        from usn_drake.experiments.command import checkpoint_options
+
         return cls(data=str(Path(args.data).resolve()) if args.data else "", per_split=args.per_split,
-                   samples=args.samples, splits=tuple(args.splits))
+                   samples=args.samples, splits=tuple(args.splits), **checkpoint_options(args))
 
     def as_json(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}

@@ -241,6 +241,12 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
         checkpoint = scenario.completion.checkpoint
         if checkpoint and not Path(checkpoint).is_absolute():
             scenario.completion.checkpoint = str((path.parent / checkpoint).resolve())
+    o = scenario.object
+    if o.source == "mesh":
+        named = origins.keys.get("object.name", (-1, 0))[0]
+        chosen = max(origins.keys.get(k, (-1, 0))[0] for k in ("object.source", "object.mesh_file"))
+        if named < chosen:      # a name from before the mesh was chosen is another object's: the file's stem stands
+            o.name = ""
     validate_scenario(scenario, origins)
     return scenario
 
