@@ -506,5 +506,5 @@ def test_the_table_is_large_and_covers_every_subcommand():
     commands = {c.argv[0] if c.argv[0] != "data" else " ".join(c.argv[:2]) for c in CASES}
     commands = {"load_scenario" if c.startswith("load_scenario") else c for c in commands}
     assert commands == {"run", "objects", "data make", "data show", "complete", "grasp", "quality", "train",
-                        "evaluate", "bench", "load_scenario"}
+                        "evaluate", "bench", "experiment", "load_scenario"}
     assert len(CASES) >= 80 and len({c.id for c in CASES}) == len(CASES)

@@ -151,7 +151,7 @@ def test_shards_round_trip_and_resume(tmp_path):
     build_dataset(out, spec, workers=1, progress=False)
     assert np.array_equal(load_split(out, "train").inputs, train.inputs)
     assert (out / "train" / "shard-00002.npz").stat().st_mtime_ns == kept
-    with pytest.raises(DatasetError, match="other settings"):
+    with pytest.raises(DatasetError, match=r"other settings .*: .*seed.* differ"):
         build_dataset(out, DatasetSpec(seed=5), workers=1, progress=False)
     assert json.loads((out / "dataset.json").read_text())["complete"]
 
@@ -432,6 +432,39 @@ def test_own_meshes_are_checked_before_any_example_and_on_resume(tmp_path):
     trimesh.creation.box((0.05, 0.05, 0.05)).export(tmp_path / "mine" / "block.obj")
     with pytest.raises(DatasetError, match=r"block\.obj: changed since"):
         build_dataset(tmp_path / "ds", spec, workers=1, progress=False)
+    from usn_drake.app.completion_eval import dataset_spec
+
+    with pytest.raises(DatasetError, match=r"block\.obj: changed since"):
+        dataset_spec(tmp_path / "ds")        # evaluate and E1 re-render views from the file
+    (tmp_path / "mine" / "block.obj").unlink()
+    with pytest.raises(DatasetError, match=r"block\.obj: a mesh of .* not found"):
+        dataset_spec(tmp_path / "ds")
+    # A copy of a training mesh among the holdout ones is the same object under another name.
+    copy = tmp_path / "held" / "can_again.stl"
+    copy.write_bytes((tmp_path / "mine" / "can.stl").read_bytes())
+    with pytest.raises(DatasetError, match=r"can_again\.stl: the same file as the training mesh .*can\.stl"):
+        build_dataset(tmp_path / "leak", DatasetSpec(procedural_per_family=0, procedural_holdout_per_family=0,
+                                                     use_ycb=False, meshes_train=(str(tmp_path / "mine" / "can.stl"),),
+                                                     meshes_holdout=(str(copy),)), workers=1, progress=False)
+    with pytest.raises(DatasetError, match="spec.meshes_train: expected a list"):
+        DatasetSpec(meshes_train=str(copy))
+
+
+def test_mesh_files_by_link_with_commas_and_beside_hidden_files(tmp_path):
+    """A link named .obj to a file stored under a hash name keeps its type; a folder whose
+    name has a comma is one path; macOS's ._ files are skipped."""
+    from usn_drake.data.user_meshes import find_mesh_files, load_mesh_object, mesh_object_name
+
+    store, folder = tmp_path / "store", tmp_path / "scans, 2026"
+    store.mkdir()
+    folder.mkdir()
+    trimesh.creation.box((0.05, 0.05, 0.08)).export(store / "blob.obj")
+    (store / "blob.obj").rename(store / "3f9a0c")
+    (folder / "box.obj").symlink_to(store / "3f9a0c")
+    (folder / "._box.obj").write_bytes(b"\x00\x05\x16\x07 resource fork")
+    [path] = find_mesh_files(str(folder), "--meshes")
+    assert path == str(folder / "box.obj") and mesh_object_name(path) == f"mesh:{folder / 'box.obj'}"
+    assert load_mesh_object(path).extents == pytest.approx([0.05, 0.05, 0.08])
 
 
 def test_a_dataset_made_before_own_meshes_still_resumes(tmp_path):
@@ -458,6 +491,16 @@ def test_building_other_splits_later_keeps_the_ones_built_before(tmp_path):
                        views_holdout_view=1, views_holdout_model=1, shard_size=64)
     build_dataset(tmp_path / "ds", spec, splits=("train",), workers=1, progress=False)
     train = load_split(tmp_path / "ds", "train")
+    # An interrupted run of train and holdout_model, then holdout_model alone: train stays.
+    from usn_drake.data import dataset as dataset_module
+
+    def interrupted(task):
+        raise KeyboardInterrupt
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dataset_module, "_build_shard", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            build_dataset(tmp_path / "ds", spec, splits=("train", "holdout_model"), workers=1, progress=False)
     manifest = build_dataset(tmp_path / "ds", spec, splits=("holdout_model",), workers=1, progress=False)
     assert list(manifest["splits"]) == ["train", "holdout_model"]
     assert np.array_equal(load_split(tmp_path / "ds", "train").inputs, train.inputs)

@@ -124,6 +124,9 @@ def test_a_mesh_object_is_not_called_by_the_name_an_earlier_file_gave_another_ob
     renamed = tmp_path / "name.yaml"
     renamed.write_text("object:\n  name: my_block\n")
     assert load_object_mesh(load_scenario(DEFAULT_SCENARIO, overlay, renamed), renamed)[0] == "my_block"
+    from usn_drake.station.scenario import object_display_name
+
+    assert object_display_name(s) == "block"     # what the hardware twin, with no object model, reports
 
 
 def test_trial_sections_default_to_the_paper_protocol(default_scenario):

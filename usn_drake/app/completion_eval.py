@@ -28,7 +28,8 @@ from usn_drake.completion.checkpoints import load_checkpoint
 from usn_drake.completion.networks import set_mc_dropout
 from usn_drake.completion.training import evaluate_split
 from usn_drake.data import catalog
-from usn_drake.data.dataset import DatasetError, DatasetSpec, jobs_for, load_split, make_example
+from usn_drake.data.dataset import (DatasetError, DatasetSpec, check_mesh_files_unchanged, jobs_for, load_split,
+                                    make_example, read_manifest)
 from usn_drake.geometry.shape_metrics import (completion_mesh, grid_jaccard, mesh_jaccard, near_shape_mask,
                                               variance_error_auroc, visible_hull_mesh)
 
@@ -82,6 +83,8 @@ def dataset_spec(data: Path) -> DatasetSpec:
     unknown = set(spec) - known
     if unknown:
         raise DatasetError(f"{path}: spec keys {sorted(unknown)} unknown to this code")
+    # Views are re-rendered from the objects: a user's mesh file must still be the one they came from.
+    check_mesh_files_unchanged(Path(data), read_manifest(Path(data)))
     return DatasetSpec(**spec)
 
 

@@ -31,7 +31,7 @@ from usn_drake.app.plots import save_perception_figure
 from usn_drake.geometry.cloud_io import ply_with_frame
 from usn_drake.fileio import (OutputError, ResultFolder, check_output_folder, write_atomically, write_json,
                               write_with)
-from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
+from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, object_display_name
 
 STAGES = ("perception", "completion", "grasp_selection", "motion_planning", "execution")
 PLAN_WAIT = 1.0          # s of simulated time allowed for the three planning events to run
@@ -200,7 +200,7 @@ def _inside(path: Path, folder: Path) -> Path | None:
 
 def _object_name(station, scenario: Scenario) -> str:
     model = getattr(station, "object_model", None)   # the hardware twin has no object model
-    return model.name if model is not None else (scenario.object.name or "object")
+    return model.name if model is not None else object_display_name(scenario)
 
 
 def _object_summary(station, scenario: Scenario, context) -> dict:

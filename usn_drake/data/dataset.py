@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 
 from usn_drake.data import catalog
-from usn_drake.data.user_meshes import file_digest, mesh_file_problem, mesh_object_name
+from usn_drake.data.user_meshes import absolute_path, file_digest, mesh_file_problem, mesh_object_name
 from usn_drake.data.views import (CameraIntrinsics, DepthNoise, ViewAugmentation, render_partial_view,
                                   sample_viewpoint)
 from usn_drake.errors import DatasetError  # noqa: F401 (re-exported)
@@ -54,7 +54,10 @@ class DatasetSpec:
     def __post_init__(self):
         # From a dataset.json the lists come back as lists: the spec stays hashable and comparable.
         for name in ("meshes_train", "meshes_holdout"):
-            object.__setattr__(self, name, tuple(str(p) for p in getattr(self, name)))
+            value = getattr(self, name)
+            if isinstance(value, (str, bytes)) or not all(isinstance(p, (str, os.PathLike)) for p in value):
+                raise DatasetError(f"spec.{name}: expected a list of mesh file paths, got {value!r}")
+            object.__setattr__(self, name, tuple(absolute_path(p) for p in value))
         both = sorted(set(self.meshes_train) & set(self.meshes_holdout))
         if both:
             raise DatasetError(f"{both[0]}: both a training mesh and a holdout mesh (the split is by object)")
@@ -182,34 +185,39 @@ def build_dataset(out: Path, spec: DatasetSpec, splits=SPLITS, workers: int | No
     old = None
     if manifest_path.exists():
         old = read_manifest(out)
-        if {**_spec_json(DatasetSpec()), **old.get("spec", {})} != _spec_json(spec):
-            raise DatasetError(f"{out} holds a dataset made with other settings ({manifest_path}); "
-                               "use another --out or the same options")
+        was, now = {**_spec_json(DatasetSpec()), **old.get("spec", {})}, _spec_json(spec)
+        if was != now:
+            differ = ", ".join(sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k)))
+            raise DatasetError(f"{out} holds a dataset made with other settings ({manifest_path}: {differ} "
+                               "differ); use another --out or the same options")
         changed = [p for p, d in old.get("mesh_files", {}).items() if digests.get(p) != d]
         if changed:
             raise DatasetError(f"{changed[0]}: changed since {out} was started (its digest in {manifest_path} "
                                "differs); use another --out, or put the file back")
-    # Splits built by an earlier run with other --splits stay listed (their shards are on disk).
+    # Every split this run builds is listed before the first shard, and the splits an earlier run
+    # built (or started: a missing shard is named when loaded) with other --splits stay listed.
+    jobs = {split: jobs_for(spec, split) for split in splits}
+    listed = {split: {"examples": len(j), "shards": (len(j) + spec.shard_size - 1) // spec.shard_size}
+              for split, j in jobs.items()}
     kept = [s for s in SPLITS if s not in splits and old is not None and s in old["splits"]]
     manifest = {"version": FORMAT_VERSION, "spec": _spec_json(spec), "complete": False,
-                "objects": {s: old["objects"][s] for s in kept}, "splits": {s: old["splits"][s] for s in kept}}
-    manifest["objects"].update({s: list(spec.models(s)) for s in splits})
+                "objects": {s: old["objects"][s] if s in kept else list(spec.models(s)) for s in SPLITS
+                            if s in kept or s in splits},
+                "splits": {s: old["splits"][s] if s in kept else listed[s] for s in SPLITS if s in kept or s in splits}}
     if digests:
         manifest["mesh_files"] = digests
     write_json(manifest_path, manifest)
 
     tasks, done = [], 0
     for split in splits:
-        jobs = jobs_for(spec, split)
-        n_shards = (len(jobs) + spec.shard_size - 1) // spec.shard_size
-        manifest["splits"][split] = {"examples": len(jobs), "shards": n_shards}
+        n_shards = listed[split]["shards"]
         for i in range(n_shards):
-            chunk = jobs[i * spec.shard_size:(i + 1) * spec.shard_size]
+            chunk = jobs[split][i * spec.shard_size:(i + 1) * spec.shard_size]
             if _shard_is_complete(shard_path(out, split, i), len(chunk)):
                 done += len(chunk)
             else:
                 tasks.append((spec, split, i, chunk, str(out)))
-    total = sum(manifest["splits"][s]["examples"] for s in splits)
+    total = sum(listed[s]["examples"] for s in splits)
     workers = workers or min(len(os.sched_getaffinity(0)), max(1, len(tasks)))
     bar = tqdm(total=total, initial=done, unit="ex", desc="dataset", disable=not progress, smoothing=0.1)
     if workers <= 1:
@@ -232,17 +240,34 @@ def _spec_json(spec: DatasetSpec) -> dict:
 
 def _check_mesh_files(spec: DatasetSpec) -> dict[str, str]:
     """Every user mesh file's digest, after checking each can be an object: DatasetError names
-    every file at fault, before any example is made."""
+    every file at fault, before any example is made, and a file on both sides of the split
+    under two names (a copy or a link)."""
     problems, digests = [], {}
     for path in spec.meshes_train + spec.meshes_holdout:
-        problem = mesh_file_problem(path) if Path(path).is_file() else "not found"
+        problem = mesh_file_problem(path)
         if problem:
             problems.append(f"{path}: {problem}")
         else:
             digests[path] = file_digest(path)
     if problems:
         raise DatasetError("; ".join(problems))
+    trained = {digests[p]: p for p in spec.meshes_train}
+    for path in spec.meshes_holdout:
+        if digests[path] in trained:
+            raise DatasetError(f"{path}: the same file as the training mesh {trained[digests[path]]} "
+                               "(the split is by object)")
     return digests
+
+
+def check_mesh_files_unchanged(data_dir: Path, manifest: dict) -> None:
+    """DatasetError naming a user mesh file that a dataset's views were made from and that is now
+    missing or different (views re-rendered from it would not be the stored ones)."""
+    for path, digest in manifest.get("mesh_files", {}).items():
+        if not Path(path).is_file():
+            raise DatasetError(f"{path}: a mesh of {data_dir} not found (re-rendering its views needs the file "
+                               "at the same path)")
+        if file_digest(path) != digest:
+            raise DatasetError(f"{path}: changed since {data_dir} was made (its digest in dataset.json differs)")
 
 
 @dataclass

@@ -11,6 +11,7 @@ instead of mixing two shapes under one name.
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 import trimesh
@@ -18,16 +19,22 @@ import trimesh
 from usn_drake.errors import DatasetError
 
 MESH_PREFIX = "mesh:"
-MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")   # single-file formats: the digest covers the shape
 
 
 def is_mesh_object(name: str) -> bool:
     return name.startswith(MESH_PREFIX)
 
 
+def absolute_path(path: str | Path) -> str:
+    """Absolute, without following symbolic links (a link's name keeps the file's type, which
+    stores that keep files under hash names do not)."""
+    return os.path.abspath(os.path.expanduser(str(path)))
+
+
 def mesh_object_name(path: str | Path) -> str:
     """The object name of a mesh file (its absolute path, so workers and later runs find it)."""
-    return MESH_PREFIX + str(Path(path).expanduser().resolve())
+    return MESH_PREFIX + absolute_path(path)
 
 
 def mesh_object_path(name: str) -> Path:
@@ -36,59 +43,68 @@ def mesh_object_path(name: str) -> Path:
     return Path(name[len(MESH_PREFIX):])
 
 
-def mesh_file_problem(path: str | Path) -> str | None:
-    """Why the mesh file cannot be an object (None: it can), as it will be after cleaning:
-    readable, triangles, in metres, watertight."""
+def _cleaned(path: str | Path) -> tuple[trimesh.Trimesh | None, str | None]:
+    """(the cleaned mesh, None), or (None, why the file cannot be an object): found, readable,
+    triangles, in metres, watertight once cleaned."""
     from usn_drake.data.ycb import clean_mesh
     from usn_drake.geometry.cloud_io import mesh_problem
 
+    if not Path(path).is_file():
+        return None, "not found"
     try:
         mesh = trimesh.load_mesh(path, force="mesh")
     except Exception as exc:  # trimesh raises many types for unreadable files
-        return f"cannot read it ({type(exc).__name__}: {exc})"
+        return None, f"cannot read it ({type(exc).__name__}: {exc})"
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        return "holds no triangles"
+        return None, "holds no triangles"
     too_big = mesh_problem(mesh)
     if too_big and "spans" in too_big:       # units first: cleaning a millimetre mesh is no help
-        return f"the mesh {too_big}"
+        return None, f"the mesh {too_big}"
     try:
         cleaned = clean_mesh(mesh)
     except Exception as exc:
-        return f"cannot be cleaned into a closed mesh ({type(exc).__name__}: {exc})"
+        return None, f"cannot be cleaned into a closed mesh ({type(exc).__name__}: {exc})"
     problem = mesh_problem(cleaned)
-    return f"the mesh {problem}" if problem else None
+    return (None, f"the mesh {problem}") if problem else (cleaned, None)
+
+
+def mesh_file_problem(path: str | Path) -> str | None:
+    """Why the mesh file cannot be an object (None: it can)."""
+    return _cleaned(path)[1]
 
 
 def load_mesh_object(path: str | Path) -> trimesh.Trimesh:
     """The cleaned mesh of a file, its frame at the centre of its footprint (z = 0 on the table).
     DatasetError names the file when it cannot be an object."""
-    from usn_drake.data.ycb import centre_on_footprint, clean_mesh
+    from usn_drake.data.ycb import centre_on_footprint
 
-    path = Path(path)
-    problem = mesh_file_problem(path) if path.is_file() else "not found"
+    mesh, problem = _cleaned(path)
     if problem:
         raise DatasetError(f"{path}: {problem}")
-    return centre_on_footprint(clean_mesh(trimesh.load_mesh(path, force="mesh")))
+    return centre_on_footprint(mesh)
 
 
 def find_mesh_files(paths: str, option: str) -> tuple[str, ...]:
     """Absolute paths of the mesh files named by a comma-separated list of files and folders
-    (a folder: its files ending in ``MESH_SUFFIXES``, sorted, not recursive). ``option`` names
-    the command-line option in errors."""
+    (a folder: its files ending in ``MESH_SUFFIXES``, sorted, not recursive, hidden files
+    skipped). A whole argument that exists is one path, commas and all. ``option`` names the
+    command-line option in errors."""
     found: list[str] = []
-    for item in (p.strip() for p in paths.split(",")):
+    items = [paths] if Path(paths).expanduser().exists() else [p.strip() for p in paths.split(",")]
+    for item in items:
         if not item:
             continue
         path = Path(item).expanduser()
         if path.is_dir():
-            files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+            files = sorted(p for p in path.iterdir()
+                           if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in MESH_SUFFIXES)
             if not files:
                 raise DatasetError(f"{option} {path}: no mesh files in this folder ({', '.join(MESH_SUFFIXES)})")
         elif path.is_file():
             files = [path]
         else:
             raise DatasetError(f"{option} {path}: no such file or folder")
-        found += [str(p.resolve()) for p in files]
+        found += [absolute_path(p) for p in files]
     if not found:
         raise DatasetError(f"{option}: no mesh files given")
     return tuple(dict.fromkeys(found))

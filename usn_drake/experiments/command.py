@@ -47,10 +47,11 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _networks(p: argparse.ArgumentParser) -> None:
+def _networks(p: argparse.ArgumentParser, va: bool = True) -> None:
     p.add_argument("--usn", metavar="CHECKPOINT", help="USN (and SN) weights, e.g. your fine-tuned best.pt "
                                                        "(default: the shipped models/completion/usn.pt)")
-    p.add_argument("--va", metavar="CHECKPOINT", help="VA weights (default: the shipped models/completion/va.pt)")
+    if va:
+        p.add_argument("--va", metavar="CHECKPOINT", help="VA weights (default: the shipped models/completion/va.pt)")
 
 
 def checkpoint_options(args: argparse.Namespace) -> dict[str, str]:
@@ -117,7 +118,7 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
         p.add_argument("--per-split", type=positive_int, default=100, help="examples per split (default 100)")
         p.add_argument("--samples", type=positive_int, default=10, help="USN samples (default 10)")
         p.add_argument("--splits", type=_names, default=("train", "holdout_view", "holdout_model"))
-        _networks(p)
+        _networks(p, va=name == "jaccard")     # the uncertainty run has no VA
         p.set_defaults(experiment_func=func)
     ex.set_defaults(func=run_experiment_command)
     return ex

@@ -39,7 +39,7 @@ from usn_drake.data.ycb import load_ycb
 from usn_drake.data.ycb_masses import published_mass
 from usn_drake.geometry.clouds import transform_points
 from usn_drake.station import ports
-from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
+from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError, object_display_name
 from usn_drake.systems.drivers import BarrettMotorsToDesiredState, GravityCompensation
 from usn_drake.systems.perception import ObjectCloudSegmenter
 
@@ -78,7 +78,7 @@ def load_object_mesh(scenario: Scenario, scenario_path: Path | None) -> tuple[st
         mesh = load_mesh_object(path)
     except DatasetError as exc:
         raise ScenarioError(f"object.mesh_file: {exc}") from None
-    return o.name or path.stem, mesh
+    return object_display_name(scenario), mesh
 
 
 def _actuator_indices(plant: MultibodyPlant, instance) -> list[JointActuatorIndex]:

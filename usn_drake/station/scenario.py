@@ -217,6 +217,8 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
     ``cameras`` merge key by key). Any problem raises ScenarioError naming the
     file, and the key path where it can.
     """
+    from usn_drake.data.user_meshes import absolute_path
+
     if not filenames:
         raise ScenarioError("no scenario file given")
     scenario = Scenario()
@@ -237,7 +239,7 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
             raise ScenarioError(f"{path}: {exc}") from None
         mesh = scenario.object.mesh_file
         if mesh and not Path(mesh).is_absolute():  # relative to the file that names it
-            scenario.object.mesh_file = str((path.parent / mesh).resolve())
+            scenario.object.mesh_file = absolute_path(path.parent / mesh)   # a link keeps its name (and type)
         checkpoint = scenario.completion.checkpoint
         if checkpoint and not Path(checkpoint).is_absolute():
             scenario.completion.checkpoint = str((path.parent / checkpoint).resolve())
@@ -359,6 +361,12 @@ def validate_scenario(s: Scenario, path: "Path | KeyOrigins") -> None:
 
 
 COMPLETION_METHODS = ("usn", "sn", "va", "oracle")
+
+
+def object_display_name(s: Scenario) -> str:
+    """The object's name in every output: the YCB name, or for a mesh its name or the file's stem."""
+    o = s.object
+    return o.name or (Path(o.mesh_file).stem if o.source == "mesh" and o.mesh_file else "object")
 
 
 def _object_mesh_problem(mesh_file: Path) -> "str | None":
