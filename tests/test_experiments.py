@@ -419,3 +419,30 @@ def test_jaccard_scores_a_given_network_on_own_meshes(tmp_path):
     assert scores["untrained"] < scores["shipped"] - 0.2
     digest = hashlib.sha256((tmp_path / "untrained.pt").read_bytes()).hexdigest()[:16]
     assert config["usn_checkpoint"] == str(tmp_path / "untrained.pt") and config["networks"]["usn"] == digest
+
+
+def test_one_stored_row_reruns_alone_from_the_command_line(tmp_path, capsys):
+    """``--only KEY`` into a new folder with the same options runs that item alone, to the
+    numbers stored for it; a key the experiment does not have is a clear error."""
+    import trimesh
+
+    from usn_drake.cli import main
+
+    trimesh.creation.cylinder(0.03, 0.09).export(tmp_path / "can.stl")
+    assert main(["data", "make", "--out", str(tmp_path / "ds"), "--procedural", "0", "--procedural-holdout", "0",
+                 "--no-ycb", "--meshes-holdout", str(tmp_path / "can.stl"), "--views", "1",
+                 "--views-holdout-model", "3", "--splits", "holdout_model", "--workers", "1"]) == 0
+    args = ["--data", str(tmp_path / "ds"), "--splits", "holdout_model", "--per-split", "3", "--samples", "2",
+            "--quiet"]
+    assert main(["experiment", "uncertainty", "--out", str(tmp_path / "all"), *args]) == 0
+    rows = [json.loads(line) for line in (tmp_path / "all" / "rows.jsonl").read_text().splitlines()]
+    assert len(rows) == 3
+    assert main(["experiment", "uncertainty", "--out", str(tmp_path / "one"), *args, "--only", rows[1]["key"]]) == 0
+    [again] = [json.loads(line) for line in (tmp_path / "one" / "rows.jsonl").read_text().splitlines()]
+    assert again["key"] == rows[1]["key"]
+    for k, v in rows[1].items():
+        if "time" not in k and "wall" not in k:
+            assert again[k] == pytest.approx(v), k
+    assert main(["experiment", "uncertainty", "--out", str(tmp_path / "none"), *args, "--only", "holdout_model/99"]) == 2
+    assert "--only: 'holdout_model/99' is not an item" in capsys.readouterr().err
+    assert not (tmp_path / "none").exists()

@@ -41,6 +41,9 @@ def _names(text: str) -> tuple[str, ...]:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="results folder (run the same command again to resume)")
     p.add_argument("--limit", type=positive_int, help="run only the first N work items this time")
+    p.add_argument("--only", metavar="KEYS", type=_names,
+                   help="run only these items (comma-separated, the `key` of rows.jsonl; e.g. to re-run one "
+                        "stored row alone into a new --out with the same options)")
     p.add_argument("--workers", type=positive_int, default=1, help="local processes (default 1: this process)")
     p.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS",
                    help="fan out on Ray: a running cluster's ADDRESS, or none to start a local head")
@@ -158,6 +161,19 @@ def network_digests(config: dict[str, Any]) -> dict[str, str]:
     return digests
 
 
+def only_items(items: list, keys) -> list:
+    """The items named by ``keys`` (in the experiment's order); ExperimentError names a key that
+    is not one of this experiment's with these options."""
+    known = {key for key, _ in items}
+    unknown = [k for k in keys if k not in known]
+    if unknown:
+        example = ", ".join(key for key, _ in items[:2])
+        raise ExperimentError(f"--only: {unknown[0]!r} is not an item of this experiment with these options "
+                              f"(keys look like {example}; see rows.jsonl)")
+    wanted = set(keys)
+    return [item for item in items if item[0] in wanted]
+
+
 def run_and_report(args: argparse.Namespace, name: str, config: dict[str, Any], items: list, work: Callable,
                    summarize: Callable, write_outputs: Callable, items_per_worker: int | None = None) -> dict[str, Any]:
     """The shared flow: store, run the missing items, summarise all stored rows, write the outputs
@@ -168,6 +184,8 @@ def run_and_report(args: argparse.Namespace, name: str, config: dict[str, Any], 
     from usn_drake.fileio import write_json
 
     out = Path(args.out)
+    if getattr(args, "only", None):
+        items = only_items(items, args.only)
     config = {**config, "networks": network_digests(config)}
     store = ResultStore(out, name, config)
     how = _fanout(args, items_per_worker)
