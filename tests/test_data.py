@@ -400,6 +400,12 @@ def test_own_meshes_make_a_dataset_split_by_object(tmp_path):
     assert set(holdout_subsets(held.object_names)) == {"holdout_own_meshes"}
     assert object_group(block) == object_family(block) == "own_mesh"
     assert object_group("025_mug") == "ycb"
+    # --views-meshes weighs own meshes up in the train split only.
+    heavy = DatasetSpec(**{**spec.__dict__, "views_meshes": 5, "procedural_per_family": 1})
+    counts = {n: sum(j.object_name == n for j in jobs_for(heavy, "train")) for n in heavy.models("train")}
+    assert counts[block] == counts[can] == 5
+    assert {c for n, c in counts.items() if n.startswith("proc_")} == {2}
+    assert len(jobs_for(heavy, "holdout_view")) == len(heavy.models("holdout_view")) * 1
 
 
 def test_own_meshes_are_checked_before_any_example_and_on_resume(tmp_path):

@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 
 from usn_drake.data import catalog
-from usn_drake.data.user_meshes import absolute_path, file_digest, mesh_file_problem, mesh_object_name
+from usn_drake.data.user_meshes import absolute_path, file_digest, is_mesh_object, mesh_file_problem, mesh_object_name
 from usn_drake.data.views import (CameraIntrinsics, DepthNoise, ViewAugmentation, render_partial_view,
                                   sample_viewpoint)
 from usn_drake.errors import DatasetError  # noqa: F401 (re-exported)
@@ -50,6 +50,7 @@ class DatasetSpec:
     augment: bool = False                  # randomised training views (ViewAugmentation); train split only
     meshes_train: tuple[str, ...] = ()     # the user's own mesh files (absolute paths) trained on
     meshes_holdout: tuple[str, ...] = ()   # ... and kept for the holdout_model split
+    views_meshes: int = 0                  # training views per own mesh (0: views_train), to weigh them up
 
     def __post_init__(self):
         # From a dataset.json the lists come back as lists: the spec stays hashable and comparable.
@@ -73,7 +74,10 @@ class DatasetSpec:
                     + tuple(mesh_object_name(p) for p in self.meshes_holdout))
         raise DatasetError(f"unknown split {split!r} (splits: {', '.join(SPLITS)})")
 
-    def views(self, split: str) -> int:
+    def views(self, split: str, name: str | None = None) -> int:
+        """Views per model of a split (of the model ``name``: own meshes may have their own count)."""
+        if split == "train" and self.views_meshes and name is not None and is_mesh_object(name):
+            return self.views_meshes
         return {"train": self.views_train, "holdout_view": self.views_holdout_view,
                 "holdout_model": self.views_holdout_model}[split]
 
@@ -92,7 +96,7 @@ def jobs_for(spec: DatasetSpec, split: str) -> list[Job]:
     split_id = SPLITS.index(split)
     names = spec.models(split)
     return [Job(split, name, i, v, (spec.seed, split_id, i, v))
-            for i, name in enumerate(names) for v in range(spec.views(split))]
+            for i, name in enumerate(names) for v in range(spec.views(split, name))]
 
 
 @dataclass
