@@ -40,10 +40,9 @@ GROUPS = ("ycb", "seen_family", "unseen_family", "own_mesh")
 def object_group(name: str) -> str:
     """'ycb', 'seen_family' (a new seed of a training family), 'unseen_family' (holdout-only
     family) or 'own_mesh' (the user's mesh file)."""
-    from usn_drake.data.catalog import object_source
     from usn_drake.data.procedural import HOLDOUT_FAMILIES, parse_procedural_name
 
-    source = object_source(name)
+    source = catalog.object_source(name)
     if source != "procedural":
         return "own_mesh" if source == "mesh" else "ycb"
     return "unseen_family" if parse_procedural_name(name).family in HOLDOUT_FAMILIES else "seen_family"
@@ -51,10 +50,9 @@ def object_group(name: str) -> str:
 
 def object_family(name: str) -> str:
     """A procedural object's family; 'ycb' for YCB objects, 'own_mesh' for the user's mesh files."""
-    from usn_drake.data.catalog import object_source
     from usn_drake.data.procedural import parse_procedural_name
 
-    source = object_source(name)
+    source = catalog.object_source(name)
     return parse_procedural_name(name).family if source == "procedural" else "own_mesh" if source == "mesh" else "ycb"
 
 

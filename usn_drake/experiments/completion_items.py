@@ -60,10 +60,21 @@ def spec_of(config: CompletionItemsConfig):
         from usn_drake.experiments.store import ExperimentError
 
         try:
-            return dataset_spec(Path(config.data))
+            return _dataset_spec_once(config.data, dataset_spec)
         except DatasetError as exc:
             raise ExperimentError(f"--data: {exc}") from None
     return DatasetSpec(**TRAINING_SPEC)
+
+
+_SPECS: dict[str, Any] = {}
+
+
+def _dataset_spec_once(data: str, read) -> Any:
+    """A dataset's spec, read and checked (its mesh files' digests included) once per process:
+    every item asks for it, and hashing the user's meshes again per item is wasted work."""
+    if data not in _SPECS:
+        _SPECS[data] = read(Path(data))
+    return _SPECS[data]
 
 
 def items(config: CompletionItemsConfig) -> list[tuple[str, dict[str, Any]]]:

@@ -320,7 +320,9 @@ def validate_scenario(s: Scenario, path: "Path | KeyOrigins") -> None:
     if o.source == "mesh":
         if not o.mesh_file or not Path(o.mesh_file).is_file():
             _bad(path, "object.mesh_file", f"mesh file {o.mesh_file!r} not found")
-        problem = _object_mesh_problem(Path(o.mesh_file))
+        from usn_drake.data.user_meshes import mesh_file_problem
+
+        problem = mesh_file_problem(o.mesh_file)
         if problem:
             _bad(path, "object.mesh_file", f"{o.mesh_file}: {problem}")
     p = s.perception
@@ -367,13 +369,6 @@ def object_display_name(s: Scenario) -> str:
     """The object's name in every output: the YCB name, or for a mesh its name or the file's stem."""
     o = s.object
     return o.name or (Path(o.mesh_file).stem if o.source == "mesh" and o.mesh_file else "object")
-
-
-def _object_mesh_problem(mesh_file: Path) -> "str | None":
-    """Why the object's mesh file cannot be the object (None: it can), as the station will see it."""
-    from usn_drake.data.user_meshes import mesh_file_problem
-
-    return mesh_file_problem(mesh_file)
 
 
 def _in_range(path: Path, key: str, value, lo=None, hi=None, lo_open=False) -> None:
