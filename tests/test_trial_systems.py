@@ -376,3 +376,25 @@ def test_only_hands_below_the_clearance_get_a_stand_off():
     held_back = np.isfinite(standoff_travel(cands, sdf, table_z, clearance))
     assert not held_back[lowest >= table_z + clearance].any()
     assert held_back.any()
+
+
+def test_a_low_can_gets_fingertip_grasps_in_force_closure_from_a_higher_stand_off(monkeypatch):
+    """A tuna-can-sized cylinder (8.5 cm across, 3.3 cm tall): from the first stand-off the curling
+    fingers cut the table or meet only the rim, so no executable grasp closes; backing the palm up
+    the ladder finds fingertip pinches that clear the table and are in force closure."""
+    import trimesh
+
+    import usn_drake.grasping.robust as robust
+
+    can = trimesh.creation.cylinder(radius=0.0425, height=0.033, sections=48).apply_translation([0.55, 0.0, 0.0165])
+    mean_sdf, sample_sdf = robust.sdfs_from_mesh(can)
+    settings = robust.RobustGraspSettings(top=None)
+
+    def executable_in_closure() -> list:
+        ranked = robust.rank_executable_grasps(mean_sdf, sample_sdf, 0.0, settings)
+        return [g for g in ranked.grasps if g.mean_epsilon > 0]
+
+    laddered = executable_in_closure()
+    assert len(laddered) >= 3
+    monkeypatch.setattr(robust, "STANDOFF_LADDER", robust.STANDOFF_LADDER[:1])   # the first stand-off only
+    assert executable_in_closure() == []

@@ -69,17 +69,24 @@ def sdfs_from_mesh(mesh_W: trimesh.Trimesh) -> tuple[SignedDistanceBatch, Signed
 
 STANDOFF_MARGIN = 0.002   # m: a stand-off clears the table's clearance by this much more
 STANDOFF_MIN_DESCENT = 0.3   # approach's downward share below which no stand-off is tried (side grasps)
+STANDOFF_LADDER = np.arange(0.0, 0.0801, 0.01)    # m: further up than the first stand-off, tried in turn
 
 
-def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: float, clearance: float
-                    ) -> np.ndarray:
-    """(C,) stand-off travel for ``close_hand`` (NaN where none is needed or none helps): for
-    each candidate whose open hand at its contact pose on the mean shape is below ``table_z +
-    clearance``, the travel from the start at which it is ``STANDOFF_MARGIN`` above that instead.
-    Only approaches heading down by at least ``STANDOFF_MIN_DESCENT`` (of a unit) back off:
-    backing a side approach off moves the hand sideways, not up."""
-    from usn_drake.grasping.clearance import hand_lowest_height, open_hand_joints
+def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: float, clearance: float,
+                    mu: float = 1.0, pregrasp_distance: float = 0.20) -> np.ndarray:
+    """(C,) stand-off travel for ``close_hand`` (NaN where none is needed or none helps).
+
+    A candidate whose open hand at its contact pose on the mean shape is below ``table_z +
+    clearance`` first stops where that hand is ``STANDOFF_MARGIN`` above it instead. Closing from
+    there, the curling fingers often still cut the table or meet only the top rim, so the palm
+    then backs off further, ``STANDOFF_LADDER`` in turn, and keeps the stand-off whose closed hand
+    on the mean shape clears the table with the largest epsilon there (the first clear one when
+    none closes): the fingertip pinch a low object needs. Only approaches heading down by at least
+    ``STANDOFF_MIN_DESCENT`` (of a unit) back off: backing a side approach off moves the hand
+    sideways, not up."""
+    from usn_drake.grasping.clearance import check_table_clearance, hand_lowest_height, open_hand_joints
     from usn_drake.grasping.closure import START_BACK, close_hand
+    from usn_drake.grasping.planner import score_closures
 
     closure = close_hand(cands.X_WP, cands.spread, mean_sdf)
     X = closure.X_WP[:, 0]
@@ -90,7 +97,29 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
     travel = np.linalg.norm(X[:, :3, 3] - (cands.X_WP[:, :3, 3] - START_BACK * cands.X_WP[:, :3, 2]), axis=1)
     stop = travel - short / np.maximum(descent, 1e-9)
     useful = closure.touched[:, 0] & below & (descent >= STANDOFF_MIN_DESCENT) & (stop > 0)
-    return np.where(useful, stop, np.nan)
+    first = np.where(useful, stop, np.nan)
+    held = np.flatnonzero(useful)
+    if len(held) == 0:
+        return first
+    best_travel = first[held].copy()
+    best_score = np.full(len(held), -1.0)       # -1: no stand-off tried so far clears the table
+    for back in STANDOFF_LADDER:
+        trial = first[held] - back / np.maximum(descent[held], 1e-9)
+        live = trial > 0
+        if not live.any():
+            break
+        rows = held[live]
+        tried = close_hand(cands.X_WP[rows], cands.spread[rows], mean_sdf, stop_travel=trial[live])
+        clear = check_table_clearance(tried.X_WP[:, 0], tried.joints[:, 0], cands.spread[rows], table_z, clearance,
+                                      pregrasp_distance).ok & tried.touched[:, 0]
+        score = np.where(clear, score_closures(tried, mean_sdf, mu, volume=False).epsilon[:, 0], -1.0)
+        better = np.zeros(len(held), bool)
+        better[live] = score > best_score[live]
+        best_travel[better] = trial[better]
+        best_score[better] = score[better[live]]
+    out = first.copy()
+    out[held] = best_travel
+    return out
 
 
 def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, table_z: float,
@@ -103,7 +132,8 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
     bounds = occupied_bounds(mean_sdf)
     cands = default_candidates(bounds, settings.candidates, min_height=table_z + CANDIDATE_FLOOR,
                                            up=(0.0, 0.0, 1.0))
-    cands.stop_travel = standoff_travel(cands, mean_sdf, table_z, settings.table_clearance)
+    cands.stop_travel = standoff_travel(cands, mean_sdf, table_z, settings.table_clearance, settings.mu,
+                                       settings.pregrasp_distance)
     timings["candidates"] = time.perf_counter() - t
 
     def clear_of_table(X_WP, joints, spread):
