@@ -325,6 +325,12 @@ def test_stand_off_stops_the_palm_and_the_fingers_close_from_there():
     # From 3 cm higher the fingers close onto the cube's top edges instead of down its sides.
     assert held.link_touching[0, 0, 1:].any() and not held.link_touching[0, 0, 0]     # fingers, not the palm
     assert np.abs(held.joints[0, 0, 1:] - free.joints[0, 0, 1:]).max() > 0.1
+    # A palm put straight at a travel short of the touch (``palm_travel``: no approach traced,
+    # the stand-off ladder's rungs) closes exactly as the one held back there.
+    placed = close_hand(X[:1], np.zeros(1), sdf, palm_travel=np.array([travel - 0.03]))
+    np.testing.assert_array_equal(placed.X_WP[0], held.X_WP[0])
+    np.testing.assert_array_equal(placed.joints[0], held.joints[0])
+    assert placed.touched.all()
 
 
 def test_stand_off_grasps_rank_after_every_grasp_with_the_palm_on_the_object():

@@ -184,13 +184,15 @@ def _hand_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
 
 def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatch,
                shape_ids: np.ndarray | None = None, hand: BarrettHandModel | None = None,
-               max_travel: float = 0.6, iterations: int = 64, stop_travel: np.ndarray | None = None
-               ) -> ClosureResult:
+               max_travel: float = 0.6, iterations: int = 64, stop_travel: np.ndarray | None = None,
+               palm_travel: np.ndarray | None = None) -> ClosureResult:
     """Close the hand for C candidates on S shapes.
 
     ``stop_travel`` (C, NaN: none) stops a candidate's palm that far along its approach from
     the start (``START_BACK`` behind the aim) even if nothing touches yet, and its fingers close
     from there: a stand-off that keeps the open hand above a table (``robust``).
+    ``palm_travel`` (C, finite) puts every palm exactly that far along instead, with no
+    approach traced: for stand-offs already known to stop short of every shape.
 
     ``X_WP_aim`` (C x 4 x 4): palm poses on the approach line (+z = approach);
     the hand starts ``START_BACK`` behind them. ``shape_ids`` picks which shapes
@@ -204,8 +206,12 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     X0[:, :3, 3] -= START_BACK * a
     spread = np.asarray(spread, dtype=float)
     setup = _hand_setup(hand, spread)
-    travel, touched = approach_travel(setup.open_points, setup.open_radii, X0, sdf, max_travel, iterations,
-                                      groups=setup.open_groups)
+    if palm_travel is not None:
+        travel = np.repeat(np.asarray(palm_travel, float).reshape(C, 1), S, axis=1)
+        touched = np.ones((C, S), bool)
+    else:
+        travel, touched = approach_travel(setup.open_points, setup.open_radii, X0, sdf, max_travel, iterations,
+                                          groups=setup.open_groups)
     if stop_travel is not None:
         stop = np.asarray(stop_travel, float).reshape(C, 1)
         held_back = np.isfinite(stop) & (~touched | (travel > stop))

@@ -109,7 +109,9 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
         if not live.any():
             break
         rows = held[live]
-        tried = close_hand(cands.X_WP[rows], cands.spread[rows], mean_sdf, stop_travel=trial[live])
+        # Each rung stops short of where the palm would touch the mean (the first stand-off already
+        # does): no approach to trace.
+        tried = close_hand(cands.X_WP[rows], cands.spread[rows], mean_sdf, palm_travel=trial[live])
         clear = check_table_clearance(tried.X_WP[:, 0], tried.joints[:, 0], cands.spread[rows], table_z, clearance,
                                       pregrasp_distance).ok & tried.touched[:, 0]
         score = np.where(clear, score_closures(tried, mean_sdf, mu, volume=False).epsilon[:, 0], -1.0)
