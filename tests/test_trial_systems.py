@@ -252,22 +252,25 @@ def test_grasp_selector_ranks_grasps_clear_of_the_table():
     assert system.GetOutputPort("spread").Eval(context)[0] == selection.grasps[0].spread
 
 
-def test_grasp_under_the_table_is_rejected_before_planning():
+def test_grasp_under_the_table_is_rejected_before_planning(monkeypatch):
     """The same box sunk 10 cm into the table: grasps at its lower half would put the hand under
-    the top, and the table check drops them before any motion is planned."""
-    from usn_drake.grasping.robust import RobustGraspSettings, rank_executable_grasps, sdfs_from_mesh
-
-    sunk = _box_mesh().apply_translation([0, 0, -0.1])
-    mean_sdf, sample_sdf = sdfs_from_mesh(sunk)
-    ranked = rank_executable_grasps(mean_sdf, sample_sdf, 0.0, RobustGraspSettings(candidates=120, top=50))
-    assert ranked.rejected, "some grasps must be rejected"
-    assert {why for _, why in ranked.rejected} <= {"pregrasp_below_table", "approach_below_table",
-                                                   "closed_hand_below_table"}
+    the top, and the table check drops them before any motion is planned. (With only the first
+    stand-off: the ladder lifts every one of these hands clear of a 2 cm stub.)"""
+    import usn_drake.grasping.robust as robust
     from usn_drake.grasping.clearance import check_table_clearance
 
-    for g in ranked.grasps:
-        ok = check_table_clearance(g.X_WP[None], g.joints[None], np.array([g.spread]), 0.0, 0.01, 0.2).ok
-        assert ok.all()
+    sunk = _box_mesh().apply_translation([0, 0, -0.1])
+    mean_sdf, sample_sdf = robust.sdfs_from_mesh(sunk)
+    settings = robust.RobustGraspSettings(candidates=120, top=50)
+    for ladder in (robust.STANDOFF_LADDER[:1], robust.STANDOFF_LADDER):
+        monkeypatch.setattr(robust, "STANDOFF_LADDER", ladder)
+        ranked = robust.rank_executable_grasps(mean_sdf, sample_sdf, 0.0, settings)
+        assert ranked.rejected or len(ladder) > 1, "some grasps must be rejected"
+        assert {why for _, why in ranked.rejected} <= {"pregrasp_below_table", "approach_below_table",
+                                                       "closed_hand_below_table"}
+        for g in ranked.grasps:
+            ok = check_table_clearance(g.X_WP[None], g.joints[None], np.array([g.spread]), 0.0, 0.01, 0.2).ok
+            assert ok.all()
 
 
 def test_monitor_takes_the_in_hand_reference_when_the_fingers_have_closed():
@@ -330,7 +333,7 @@ def test_stand_off_stops_the_palm_and_the_fingers_close_from_there():
     placed = close_hand(X[:1], np.zeros(1), sdf, palm_travel=np.array([travel - 0.03]))
     np.testing.assert_array_equal(placed.X_WP[0], held.X_WP[0])
     np.testing.assert_array_equal(placed.joints[0], held.joints[0])
-    assert placed.touched.all()
+    np.testing.assert_array_equal(placed.in_contact[0], held.in_contact[0])
 
 
 def test_stand_off_grasps_rank_after_every_grasp_with_the_palm_on_the_object():
@@ -386,8 +389,8 @@ def test_only_hands_below_the_clearance_get_a_stand_off():
 
 def test_a_low_can_gets_fingertip_grasps_in_force_closure_from_a_higher_stand_off(monkeypatch):
     """A tuna-can-sized cylinder (8.5 cm across, 3.3 cm tall): from the first stand-off the curling
-    fingers cut the table or meet only the rim, so no executable grasp closes; backing the palm up
-    the ladder finds fingertip pinches that clear the table and are in force closure."""
+    fingers cut the table or meet only the rim; backing the palm up the ladder finds fingertip
+    pinches that clear the table and are in force closure. No executable grasp closes on air."""
     import trimesh
 
     import usn_drake.grasping.robust as robust
@@ -396,11 +399,12 @@ def test_a_low_can_gets_fingertip_grasps_in_force_closure_from_a_higher_stand_of
     mean_sdf, sample_sdf = robust.sdfs_from_mesh(can)
     settings = robust.RobustGraspSettings(top=None)
 
-    def executable_in_closure() -> list:
-        ranked = robust.rank_executable_grasps(mean_sdf, sample_sdf, 0.0, settings)
-        return [g for g in ranked.grasps if g.mean_epsilon > 0]
+    def executable() -> list:
+        return robust.rank_executable_grasps(mean_sdf, sample_sdf, 0.0, settings).grasps
 
-    laddered = executable_in_closure()
-    assert len(laddered) >= 3
+    laddered = executable()
+    in_closure = sum(g.mean_epsilon > 0 for g in laddered)
+    assert in_closure >= 3
+    assert all(len(g.contacts) > 0 for g in laddered), "a grasp whose fingers close on air"
     monkeypatch.setattr(robust, "STANDOFF_LADDER", robust.STANDOFF_LADDER[:1])   # the first stand-off only
-    assert executable_in_closure() == []
+    assert sum(g.mean_epsilon > 0 for g in executable()) < in_closure

@@ -192,7 +192,8 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     the start (``START_BACK`` behind the aim) even if nothing touches yet, and its fingers close
     from there: a stand-off that keeps the open hand above a table (``robust``).
     ``palm_travel`` (C, finite) puts every palm exactly that far along instead, with no
-    approach traced: for stand-offs already known to stop short of every shape.
+    approach traced (every pair counts as placed): only for travels the caller knows stop
+    short of every shape, such as the stand-off ladder's on the mean.
 
     ``X_WP_aim`` (C x 4 x 4): palm poses on the approach line (+z = approach);
     the hand starts ``START_BACK`` behind them. ``shape_ids`` picks which shapes

@@ -166,8 +166,9 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
     scores = score_closures(sample_closure, sample_sdf, mu, volume=metric == "volume")
     timings["quality"] = time.perf_counter() - t
     order = rank_candidates(scores, metric)
-    # A grasp that does not reach the mean shape is no grasp at all.
-    order = [c for c in order if mean_closure.touched[c, 0]]
+    # A grasp that does not reach the mean shape is no grasp at all: its palm never gets there,
+    # or (from a stand-off) its fingers close on air.
+    order = [c for c in order if mean_closure.touched[c, 0] and mean_closure.in_contact[c, 0].any()]
     if candidates.stop_travel is not None:
         # Stand-off grasps (fingertips only, closed from short of the shape) come after every
         # grasp that reaches it: measured in Drake, they lift estimated shapes less often (E3).

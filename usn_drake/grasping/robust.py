@@ -11,9 +11,13 @@ Objects lower than the open hand is deep (its curled fingertips stand about
 candidate would put the open fingers through the table (measured: all 600 on
 the tuna can, the banana, the Rubik's cube and the cups). A candidate whose open
 hand at its contact pose on the mean shape is under the table's clearance
-therefore stops short, at the stand-off where it just clears
-(``standoff_travel``), and closes its fingers from there, on the mean and on
-every sample alike: a fingertip grasp, which the table check then judges as any other.
+therefore stops short (``standoff_travel``) and closes its fingers from there,
+on the mean and on every sample alike: a fingertip grasp, which the table check
+then judges as any other. How far short is searched on the mean shape: from
+where the open hand just clears, up a ladder of higher stand-offs, for the
+closed hand that clears the table with the largest epsilon (from just clearing,
+the curling fingers of a 3 cm can cut the table or meet only its rim). A
+stand-off whose fingers close on air is no grasp (``plan_grasps``).
 """
 
 from __future__ import annotations
@@ -77,13 +81,13 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
     """(C,) stand-off travel for ``close_hand`` (NaN where none is needed or none helps).
 
     A candidate whose open hand at its contact pose on the mean shape is below ``table_z +
-    clearance`` first stops where that hand is ``STANDOFF_MARGIN`` above it instead. Closing from
-    there, the curling fingers often still cut the table or meet only the top rim, so the palm
-    then backs off further, ``STANDOFF_LADDER`` in turn, and keeps the stand-off whose closed hand
-    on the mean shape clears the table with the largest epsilon there (the first clear one when
-    none closes): the fingertip pinch a low object needs. Only approaches heading down by at least
-    ``STANDOFF_MIN_DESCENT`` (of a unit) back off: backing a side approach off moves the hand
-    sideways, not up."""
+    clearance`` is held back: it tries the stand-off where that hand is ``STANDOFF_MARGIN`` above
+    it and every rung of ``STANDOFF_LADDER`` higher still, and keeps the one whose closed hand on
+    the mean shape clears the table with the largest epsilon (ties and "none closes": the lowest
+    that clears and touches; none clears: the first, which the table check then refuses). Epsilon on the mean,
+    whatever the ranking metric: one closure a rung, not one a sample, and the volume would cost
+    15x more. Only approaches heading down by at least ``STANDOFF_MIN_DESCENT`` (of a unit) back
+    off: backing a side approach off moves the hand sideways, not up."""
     from usn_drake.grasping.clearance import check_table_clearance, hand_lowest_height, open_hand_joints
     from usn_drake.grasping.closure import START_BACK, close_hand
     from usn_drake.grasping.planner import score_closures
@@ -113,8 +117,11 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
         # does): no approach to trace.
         tried = close_hand(cands.X_WP[rows], cands.spread[rows], mean_sdf, palm_travel=trial[live])
         clear = check_table_clearance(tried.X_WP[:, 0], tried.joints[:, 0], cands.spread[rows], table_z, clearance,
-                                      pregrasp_distance).ok & tried.touched[:, 0]
-        score = np.where(clear, score_closures(tried, mean_sdf, mu, volume=False).epsilon[:, 0], -1.0)
+                                      pregrasp_distance).ok
+        # -1: cuts the table; -0.5: clears it but the fingers close on air; else epsilon.
+        touching = tried.in_contact[:, 0].any(axis=-1)
+        score = np.where(clear & touching, score_closures(tried, mean_sdf, mu, volume=False).epsilon[:, 0],
+                         np.where(clear, -0.5, -1.0))
         better = np.zeros(len(held), bool)
         better[live] = score > best_score[live]
         best_travel[better] = trial[better]
