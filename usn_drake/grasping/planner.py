@@ -75,17 +75,23 @@ def _measure(quantity: str, result: ClosureResult, sdf: SignedDistanceBatch, pai
 
 
 def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0,
-                   volume: bool | np.ndarray = True) -> Scores:
-    """epsilon for every (candidate, shape) pair of a closure result, and volume for the
-    candidates asked (all, none, or a boolean mask over candidates).
+                   volume: bool | np.ndarray = True, epsilon: np.ndarray | None = None) -> Scores:
+    """epsilon for every (candidate, shape) pair of a closure result (or only for the candidates
+    in the boolean mask ``epsilon``; 0 for the rest), and volume for the candidates asked (all,
+    none, or a boolean mask over candidates).
 
     epsilon comes from the compiled expanding-polytope kernel (``wrench_space``,
     ~0.1 ms a pair), with qhull for the rare pairs it hands back; volume needs each
     pair's whole hull, about 15x dearer (see ``wrench_volumes``)."""
     C, S = result.touched.shape
-    eps, counts = _measure("epsilon", result, sdf, np.argwhere(np.ones((C, S), bool)), mu)
+    asked = np.ones(C, bool) if epsilon is None else np.asarray(epsilon, bool)
+    eps = np.zeros((C, S))
+    pairs = np.argwhere(asked[:, None] & np.ones((1, S), bool))
+    counts = {}
+    if len(pairs):
+        eps[pairs[:, 0], pairs[:, 1]], counts = _measure("epsilon", result, sdf, pairs, mu)
     wanted = np.ones(C, bool) if volume is True else np.zeros(C, bool) if volume is False else np.asarray(volume)
-    return Scores(eps.reshape(C, S), wrench_volumes(result, sdf, wanted, mu), counts)
+    return Scores(eps, wrench_volumes(result, sdf, wanted, mu), counts)
 
 
 def wrench_volumes(result: ClosureResult, sdf: SignedDistanceBatch, candidates: np.ndarray,

@@ -107,25 +107,29 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
         return first
     best_travel = first[held].copy()
     best_score = np.full(len(held), -1.0)       # -1: no stand-off tried so far clears the table
+    climbing = np.ones(len(held), bool)         # False once the fingers close on air, clear of the table
     for back in STANDOFF_LADDER:
         trial = first[held] - back / np.maximum(descent[held], 1e-9)
-        live = trial > 0
+        live = (trial > 0) & climbing
         if not live.any():
             break
-        rows = held[live]
-        # Each rung stops short of where the palm would touch the mean (the first stand-off already
-        # does): no approach to trace.
-        tried = close_hand(cands.X_WP[rows], cands.spread[rows], mean_sdf, palm_travel=trial[live])
-        clear = check_table_clearance(tried.X_WP[:, 0], tried.joints[:, 0], cands.spread[rows], table_z, clearance,
+        # Every held-back candidate at every rung (the same hand set-up each time, cached; the
+        # rest are ignored). Each rung stops short of where the palm would touch the mean (the
+        # first stand-off already does): no approach to trace.
+        tried = close_hand(cands.X_WP[held], cands.spread[held], mean_sdf, palm_travel=trial)
+        clear = check_table_clearance(tried.X_WP[:, 0], tried.joints[:, 0], cands.spread[held], table_z, clearance,
                                       pregrasp_distance).ok
         # -1: cuts the table; -0.5: clears it but the fingers close on air; else epsilon.
         touching = tried.in_contact[:, 0].any(axis=-1)
-        score = np.where(clear & touching, score_closures(tried, mean_sdf, mu, volume=False).epsilon[:, 0],
-                         np.where(clear, -0.5, -1.0))
-        better = np.zeros(len(held), bool)
-        better[live] = score > best_score[live]
+        scored = live & clear & touching
+        epsilon = score_closures(tried, mean_sdf, mu, volume=False, epsilon=scored).epsilon[:, 0]
+        score = np.where(clear & touching, epsilon, np.where(clear, -0.5, -1.0))
+        better = live & (score > best_score)
         best_travel[better] = trial[better]
-        best_score[better] = score[better[live]]
+        best_score[better] = score[better]
+        # Fingers that pass over the object from one rung pass over it from every higher one:
+        # stop climbing.
+        climbing &= ~(live & clear & ~touching)
     out = first.copy()
     out[held] = best_travel
     return out
