@@ -84,10 +84,11 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
     clearance`` is held back: it tries the stand-off where that hand is ``STANDOFF_MARGIN`` above
     it and every rung of ``STANDOFF_LADDER`` higher still, and keeps the one whose closed hand on
     the mean shape clears the table with the largest epsilon (ties and "none closes": the lowest
-    that clears and touches; none clears: the first, which the table check then refuses). Epsilon on the mean,
-    whatever the ranking metric: one closure a rung, not one a sample, and the volume would cost
-    15x more. Only approaches heading down by at least ``STANDOFF_MIN_DESCENT`` (of a unit) back
-    off: backing a side approach off moves the hand sideways, not up."""
+    that clears and touches; none clears: the first, which the table check then refuses).
+    Epsilon on the mean, whatever the ranking metric: one closure a rung, not one a sample, and
+    the volume would cost 15x more. Only approaches heading down by at least
+    ``STANDOFF_MIN_DESCENT`` (of a unit) back off: backing a side approach off moves the hand
+    sideways, not up."""
     from usn_drake.grasping.clearance import check_table_clearance, hand_lowest_height, open_hand_joints
     from usn_drake.grasping.closure import START_BACK, close_hand
     from usn_drake.grasping.planner import score_closures
@@ -127,8 +128,9 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
         better = live & (score > best_score)
         best_travel[better] = trial[better]
         best_score[better] = score[better]
-        # Fingers that pass over the object from one rung pass over it from every higher one:
-        # stop climbing.
+        # Fingers that pass over the object from one rung almost always pass over it from every
+        # higher one: stop climbing (on the 8 low E3 objects x 5 yaws this changed 1 of 8,741
+        # held-back candidates' stand-offs, and saved most of the closures).
         climbing &= ~(live & clear & ~touching)
     out = first.copy()
     out[held] = best_travel
