@@ -130,7 +130,7 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
         best_score[better] = score[better]
         # Fingers that pass over the object from one rung almost always pass over it from every
         # higher one: stop climbing (on the 8 low E3 objects x 5 yaws this changed 1 of 8,741
-        # held-back candidates' stand-offs, and saved most of the closures).
+        # held-back candidates' stand-offs).
         climbing &= ~(live & clear & ~touching)
     out = first.copy()
     out[held] = best_travel
