@@ -117,3 +117,17 @@ def test_cloud_edge_cases_are_defined():
     small = GridFrame(np.zeros(3), np.eye(3), 0.001)
     grid, outside = occupancy_from_points(np.array([[0.0105, 0.0105, 0.0105], [1.0, 1.0, 1.0]]), small)
     assert grid.sum() == 1 and grid[10, 10, 10] and outside == 1
+
+
+def test_grid_values_exactly_at_the_level_still_give_a_closed_mesh():
+    """Probabilities on a 0.05 lattice around 0.5 (thousands of voxels exactly at the level, as an
+    untrained network's mean can give): the mesh is still watertight, with and without upsampling."""
+    from usn_drake.geometry.grids import GridFrame
+    from usn_drake.geometry.meshing import grid_to_mesh
+
+    rng = np.random.default_rng(0)
+    frame = GridFrame(np.zeros(3), np.eye(3), 0.005, 20)
+    grid = (np.round(rng.uniform(0.4, 0.6, (20, 20, 20)) / 0.05) * 0.05).astype(np.float32)
+    assert (grid == np.float32(0.5)).sum() > 1000
+    for upsample in (1, 2):
+        assert grid_to_mesh(grid, frame, upsample=upsample).is_watertight

@@ -51,6 +51,11 @@ def grid_to_mesh(probabilities: np.ndarray, frame: GridFrame, observed_points_W:
         # (linear upsampling alone would shave an isolated voxel away).
         seen = seen.repeat(2, axis=0).repeat(2, axis=1).repeat(2, axis=2)
         crop[seen] = 1.0
+    # A value exactly at the level puts a vertex on a grid node, where neighbouring cubes can
+    # disagree and leave the surface open; such a voxel counts as occupied (``>= level``), so it
+    # moves just above the level (measured: random grids on a 0.05 lattice left open edges).
+    at_level = crop == np.float32(level)
+    crop[at_level] = np.nextafter(np.float32(level), np.float32(np.inf))
     verts, faces, _, _ = measure.marching_cubes(crop, level=level, gradient_direction="descent")
     # Back to grid index coordinates: undo the upsampling, the padding and the
     # crop, and move from voxel-centre array indices to voxel-corner coordinates.
