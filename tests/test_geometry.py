@@ -58,14 +58,36 @@ def test_sphere_grid_mesh_jaccard():
 
 
 def test_observed_points_are_trusted():
+    """A point the network left empty still gets surface, in the upsampled cell that holds it."""
     frame = GridFrame(np.zeros(3), np.eye(3), 0.01)
     pts = np.array([[0.2074, 0.2074, 0.2074]])
     mesh = grid_to_mesh(np.zeros((40, 40, 40)), frame, observed_points_W=pts, smooth_iterations=0)
-    assert len(mesh.faces) > 0
-    assert np.all(mesh.bounds[0] <= pts[0]) and np.all(mesh.bounds[1] >= pts[0])
+    assert len(mesh.faces) > 0 and mesh.is_watertight
+    cell = 0.005                                    # the fine cell: half a voxel
+    assert np.all(mesh.bounds[0] >= np.floor(pts[0] / cell) * cell - 1e-9)
+    assert np.all(mesh.bounds[1] <= np.ceil(pts[0] / cell) * cell + 1e-9)
     assert len(grid_to_mesh(np.zeros((40, 40, 40)), frame).faces) == 0  # nothing occupied: empty mesh
 
 
+def test_observed_points_keep_a_missed_part_and_do_not_swell_a_seen_one():
+    """The visible half of a sphere merged into a grid: where the grid already has the sphere the
+    mesh stays as good as unmerged (merging coarse voxels swelled it by up to a voxel), and where
+    the grid misses it the points alone bring its surface back."""
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    sphere.apply_translation([0.4, 0.1, 0.3])
+    frame = varley_fit(sphere.vertices, _rotation(3))
+    grid = solid_voxelize(sphere, frame).astype(np.float32)
+    points, _ = trimesh.sample.sample_surface_even(sphere, 4000, seed=0)
+    visible = points[points[:, 2] > 0.3]
+    unmerged = jaccard_meshes(grid_to_mesh(grid, frame), sphere)
+    merged = jaccard_meshes(grid_to_mesh(grid, frame, observed_points_W=visible), sphere)
+    assert merged >= unmerged - 0.005       # measured 0.978 and 0.978; merging coarse voxels gave 0.938
+    # The grid without the sphere's upper half: the points alone give a surface within a fine
+    # cell's diagonal of every one of them.
+    upper = (frame.voxel_centres_W()[:, 2] > 0.3).reshape(grid.shape)
+    mesh = grid_to_mesh(np.where(upper, 0.0, grid), frame, observed_points_W=visible[::8])
+    _, gap, _ = trimesh.proximity.closest_point(mesh, visible[::8])
+    assert gap.max() <= np.sqrt(3) * frame.voxel_size / 2
 def test_upsample_matches_scipy_zoom():
     from scipy import ndimage
 

@@ -47,13 +47,16 @@ def test_visible_hull_of_a_box_cloud_is_the_box():
 
 
 def test_completion_mesh_merges_the_observed_points():
-    """An empty prediction still gives a mesh through every observed point's voxel."""
+    """An empty prediction still gives a mesh through every observed point's upsampled cell
+    (its surface within the cell's half-diagonal of each point, not a whole voxel swollen)."""
     points = np.array([[0.0, 0.0, 0.5], [0.01, 0.0, 0.5], [0.0, 0.01, 0.52]])
     frame = varley_fit(points, np.eye(3))
     empty = np.zeros((40, 40, 40), dtype=np.float32)
     assert len(completion_mesh(empty, frame).faces) == 0
     mesh = completion_mesh(empty, frame, points)
-    assert mesh.is_watertight and mesh.contains(points).all()
+    assert mesh.is_watertight
+    _, gap, _ = trimesh.proximity.closest_point(mesh, points)
+    assert gap.max() <= np.sqrt(3) * frame.voxel_size / 4
 
 
 def test_auroc_known_answers():

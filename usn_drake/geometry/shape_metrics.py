@@ -42,7 +42,7 @@ def completion_mesh(probabilities: np.ndarray, frame: GridFrame,
     """The surface of a completed grid in the world, with the observed points merged in.
 
     probabilities : (n, n, n) float, the mean of the samples (or one sample)
-    observed_points_W : (m, 3) float, the partial view; their voxels count as occupied
+    observed_points_W : (m, 3) float, the partial view; the upsampled cells holding them count as occupied
     The paper's post-processing: upsampled, marching cubes at 0.5, Taubin smoothing.
     An empty Trimesh when nothing is occupied."""
     return grid_to_mesh(probabilities, frame, observed_points_W)
