@@ -711,7 +711,7 @@ def test_contacts_on_a_mesh_take_its_faces_normals():
 @pytest.mark.parametrize("shape, fill", [((80, 80, 80), 0.002), ((17, 23, 31), 0.05), ((17, 23, 31), 0.6),
                                          ((5, 6, 7), 0.9), ((1, 9, 4), 0.3), ((40, 3, 40), 0.97)])
 def test_distance_transform_is_scipys(shape, fill):
-    """The ``edt`` package's transforms give scipy's signed distances (to float32 rounding)."""
+    """The compiled transforms give scipy's signed distances (to float32 rounding)."""
     from usn_drake.grasping.sdf import _signed_distance_scipy, signed_distance_from_occupancy
 
     occupied = np.random.default_rng(sum(shape)).random(shape) < fill
@@ -732,6 +732,34 @@ def test_distance_transform_of_solids_touching_the_border():
     # All inside: negative everywhere, deepest in the middle (the way out of the grid).
     solid = signed_distance_from_occupancy(np.ones((6, 6, 6), bool), 0.002)
     assert solid.max() < 0 and solid[2:4, 2:4, 2:4].min() == solid.min()
+
+
+def test_a_batch_of_shapes_gets_each_shapes_own_distances():
+    """All shapes at once (one inside box shared by the batch): every shape's distances are still
+    scipy's for that shape alone, whether it is small, touches the border, is empty or all inside."""
+    from usn_drake.grasping.sdf import _signed_distance_scipy, signed_distance_from_occupancy, signed_distances
+
+    rng = np.random.default_rng(7)
+    shape = (24, 20, 28)
+    small = np.zeros(shape, bool)
+    small[10:13, 8:10, 5:9] = True
+    corner = np.sum(np.square(np.indices(shape) - np.array([0, 19, 27])[:, None, None, None]), axis=0) < 60
+    block = np.zeros(shape, bool)
+    block[9:14, 7:11, 4:10] = True                # a box of its own: the shared box is its box grown
+    tight = np.stack([small, block, np.zeros(shape, bool)])
+    wide = np.stack([corner, rng.random(shape) < 0.3, np.ones(shape, bool)])
+    for batch in (tight, wide):
+        out = np.full(batch.shape, np.nan, np.float32)
+        signed_distances(batch, 0.002, out)
+        for s in range(len(batch)):
+            if batch[s].any() and not batch[s].all():
+                np.testing.assert_allclose(out[s], _signed_distance_scipy(batch[s], 0.002), rtol=1e-6, atol=1e-9)
+    assert np.all(signed_distances(tight, 0.002, np.empty(tight.shape, np.float32))[2] == 1.0)  # empty: far
+    solid = out[2]
+    np.testing.assert_array_equal(solid, signed_distance_from_occupancy(np.ones(shape, bool), 0.002))
+    # Each centre is as deep as its way out of the grid: 1 voxel at a corner, 10 in the middle.
+    assert solid[0, 0, 0] == pytest.approx(-0.5 * 0.002) and solid[12, 10, 14] == pytest.approx(-9.5 * 0.002)
+    assert solid.min() == solid[12, 10, 14]
 
 
 def test_kernel_normals_are_the_interpolated_gradient(cylinder):

@@ -199,9 +199,12 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
     X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.08])
     view = render_partial_view(mesh, X_WC)
     completion = ShapeCompleter.from_checkpoint("usn", checkpoint).complete(view.points_W, X_WC[:3, :3], samples)
-    t = time.perf_counter()
+    t = time.perf_counter()  # the first call in the process also loads the compiled transforms
     sdf = sdf_from_probability_grids(completion.samples, completion.frame, observed_points_W=view.points_W)
     t_sdf = time.perf_counter() - t
+    t = time.perf_counter()
+    sdf_from_probability_grids(completion.samples, completion.frame, observed_points_W=view.points_W)
+    t_sdf_again = time.perf_counter() - t
     cands = default_candidates(occupied_bounds(sdf), candidates, min_height=0.03)
     t = time.perf_counter()  # the first call compiles (or loads from numba's cache)
     score_closures(close_hand(cands.X_WP[:2], cands.spread[:2], sdf), sdf, volume=False)
@@ -234,7 +237,8 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
     pairs = len(cands) * samples
     total = t_close + t_eps
     return {"benchmark": "grasping", "candidates": len(cands), "samples": samples, "pairs": pairs,
-            "signed_distance_s": round(t_sdf, 3), "first_call_s": round(t_first, 3),
+            "signed_distance_s": round(t_sdf, 3), "signed_distance_again_s": round(t_sdf_again, 3),
+            "first_call_s": round(t_first, 3),
             "closure_s": round(t_close, 3), "epsilon_s": round(t_eps, 3),
             "closure_and_quality_s": round(total, 3), "pairs_per_s": round(pairs / total, 1), "target_s": 2.0,
             "meets_target": total <= 2.0, "reached_fraction": float(closure.touched.mean()),

@@ -1,7 +1,7 @@
 """Signed-distance grids for fast shape queries: distance and outward normal at any point.
 
 Built from a probability grid (a sampled shape) or a mesh, as exact Euclidean
-distance transforms (the ``edt`` package) of the solid on a fine voxel grid,
+distance transforms (``distance_kernels``: all shapes at once) of the solid on a fine voxel grid,
 with the half-voxel correction that puts the zero level between inside and
 outside voxel centres. Only the distances are kept (float32, one channel);
 normals are their central differences where asked for. Queries interpolate
@@ -30,27 +30,50 @@ def signed_distance_from_occupancy(occupied: np.ndarray, voxel_size: float, out:
     """Signed distance (metres, negative inside) at voxel centres of a boolean grid, float32
     (into ``out`` if given: a float32 array of the grid's shape).
 
-    Exact Euclidean distance transforms (the ``edt`` package: scipy's values in float32 at
-    about a third of the cost, without float64 temporaries) to the nearest inside centre for
-    outside voxels and to the nearest outside centre for inside ones, less half a voxel."""
-    import edt
-
+    Exact Euclidean distance transforms to the nearest inside centre for outside voxels and to
+    the nearest outside centre for inside ones, less half a voxel (``signed_distances``)."""
+    occupied = np.asarray(occupied, dtype=bool)
+    batch_out = np.empty((1,) + occupied.shape, dtype=np.float32)
+    signed_distances(occupied[None], voxel_size, batch_out)
     if out is None:
-        out = np.empty(occupied.shape, dtype=np.float32)
-    if not occupied.any():
+        return batch_out[0]
+    out[...] = batch_out[0]
+    return out
+
+
+def signed_distances(occupied: np.ndarray, voxel_size: float, out: np.ndarray) -> np.ndarray:
+    """``signed_distance_from_occupancy`` of a batch of grids (S x A x B x C bool) into ``out``
+    (float32, the same shape), all shapes at once on every core (``distance_kernels``).
+
+    An empty grid is 1 m from everything. A grid that is all inside has no outside centre:
+    the way out of the grid stands in for it."""
+    from usn_drake.grasping import distance_kernels as kernels
+
+    occupied = np.ascontiguousarray(occupied, dtype=bool)
+    if out.shape != occupied.shape or out.dtype != np.float32:
+        raise ValueError(f"out must be float32 of shape {occupied.shape}, got {out.dtype} {out.shape}")
+    flat = occupied.reshape(len(occupied), -1)
+    if not flat.any():
         out[...] = 1.0
         return out
-    occupied = np.ascontiguousarray(occupied, dtype=bool)
-    outside = edt.edt(~occupied, black_border=False, parallel=1)   # to the nearest inside centre
-    # To the nearest outside centre: only inside voxels need it, and on the occupied box grown by
-    # one voxel it is exact (that ring of outside voxels is closer than anything beyond). A grid
-    # that is all inside has no outside centre: the way out of the grid stands in for it.
-    box = _grown_box(occupied)
-    inside = np.zeros(occupied.shape, dtype=np.float32)
-    solid = bool(occupied.all())
-    inside[box] = edt.edt(np.ascontiguousarray(occupied[box]), black_border=solid, parallel=1)
-    np.multiply(np.where(occupied, 0.5 - inside, outside - 0.5), voxel_size, out=out, casting="same_kind")
+    outside_sq = kernels.squared_distances(occupied)          # to the nearest inside centre
+    # To the nearest outside centre: only inside voxels need it, and on the box of every shape's
+    # inside grown by one voxel it is exact (that ring of outside voxels is closer than anything
+    # beyond); elsewhere it is never read.
+    box = (slice(None),) + _grown_box(occupied.any(axis=0))
+    inside_sq = np.empty(occupied.shape, dtype=np.float32)
+    inside_sq[box] = kernels.squared_distances(np.ascontiguousarray(~occupied[box]))
+    for s in np.flatnonzero(flat.all(axis=1)):
+        inside_sq[s] = np.square(_way_out(occupied.shape[1:]))
+    kernels.combine_signed(occupied, outside_sq, inside_sq, voxel_size, out)
+    out[~flat.any(axis=1)] = 1.0
     return out
+
+
+def _way_out(shape: tuple[int, ...]) -> np.ndarray:
+    """Voxel distance from each centre of a grid to the nearest centre just outside it."""
+    axes = [np.minimum(np.arange(n) + 1, n - np.arange(n)) for n in shape]
+    return np.minimum.reduce(np.meshgrid(*axes, indexing="ij")).astype(np.float32)
 
 
 def _signed_distance_scipy(occupied: np.ndarray, voxel_size: float) -> np.ndarray:
@@ -213,16 +236,18 @@ def sdf_from_probability_grids(grids: np.ndarray, frame: GridFrame, level: float
 
         seen, _ = occupancy_from_points(observed_points_W, fine)
 
-    volume = np.empty((len(grids),) + (fine.size,) * 3, dtype=np.float32)
+    occupied = np.empty((len(grids),) + (fine.size,) * 3, dtype=bool)
 
     def one_shape(s: int) -> ShapeStats:
-        occ = ((upsample2_linear(grids[s]) if upsample else grids[s]) >= level) | seen
-        signed_distance_from_occupancy(occ, fine.voxel_size, out=volume[s])
-        return _stats_from_occupancy(occ, fine)
+        np.greater_equal(upsample2_linear(grids[s]) if upsample else grids[s], level, out=occupied[s])
+        occupied[s] |= seen
+        return _stats_from_occupancy(occupied[s], fine)
 
-    # The distance transforms release the GIL: threads use every core.
+    # numpy's array work releases the GIL in large pieces: threads use every core.
     with ThreadPoolExecutor(max(1, min(len(grids), len(os.sched_getaffinity(0))))) as pool:
         stats = list(pool.map(one_shape, range(len(grids))))
+    volume = np.empty(occupied.shape, dtype=np.float32)
+    signed_distances(occupied, fine.voxel_size, volume)   # every shape at once, on every core
     return SignedDistanceBatch(volume, fine, stats)
 
 
