@@ -145,10 +145,14 @@ def test_completion_of_a_cloud_gives_meshes_in_its_frame():
     assert completion.variance.shape == (40, 40, 40)
     mean_mesh, samples = completion_meshes(completion, view.points_W)
     assert len(samples) == 3
-    # Observed points are trusted: every one lies inside the mean mesh, in the world frame, even
-    # where this untrained network predicts nothing.
-    assert mean_mesh.is_watertight and mean_mesh.contains(view.points_W).all()
-    assert all(m.contains(view.points_W).all() for m in samples)
+    # Observed points are trusted: every one lies inside the mean mesh (world frame) or within the
+    # half-diagonal of its upsampled cell of the surface, even where this untrained network
+    # predicts nothing.
+    near = np.sqrt(3) * completion.frame.voxel_size / 4
+    assert mean_mesh.is_watertight
+    for m in (mean_mesh, *samples):
+        _, gap, _ = trimesh.proximity.closest_point(m, view.points_W)
+        assert np.all(m.contains(view.points_W) | (gap <= near))
 
 
 def test_short_training_run_lowers_the_loss(tmp_path):

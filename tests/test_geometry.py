@@ -88,6 +88,8 @@ def test_observed_points_keep_a_missed_part_and_do_not_swell_a_seen_one():
     mesh = grid_to_mesh(np.where(upper, 0.0, grid), frame, observed_points_W=visible[::8])
     _, gap, _ = trimesh.proximity.closest_point(mesh, visible[::8])
     assert gap.max() <= np.sqrt(3) * frame.voxel_size / 2
+
+
 def test_upsample_matches_scipy_zoom():
     from scipy import ndimage
 

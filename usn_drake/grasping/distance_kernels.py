@@ -84,7 +84,7 @@ def squared_distances(feature):
         f = np.empty(B, np.float32)
         o = np.empty(B, np.float32)
         sites = np.empty(B, np.int64)
-        bounds = np.empty(B + 1, np.float32)
+        bounds = np.empty(B + 1, np.float64)
         for c in range(C):
             for b in range(B):
                 f[b] = d[s, a, b, c]
@@ -96,7 +96,7 @@ def squared_distances(feature):
         f = np.empty(A, np.float32)
         o = np.empty(A, np.float32)
         sites = np.empty(A, np.int64)
-        bounds = np.empty(A + 1, np.float32)
+        bounds = np.empty(A + 1, np.float64)
         for c in range(C):
             for a in range(A):
                 f[a] = d[s, a, b, c]

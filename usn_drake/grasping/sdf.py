@@ -33,6 +33,8 @@ def signed_distance_from_occupancy(occupied: np.ndarray, voxel_size: float, out:
     Exact Euclidean distance transforms to the nearest inside centre for outside voxels and to
     the nearest outside centre for inside ones, less half a voxel (``signed_distances``)."""
     occupied = np.asarray(occupied, dtype=bool)
+    if occupied.ndim != 3:
+        raise ValueError(f"occupied must be a 3-D grid, got shape {occupied.shape}")
     batch_out = np.empty((1,) + occupied.shape, dtype=np.float32)
     signed_distances(occupied[None], voxel_size, batch_out)
     if out is None:
@@ -50,6 +52,8 @@ def signed_distances(occupied: np.ndarray, voxel_size: float, out: np.ndarray) -
     from usn_drake.grasping import distance_kernels as kernels
 
     occupied = np.ascontiguousarray(occupied, dtype=bool)
+    if occupied.ndim != 4:
+        raise ValueError(f"occupied must be a batch of 3-D grids (S x A x B x C), got shape {occupied.shape}")
     if out.shape != occupied.shape or out.dtype != np.float32:
         raise ValueError(f"out must be float32 of shape {occupied.shape}, got {out.dtype} {out.shape}")
     flat = occupied.reshape(len(occupied), -1)
