@@ -7,7 +7,7 @@ example over the same ``limit`` subset of the holdout models (the objects
 never trained on): it re-renders each example's partial view from the
 dataset's job list (the views are a pure function of the spec, and the stored
 input grid is checked against it), meshes every completion with the observed
-points merged in, as in the paper, and scores it against the true mesh. The
+points merged in (on the upsampled grid; the paper merges 40^3 voxels), and scores it against the true mesh. The
 baseline is the convex hull of the same visible points. ``compare_usn`` runs a
 second USN checkpoint through the very same examples and sampling seeds, so
 two checkpoints are compared in one run.

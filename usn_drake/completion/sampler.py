@@ -97,7 +97,7 @@ def completion_meshes(completion: Completion, observed_points_W: np.ndarray | No
                       per_sample: bool = True) -> tuple[trimesh.Trimesh, list[trimesh.Trimesh]]:
     """The mean shape's mesh and (optionally) one mesh per sample, in the world frame.
 
-    Observed points are merged in and trusted, as in the paper's pipeline."""
+    Observed points are merged in and trusted (``grid_to_mesh``: on the upsampled grid)."""
     t = time.perf_counter()
     grids = [completion.mean]
     if per_sample and len(completion.samples) > 1:

@@ -1,10 +1,11 @@
 """Probability grid -> watertight surface mesh in the world frame.
 
-As in the paper's pipeline: the grid is upsampled, the observed points are
-merged in and trusted (the upsampled cell holding each point is raised just
-above the level, so the surface passes through the cell that holds the point), marching cubes
-(scikit-image) extracts the 0.5 level set, and Taubin smoothing removes the
-voxel staircase without shrinking the shape.
+As in the paper's pipeline, the grid is upsampled, the observed points are
+merged in and trusted, marching cubes (scikit-image) extracts the 0.5 level
+set, and Taubin smoothing removes the voxel staircase without shrinking the
+shape. Unlike the paper, which fills the 40^3 voxels holding points, the
+upsampled cell holding each point is raised just above the level: each point
+is then inside the mesh or within half its cell's diagonal of the surface.
 
 The merge is done on the upsampled grid, not on the network's 40^3 voxels: a
 coarse voxel that holds a surface point straddles the surface, and filling it
