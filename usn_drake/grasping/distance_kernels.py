@@ -54,6 +54,22 @@ def _parabola_envelope(f, n, out, sites, bounds):
         out[q] = (q - p) * (q - p) + f[p]
 
 
+@numba.njit(cache=True)
+def _envelope_columns(plane):
+    """Each column of a 2-D view (L x C) through ``_parabola_envelope``, in place."""
+    L, C = plane.shape
+    f = np.empty(L, np.float32)
+    o = np.empty(L, np.float32)
+    sites = np.empty(L, np.int64)
+    bounds = np.empty(L + 1, np.float64)
+    for c in range(C):
+        for i in range(L):
+            f[i] = plane[i, c]
+        _parabola_envelope(f, L, o, sites, bounds)
+        for i in range(L):
+            plane[i, c] = o[i]
+
+
 @numba.njit(parallel=True, cache=True)
 def squared_distances(feature):
     """Squared distance (in voxels) from every voxel centre to the nearest feature voxel's centre,
@@ -78,31 +94,12 @@ def squared_distances(feature):
             for c in range(C):
                 x = d[s, a, b, c]
                 d[s, a, b, c] = x * x if x < FAR else FAR
-    # Along the middle axis, then the first: parabola envelopes of the partial squared distances.
+    # Along the middle axis, then the first: parabola envelopes of the partial squared distances,
+    # one plane of lines at a time (d[s, a] holds B-long lines, d[s, :, b] A-long ones).
     for t in numba.prange(S * A):
-        s, a = t // A, t % A
-        f = np.empty(B, np.float32)
-        o = np.empty(B, np.float32)
-        sites = np.empty(B, np.int64)
-        bounds = np.empty(B + 1, np.float64)
-        for c in range(C):
-            for b in range(B):
-                f[b] = d[s, a, b, c]
-            _parabola_envelope(f, B, o, sites, bounds)
-            for b in range(B):
-                d[s, a, b, c] = o[b]
+        _envelope_columns(d[t // A, t % A])
     for t in numba.prange(S * B):
-        s, b = t // B, t % B
-        f = np.empty(A, np.float32)
-        o = np.empty(A, np.float32)
-        sites = np.empty(A, np.int64)
-        bounds = np.empty(A + 1, np.float64)
-        for c in range(C):
-            for a in range(A):
-                f[a] = d[s, a, b, c]
-            _parabola_envelope(f, A, o, sites, bounds)
-            for a in range(A):
-                d[s, a, b, c] = o[a]
+        _envelope_columns(d[t // B, :, t % B])
     return d
 
 

@@ -35,11 +35,9 @@ def signed_distance_from_occupancy(occupied: np.ndarray, voxel_size: float, out:
     occupied = np.asarray(occupied, dtype=bool)
     if occupied.ndim != 3:
         raise ValueError(f"occupied must be a 3-D grid, got shape {occupied.shape}")
-    batch_out = np.empty((1,) + occupied.shape, dtype=np.float32)
-    signed_distances(occupied[None], voxel_size, batch_out)
     if out is None:
-        return batch_out[0]
-    out[...] = batch_out[0]
+        out = np.empty(occupied.shape, dtype=np.float32)
+    signed_distances(occupied[None], voxel_size, out[None])   # a view: written in place
     return out
 
 
