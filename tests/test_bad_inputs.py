@@ -86,6 +86,7 @@ CASES = [
          "millimetres"),
     case("make-meshes-open", "data make --out {d}/new_ds --meshes {d}/box_open.obj", "box_open.obj", "watertight"),
     case("make-views-meshes-alone", "data make --out {d}/new_ds --views-meshes 40", "--views-meshes", "--meshes"),
+    case("make-views-ycb-without-ycb", "data make --out {d}/new_ds --no-ycb --views-ycb 40", "--views-ycb", "--no-ycb"),
     case("make-meshes-both-sides", "data make --out {d}/new_ds --meshes {d}/box.obj --meshes-holdout {d}/box.obj",
          "box.obj", "both a training mesh and a holdout mesh"),
     case("make-seed-negative", "data make --out {d}/new_ds --seed -1", "--seed", "'-1'"),

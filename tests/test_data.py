@@ -406,6 +406,14 @@ def test_own_meshes_make_a_dataset_split_by_object(tmp_path):
     assert counts[block] == counts[can] == 5
     assert {c for n, c in counts.items() if n.startswith("proc_")} == {2}
     assert len(jobs_for(heavy, "holdout_view")) == len(heavy.models("holdout_view")) * 1
+    # --views-ycb does the same for the YCB training objects (and never for the holdout ones).
+    real = DatasetSpec(**{**spec.__dict__, "use_ycb": True, "views_ycb": 4, "procedural_per_family": 1})
+    counts = {n: sum(j.object_name == n for j in jobs_for(real, "train")) for n in real.models("train")}
+    ycb_train = set(catalog.ycb_training())
+    assert ycb_train <= set(counts) and {counts[n] for n in ycb_train} == {4}
+    assert {c for n, c in counts.items() if n not in ycb_train} == {2}
+    held_counts = {j.object_name for j in jobs_for(real, "holdout_model")} & ycb_train
+    assert not held_counts and len(jobs_for(real, "holdout_view")) == len(real.models("holdout_view"))
 
 
 def test_own_meshes_are_checked_before_any_example_and_on_resume(tmp_path):

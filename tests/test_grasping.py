@@ -907,3 +907,89 @@ def test_soft_finger_epsilon_of_a_pinch():
     assert len(contact_wrenches(points, normals, np.zeros(3), R, torsion_radius=0.005)) == 2 * (8 + 2)
     with pytest.raises(ValueError, match="torsion_radius"):
         grasp_quality(points, normals, np.zeros(3), R, torsion_radius=float("nan"))
+
+
+def test_hand_set_up_built_once_per_spread_is_each_candidates_own():
+    """Candidates share a few spreads: the set-up built once per spread and handed out must equal
+    the one built candidate by candidate, clusters included (the first candidate's spread is not
+    the smallest, so the order of first use matters)."""
+    from usn_drake.grasping import closure
+
+    hand = default_hand()
+    spread = np.array([1.2, 0.0, 0.5, 1.2, 0.0, 0.3, 0.5])
+    closure._SETUPS.clear()
+    shared = closure._hand_setup(hand, spread)
+    own = closure._build_setup(hand, spread)
+    for name in ("open_points", "open_radii", "palm", "palm_radii"):
+        np.testing.assert_array_equal(getattr(shared, name), getattr(own, name))
+    for groups in ("open_groups", "palm_groups"):
+        a, b = getattr(shared, groups), getattr(own, groups)
+        for field in ("order", "starts", "centres", "spread", "radius", "offset"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    assert shared.fingers.keys() == own.fingers.keys()
+    for name in shared.fingers:
+        np.testing.assert_array_equal(shared.fingers[name], own.fingers[name])
+    for f in own.geoms:
+        for field in ("joint", "radial", "up", "normal"):
+            np.testing.assert_array_equal(getattr(shared.geoms[f], field), getattr(own.geoms[f], field))
+
+
+def test_plan_closes_on_the_samples_only_the_candidates_that_reach_the_mean(cylinder):
+    """Candidates that miss the mean shape are not closed on the samples, and the plan is the one
+    that closing every candidate on every sample gives."""
+    from usn_drake.grasping.candidates import Candidates
+    from usn_drake.grasping.planner import plan_grasps
+
+    mesh, sdf = cylinder
+    c = uniform_candidates(mesh.bounds, n_azimuth=4, elevations_deg=(0.0, 40.0), min_height=0.02)
+    X = c.X_WP.copy()
+    X[::3, :3, 3] += 0.3 * X[::3, :3, 0]          # every third candidate aims 30 cm to the side: it misses
+    cands = Candidates(X, c.spread)
+    samples = sdf.select([0, 0])
+    plan = plan_grasps(sdf, samples, cands, top=None)
+    everything = close_hand(cands.X_WP, cands.spread, samples)
+    scores = score_closures(everything, samples, volume=False)
+    mean = close_hand(cands.X_WP, cands.spread, sdf)
+    reach = mean.touched[:, 0] & mean.in_contact[:, 0].any(axis=-1)
+    assert 0 < reach.sum() < len(cands) and not reach[::3].any()
+    assert plan.pairs_closed == reach.sum() * len(samples) and plan.reached == reach.sum()
+    expected = [int(i) for i in rank_candidates(scores, "epsilon") if reach[i]]
+    assert [g.candidate for g in plan.grasps] == expected
+    for g in plan.grasps:
+        np.testing.assert_array_equal(g.epsilon, scores.epsilon[g.candidate])
+
+
+def test_shape_statistics_are_those_of_the_surface_voxels():
+    """Centroid of the occupied centres and the farthest surface centre (plus half a voxel), as
+    listing the voxels and eroding the solid gives them, on random grids, balls and slabs."""
+    from scipy import ndimage
+    from scipy.spatial.transform import Rotation
+
+    from usn_drake.geometry.grids import GridFrame
+    from usn_drake.grasping.sdf import _grown_box, _stats_from_occupancy
+
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        n = int(rng.integers(4, 30))
+        if trial % 3 == 0:
+            occupied = rng.random((n, n, n)) < rng.uniform(0.02, 0.9)
+        elif trial % 3 == 1:
+            index = np.indices((n, n, n)).transpose(1, 2, 3, 0) + 0.5
+            occupied = ((index - rng.uniform(0, n, 3)) ** 2).sum(-1) < rng.uniform(1, n / 2) ** 2
+        else:
+            occupied = np.zeros((n, n, n), bool)
+            a, b = sorted(rng.integers(0, n, 2))
+            occupied[a:b + 1, :rng.integers(1, n + 1), rng.integers(0, n):] = True
+        if not occupied.any():
+            continue
+        frame = GridFrame(rng.normal(size=3), Rotation.random(random_state=trial).as_matrix(), 0.003, n)
+        centroid = frame.to_world(np.argwhere(occupied) + 0.5).mean(axis=0)
+        box = _grown_box(occupied)
+        surface = occupied[box] & ~ndimage.binary_erosion(occupied[box])
+        surface_W = frame.to_world(np.argwhere(surface) + [s.start for s in box] + 0.5)
+        radius = np.linalg.norm(surface_W - centroid, axis=1).max() + frame.voxel_size / 2
+        stats = _stats_from_occupancy(occupied, frame)
+        np.testing.assert_allclose(stats.centroid, centroid, rtol=0, atol=1e-12)
+        assert stats.max_radius == pytest.approx(radius, rel=1e-12)
+    empty = _stats_from_occupancy(np.zeros((5, 5, 5), bool), GridFrame(np.zeros(3), np.eye(3), 0.01, 5))
+    assert empty.max_radius == 1e-3

@@ -134,9 +134,11 @@ def _cmd_data_make(args: argparse.Namespace) -> int:
                        meshes_train=find_mesh_files(args.meshes, "--meshes") if args.meshes else (),
                        meshes_holdout=(find_mesh_files(args.meshes_holdout, "--meshes-holdout")
                                        if args.meshes_holdout else ()),
-                       views_meshes=args.views_meshes or 0)
+                       views_meshes=args.views_meshes or 0, views_ycb=args.views_ycb or 0)
     if args.views_meshes and not args.meshes:
         raise UserError("--views-meshes: needs --meshes (the objects it gives more views)")
+    if args.views_ycb and args.no_ycb:
+        raise UserError("--views-ycb: not with --no-ycb (there are no YCB objects to give more views)")
     splits = args.splits.split(",") if args.splits else list(SPLITS)
     for s in splits:
         if s not in SPLITS:
@@ -401,6 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
     make.add_argument("--views-meshes", type=positive_int, default=None, metavar="N",
                       help="training views per --meshes object (default: --views); more weighs your objects up "
                            "against the procedural and YCB ones")
+    make.add_argument("--views-ycb", type=positive_int, default=None, metavar="N",
+                      help="training views per YCB training object (default: --views); more weighs the 66 real "
+                           "scanned objects up against the procedural ones")
     make.add_argument("--meshes-holdout", metavar="PATHS",
                       help="your own objects never trained on, in the holdout_model split (same form as --meshes)")
     make.add_argument("--views", type=positive_int, default=16, help="views per training model (train split)")

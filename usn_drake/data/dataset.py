@@ -51,6 +51,7 @@ class DatasetSpec:
     meshes_train: tuple[str, ...] = ()     # the user's own mesh files (absolute paths) trained on
     meshes_holdout: tuple[str, ...] = ()   # ... and kept for the holdout_model split
     views_meshes: int = 0                  # training views per own mesh (0: views_train), to weigh them up
+    views_ycb: int = 0                     # training views per YCB training object (0: views_train)
 
     def __post_init__(self):
         # From a dataset.json the lists come back as lists: the spec stays hashable and comparable.
@@ -78,6 +79,8 @@ class DatasetSpec:
         """Views per model of a split (of the model ``name``: own meshes may have their own count)."""
         if split == "train" and self.views_meshes and name is not None and is_mesh_object(name):
             return self.views_meshes
+        if split == "train" and self.views_ycb and self.use_ycb and name in catalog.ycb_training():
+            return self.views_ycb
         return {"train": self.views_train, "holdout_view": self.views_holdout_view,
                 "holdout_model": self.views_holdout_model}[split]
 

@@ -19,7 +19,7 @@ pair stopping as soon as it is done.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -158,6 +158,21 @@ def _hand_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
     hit = _SETUPS.get(key)
     if hit is not None and hit.hand is hand:
         return hit
+    # Candidates share a few spreads (the uniform grid has 3 for 600): the geometry is built once
+    # per spread, in order of first use (so the sphere clusters, taken on the first candidate's
+    # spheres, are the same), and then given to every candidate.
+    _, first, inverse = np.unique(spread, return_index=True, return_inverse=True)
+    by_use = np.argsort(first)
+    row = np.empty(len(first), np.int64)
+    row[by_use] = np.arange(len(first))
+    setup = _setup_rows(_build_setup(hand, spread[first[by_use]]), row[inverse.reshape(-1)])
+    while len(_SETUPS) >= _SETUP_CACHE_SIZE:
+        _SETUPS.pop(next(iter(_SETUPS)))
+    _SETUPS[key] = setup
+    return setup
+
+
+def _build_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
     C = len(spread)
     geoms = {f: finger_geometry(hand, f, spread) for f in FINGERS}
     # The approach moves every contact sphere of the open hand: palm, knuckles, housing, links.
@@ -173,19 +188,32 @@ def _hand_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
     open_groups = cluster_spheres(pts, np.broadcast_to(radii, pts.shape[1:2]), parts) if C else None
     # Each link's contact patch: the palm's spheres in clusters too.
     groups = cluster_spheres(palm, palm_set.radii, palm_set.parts)
-    setup = _HandSetup(hand, geoms, pts, radii, open_groups, _finger_arrays(geoms),
-                       np.ascontiguousarray(palm[:, groups.order]), np.ascontiguousarray(palm_set.radii[groups.order]),
-                       groups)
-    while len(_SETUPS) >= _SETUP_CACHE_SIZE:
-        _SETUPS.pop(next(iter(_SETUPS)))
-    _SETUPS[key] = setup
-    return setup
+    return _HandSetup(hand, geoms, pts, radii, open_groups, _finger_arrays(geoms),
+                      np.ascontiguousarray(palm[:, groups.order]), np.ascontiguousarray(palm_set.radii[groups.order]),
+                      groups)
+
+
+_PER_FINGER_CANDIDATE = ("joint", "radial", "up", "normal")   # the ``_finger_arrays`` with a candidate axis (1)
+
+
+def _setup_rows(setup: _HandSetup, rows: np.ndarray) -> _HandSetup:
+    """``setup``'s candidates ``rows``, in that order (the same candidate may come more than once)."""
+    def groups(g):
+        return None if g is None else replace(g, centres=np.ascontiguousarray(g.centres[rows]))
+
+    geoms = {f: replace(g, **{name: getattr(g, name)[rows] for name in _PER_FINGER_CANDIDATE})
+             for f, g in setup.geoms.items()}
+    fingers = {name: (np.ascontiguousarray(a[:, rows]) if name in _PER_FINGER_CANDIDATE else a)
+               for name, a in setup.fingers.items()}
+    return _HandSetup(setup.hand, geoms, np.ascontiguousarray(setup.open_points[rows]), setup.open_radii,
+                      groups(setup.open_groups), fingers, np.ascontiguousarray(setup.palm[rows]), setup.palm_radii,
+                      groups(setup.palm_groups))
 
 
 def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatch,
                shape_ids: np.ndarray | None = None, hand: BarrettHandModel | None = None,
                max_travel: float = 0.6, iterations: int = 64, stop_travel: np.ndarray | None = None,
-               palm_travel: np.ndarray | None = None) -> ClosureResult:
+               palm_travel: np.ndarray | None = None, only: np.ndarray | None = None) -> ClosureResult:
     """Close the hand for C candidates on S shapes.
 
     ``stop_travel`` (C, NaN: none) stops a candidate's palm that far along its approach from
@@ -197,16 +225,23 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
 
     ``X_WP_aim`` (C x 4 x 4): palm poses on the approach line (+z = approach);
     the hand starts ``START_BACK`` behind them. ``shape_ids`` picks which shapes
-    of ``sdf`` to use (default: all)."""
+    of ``sdf`` to use (default: all). ``only`` (candidate indices) closes just those candidates,
+    with the hand set-up of all of them: each gets what closing them all would give it (the
+    sphere clusters, which steer the search, are taken on the first candidate)."""
     hand = hand or default_hand()
     if shape_ids is not None:
         sdf = sdf.select(shape_ids)
-    C, S = len(X_WP_aim), len(sdf)
-    X0 = np.array(X_WP_aim, dtype=float)
-    a = X0[:, :3, 2]
-    X0[:, :3, 3] -= START_BACK * a
     spread = np.asarray(spread, dtype=float)
     setup = _hand_setup(hand, spread)
+    X0 = np.array(X_WP_aim, dtype=float)
+    if only is not None:
+        only = np.asarray(only, np.int64)
+        setup, X0, spread = _setup_rows(setup, only), X0[only], spread[only]
+        stop_travel = None if stop_travel is None else np.asarray(stop_travel, float)[only]
+        palm_travel = None if palm_travel is None else np.asarray(palm_travel, float)[only]
+    C, S = len(X0), len(sdf)
+    a = X0[:, :3, 2]
+    X0[:, :3, 3] -= START_BACK * a
     if palm_travel is not None:
         travel = np.repeat(np.asarray(palm_travel, float).reshape(C, 1), S, axis=1)
         touched = np.ones((C, S), bool)

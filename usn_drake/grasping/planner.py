@@ -117,6 +117,7 @@ class PlanResult:
     candidates: int = 0
     reached: int = 0      # candidates whose approach reached the mean shape
     rejected: list = field(default_factory=list)   # (rank, reason) of ranked grasps `accept` refused
+    pairs_closed: int = 0  # (candidate, sample) pairs closed and scored: the candidates that reach the mean
 
 
 def _contacts(mean_closure: ClosureResult, c: int) -> list[Contact]:
@@ -166,15 +167,18 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
     timings = {}
     t = time.perf_counter()
     mean_closure = close_hand(candidates.X_WP, candidates.spread, mean_sdf, stop_travel=candidates.stop_travel)
-    sample_closure = close_hand(candidates.X_WP, candidates.spread, sample_sdf, stop_travel=candidates.stop_travel)
+    # A grasp that does not reach the mean shape is no grasp at all: its palm never gets there,
+    # or (from a stand-off) its fingers close on air. Only the others are closed on the samples.
+    live = np.flatnonzero(mean_closure.touched[:, 0] & mean_closure.in_contact[:, 0].any(axis=-1))
+    sample_closure = close_hand(candidates.X_WP, candidates.spread, sample_sdf, stop_travel=candidates.stop_travel,
+                                only=live)
     timings["closure"] = time.perf_counter() - t
     t = time.perf_counter()
-    scores = score_closures(sample_closure, sample_sdf, mu, volume=metric == "volume")
+    live_scores = score_closures(sample_closure, sample_sdf, mu, volume=metric == "volume")
     timings["quality"] = time.perf_counter() - t
-    order = rank_candidates(scores, metric)
-    # A grasp that does not reach the mean shape is no grasp at all: its palm never gets there,
-    # or (from a stand-off) its fingers close on air.
-    order = [c for c in order if mean_closure.touched[c, 0] and mean_closure.in_contact[c, 0].any()]
+    # Ranked over the live candidates; positions map back to candidate indices, and since ``live``
+    # is increasing, ties still break by candidate index.
+    order = [int(live[i]) for i in rank_candidates(live_scores, metric)]
     if candidates.stop_travel is not None:
         # Stand-off grasps (fingertips only, closed from short of the shape) come after every
         # grasp that reaches it: measured in Drake, they lift estimated shapes less often (E3).
@@ -193,12 +197,20 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
         order, ranks = order[:top], ranks[:top]
     if metric != "volume":
         t = time.perf_counter()
-        kept = np.zeros(len(candidates), bool)
-        kept[order] = True
-        scores.volume = wrench_volumes(sample_closure, sample_sdf, kept, mu)
+        kept = np.isin(live, order)
+        live_scores.volume = wrench_volumes(sample_closure, sample_sdf, kept, mu)
         timings["volume_of_kept"] = time.perf_counter() - t
+    scores = _scores_of_all(live_scores, live, len(candidates))
     grasps = [_grasp_record(r, c, mean_closure, scores) for r, c in zip(ranks, order)]
-    return PlanResult(grasps, timings, len(candidates), reached, rejected)
+    return PlanResult(grasps, timings, len(candidates), reached, rejected, pairs_closed=int(live.size * len(sample_sdf)))
+
+
+def _scores_of_all(live_scores: Scores, live: np.ndarray, count: int) -> Scores:
+    """Scores of ``count`` candidates from those of the ``live`` ones (the rest: epsilon 0, volume NaN)."""
+    S = live_scores.epsilon.shape[1]
+    epsilon, volume = np.zeros((count, S)), np.full((count, S), np.nan)
+    epsilon[live], volume[live] = live_scores.epsilon, live_scores.volume
+    return Scores(epsilon, volume, live_scores.epsilon_status)
 
 
 def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains: int = 32, steps: int = 25,

@@ -211,15 +211,21 @@ def occupied_bounds(batch: SignedDistanceBatch, shape: int = 0) -> np.ndarray:
 
 
 def _stats_from_occupancy(occupied: np.ndarray, frame: GridFrame) -> ShapeStats:
-    idx = np.argwhere(occupied)
-    if len(idx) == 0:
+    """Centroid of the occupied voxel centres and the largest centre-to-surface distance.
+
+    From sums along the axes, not lists of voxels: the farthest occupied centre from the centroid
+    always lies on the surface (from an inside voxel, the neighbour away from the centroid is
+    occupied and farther), so the largest distance over all occupied centres is the surface's."""
+    counts = [occupied.sum(axis=tuple(b for b in range(3) if b != a)) for a in range(3)]
+    total = counts[0].sum()
+    if total == 0:
         return ShapeStats(frame.to_world(np.full((1, 3), frame.size / 2))[0], 1e-3)
-    centres = frame.to_world(idx + 0.5)
-    centroid = centres.mean(axis=0)
-    box = _grown_box(occupied)
-    surface = occupied[box] & ~ndimage.binary_erosion(occupied[box])
-    surf = frame.to_world(np.argwhere(surface) + [s.start for s in box] + 0.5)
-    return ShapeStats(centroid, float(np.linalg.norm(surf - centroid, axis=1).max() + frame.voxel_size / 2))
+    centres = [np.arange(n) + 0.5 for n in occupied.shape]
+    mean = np.array([(c * n).sum() / total for c, n in zip(centres, counts)])
+    sq = [np.square(c - m) for c, m in zip(centres, mean)]
+    farthest_sq = np.max(sq[0][:, None, None] + sq[1][None, :, None] + sq[2][None, None, :], where=occupied,
+                         initial=0.0)
+    return ShapeStats(frame.to_world(mean[None])[0], float((np.sqrt(farthest_sq) + 0.5) * frame.voxel_size))
 
 
 def sdf_from_probability_grids(grids: np.ndarray, frame: GridFrame, level: float = 0.5,
