@@ -934,29 +934,55 @@ def test_hand_set_up_built_once_per_spread_is_each_candidates_own():
             np.testing.assert_array_equal(getattr(shared.geoms[f], field), getattr(own.geoms[f], field))
 
 
-def test_plan_closes_on_the_samples_only_the_candidates_that_reach_the_mean(cylinder):
-    """Candidates that miss the mean shape are not closed on the samples, and the plan is the one
-    that closing every candidate on every sample gives."""
+def test_plan_closes_on_the_samples_only_the_candidates_that_reach_the_mean(cylinder, monkeypatch):
+    """Candidates that miss the mean shape are not closed on the samples, and the plan (ranks,
+    refusals, stand-offs, epsilon and volumes) is the one that closing every candidate on every
+    sample gives."""
+    from usn_drake.grasping import planner
     from usn_drake.grasping.candidates import Candidates
-    from usn_drake.grasping.planner import plan_grasps
 
     mesh, sdf = cylinder
     c = uniform_candidates(mesh.bounds, n_azimuth=4, elevations_deg=(0.0, 40.0), min_height=0.02)
     X = c.X_WP.copy()
     X[::3, :3, 3] += 0.3 * X[::3, :3, 0]          # every third candidate aims 30 cm to the side: it misses
-    cands = Candidates(X, c.spread)
+    stop = np.full(len(c), np.nan)
+    stop[1::4] = 0.12                              # and some stop short (stand-offs), as the table makes them
+    cands = Candidates(X, c.spread, stop)
     samples = sdf.select([0, 0])
-    plan = plan_grasps(sdf, samples, cands, top=None)
-    everything = close_hand(cands.X_WP, cands.spread, samples)
-    scores = score_closures(everything, samples, volume=False)
-    mean = close_hand(cands.X_WP, cands.spread, sdf)
+    closed = []
+
+    def spy(X_WP, spread, shapes, *args, only=None, **kwargs):
+        closed.append((len(shapes), len(X_WP) if only is None else len(only)))
+        return close_hand(X_WP, spread, shapes, *args, only=only, **kwargs)
+
+    monkeypatch.setattr(planner, "close_hand", spy)
+    everything = close_hand(cands.X_WP, cands.spread, samples, stop_travel=stop)
+    mean = close_hand(cands.X_WP, cands.spread, sdf, stop_travel=stop)
     reach = mean.touched[:, 0] & mean.in_contact[:, 0].any(axis=-1)
-    assert 0 < reach.sum() < len(cands) and not reach[::3].any()
-    assert plan.pairs_closed == reach.sum() * len(samples) and plan.reached == reach.sum()
-    expected = [int(i) for i in rank_candidates(scores, "epsilon") if reach[i]]
-    assert [g.candidate for g in plan.grasps] == expected
-    for g in plan.grasps:
-        np.testing.assert_array_equal(g.epsilon, scores.epsilon[g.candidate])
+    assert 0 < reach.sum() < len(cands) and not reach[::3].any() and reach[1::4].any()
+    held = np.isfinite(stop)
+    for metric in ("epsilon", "volume"):
+        scores = score_closures(everything, samples, volume=metric == "volume")
+        ranked = [int(i) for i in rank_candidates(scores, metric) if reach[i]]
+        ranked = [i for i in ranked if not held[i]] + [i for i in ranked if held[i]]
+
+        def every_other(X_WP, joints, spread):
+            ok = np.arange(len(X_WP)) % 2 == 0
+            return ok, ["refused" if not k else "" for k in ok]
+
+        closed.clear()
+        plan = planner.plan_grasps(sdf, samples, cands, metric=metric, top=None, accept=every_other)
+        assert closed == [(1, len(cands)), (len(samples), reach.sum())]
+        assert plan.pairs_closed == reach.sum() * len(samples) and plan.reached == reach.sum()
+        assert [(g.rank, g.candidate) for g in plan.grasps] == [(r, ranked[r]) for r in range(0, len(ranked), 2)]
+        assert [r for r, _ in plan.rejected] == list(range(1, len(ranked), 2))
+        volumes = score_closures(everything, samples, volume=True).volume
+        for g in plan.grasps:
+            np.testing.assert_array_equal(g.epsilon, scores.epsilon[g.candidate])
+            np.testing.assert_array_equal(g.volume, volumes[g.candidate])
+            np.testing.assert_array_equal(g.joints, mean.joints[g.candidate, 0])
+    with pytest.raises(ValueError, match="indices, not a mask"):
+        close_hand(cands.X_WP, cands.spread, sdf, only=reach)
 
 
 def test_shape_statistics_are_those_of_the_surface_voxels():

@@ -154,6 +154,8 @@ _SETUP_CACHE_SIZE = 2
 
 
 def _hand_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
+    """The set-up for these candidates' spreads, from the cache when the same spreads were closed
+    last (the mean, then the samples)."""
     key = (id(hand), spread.shape, spread.tobytes())
     hit = _SETUPS.get(key)
     if hit is not None and hit.hand is hand:
@@ -173,6 +175,7 @@ def _hand_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
 
 
 def _build_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
+    """The set-up built candidate by candidate (``_hand_setup`` calls it once per distinct spread)."""
     C = len(spread)
     geoms = {f: finger_geometry(hand, f, spread) for f in FINGERS}
     # The approach moves every contact sphere of the open hand: palm, knuckles, housing, links.
@@ -193,7 +196,8 @@ def _build_setup(hand: BarrettHandModel, spread: np.ndarray) -> _HandSetup:
                       groups)
 
 
-_PER_FINGER_CANDIDATE = ("joint", "radial", "up", "normal")   # the ``_finger_arrays`` with a candidate axis (1)
+# The finger arrays with a candidate axis: axis 0 of a FingerGeometry's, axis 1 of ``_finger_arrays``' stacks.
+_PER_FINGER_CANDIDATE = ("joint", "radial", "up", "normal")
 
 
 def _setup_rows(setup: _HandSetup, rows: np.ndarray) -> _HandSetup:
@@ -235,7 +239,10 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
     setup = _hand_setup(hand, spread)
     X0 = np.array(X_WP_aim, dtype=float)
     if only is not None:
-        only = np.asarray(only, np.int64)
+        only = np.asarray(only)
+        if only.dtype == bool:
+            raise ValueError("only: candidate indices, not a mask (use np.flatnonzero(mask))")
+        only = only.astype(np.int64)
         setup, X0, spread = _setup_rows(setup, only), X0[only], spread[only]
         stop_travel = None if stop_travel is None else np.asarray(stop_travel, float)[only]
         palm_travel = None if palm_travel is None else np.asarray(palm_travel, float)[only]

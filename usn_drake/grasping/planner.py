@@ -1,8 +1,9 @@
 """Robust grasp planning over sampled shapes: the paper's Algorithm 1, without GraspIt.
 
 Candidates are generated around the mean shape and closed on it (that gives
-each grasp's palm pose, joints and contacts); every candidate is then closed
-on every sampled shape from the same start and scored there. Grasps are ranked
+each grasp's palm pose, joints and contacts); every candidate that reaches it
+is then closed on every sampled shape from the same start and scored there (one
+that misses the mean is no grasp, whatever the samples say). Grasps are ranked
 by the mean of epsilon (or volume) over the samples; the per-sample values are
 kept. Ties break by candidate index, so the ranking is deterministic.
 """
@@ -152,7 +153,8 @@ def rank_candidates(scores: Scores, metric: str) -> np.ndarray:
 def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, candidates: Candidates,
                 metric: str = "epsilon", mu: float = 1.0, top: int | None = DEFAULT_TOP,
                 accept=None) -> PlanResult:
-    """Algorithm 1: close every candidate on the mean and on each sample; rank by the mean over samples.
+    """Algorithm 1: close every candidate on the mean, and those that reach it on each sample; rank
+    by the mean over samples.
 
     Ranking by epsilon scores every pair with the expanding-polytope kernel and
     computes volumes only for the ``top`` grasps kept; ranking by volume needs
