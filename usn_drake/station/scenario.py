@@ -162,7 +162,8 @@ class TrialConfig:
             (``sync_fraction`` of ``close_duration``), then all on to
             ``finger_close_angle``; off: the three ramp together, and the finger
             with the least way to go touches first and pushes the object alone.
-        sync_fraction: when in the close the fingers reach their contact angles.
+        sync_fraction: when in the close the fingers reach their contact angles (at most
+            0.95, leaving time to squeeze).
         slip_tolerance: the object may move this far in the palm frame after the
             grasp closed and still count as held.
         drop_distance: farther than this from its grasped place, it has left the hand.
@@ -408,7 +409,7 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
     _in_range(path, "trial.min_motion_duration", t.min_motion_duration, 0.05, 30.0)
     _in_range(path, "trial.line_speed", t.line_speed, 0.0, 1.0, lo_open=True)
     _in_range(path, "trial.finger_close_angle", t.finger_close_angle, 0.1, 2.44)
-    _in_range(path, "trial.sync_fraction", t.sync_fraction, 0.0, 1.0, lo_open=True)
+    _in_range(path, "trial.sync_fraction", t.sync_fraction, 0.0, 0.95, lo_open=True)
     _in_range(path, "trial.slip_tolerance", t.slip_tolerance, 0.0, 0.5, lo_open=True)
     _in_range(path, "trial.drop_distance", t.drop_distance, t.slip_tolerance, 1.0, lo_open=True)
     _in_range(path, "trial.min_clearance", t.min_clearance, 0.0, 0.1)
