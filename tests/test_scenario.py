@@ -60,8 +60,6 @@ def _write(tmp_path: Path, extra: str) -> Path:
     ("trial:\n  rotation_deg: 400\n", "trial.rotation_deg", "must be in"),
     ("trial:\n  slip_tolerance: 0.1\n  drop_distance: 0.05\n", "trial.drop_distance", "must be in"),
     ("trial:\n  close_durashun: 1\n", "trial.close_durashun", "unknown key"),
-    ("trial:\n  sync_fraction: 0\n", "trial.sync_fraction", "must be in"),
-    ("trial:\n  synchronised_close: maybe\n", "trial.synchronised_close", ""),
     ("table_frame: table_top\n", "table_frame", "'model::frame'"),
 ])
 def test_bad_scenarios_name_file_and_key(tmp_path, extra, key, words):

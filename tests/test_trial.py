@@ -80,56 +80,6 @@ def test_plan_reaches_the_grasp_pose_and_follows_the_protocol(box_planner, defau
     assert motion.hand.value(close.end).ravel()[1:] == pytest.approx([trial.finger_close_angle] * 3)
 
 
-def test_synchronised_close_brings_every_finger_to_its_contact_angle_at_once(default_scenario):
-    """Off, the three motors ramp together (the finger with the least way to go touches first);
-    on, each reaches the planner's contact angle at the same moment, then all squeeze on."""
-    import dataclasses
-
-    from usn_drake.planning.grasp_motion import finger_schedule
-
-    trial = default_scenario.trial
-    contact = np.array([1.5, 1.5, 1.1])
-    start, end = 5.0, 20.0
-    together, angles = finger_schedule(trial, start, end, contact)
-    assert not trial.synchronised_close
-    np.testing.assert_array_equal(angles[:, 0], angles[:, 2])           # one ramp for all
-    touch_times = [np.interp(contact[k], angles[1:3, k], together[1:3]) for k in range(3)]
-    assert touch_times[2] < touch_times[0] - 0.1                         # finger 3 arrives alone first
-    synced = dataclasses.replace(trial, synchronised_close=True, sync_fraction=0.7)
-    times, angles = finger_schedule(synced, start, end, contact)
-    arrive = start + 0.7 * trial.close_duration
-    at = [np.interp(arrive, times, angles[:, k]) for k in range(3)]
-    np.testing.assert_allclose(at, contact)                              # all three touch at once
-    assert np.all(np.diff(angles, axis=0) >= 0)                          # never opening
-    for t in (start + trial.close_duration, end):
-        np.testing.assert_allclose([np.interp(t, times, angles[:, k]) for k in range(3)],
-                                   [trial.finger_close_angle] * 3)
-    np.testing.assert_allclose([np.interp(start, times, angles[:, k]) for k in range(3)], 0.0)
-    # A finger that closes on nothing (its limit past the command) goes no further than the command.
-    _, capped = finger_schedule(synced, start, end, [3.0, 1.0, 1.0])
-    assert capped[:, 0].max() == trial.finger_close_angle
-    with pytest.raises(ValueError, match="contact_flexion"):
-        finger_schedule(synced, start, end, [np.nan, 1.0, 1.0])
-    # Without contact angles (a hand-written plan) the close is the plain ramp.
-    np.testing.assert_array_equal(finger_schedule(synced, start, end, None)[1],
-                                  finger_schedule(trial, start, end, None)[1])
-
-
-def test_synchronised_plan_carries_the_contact_angles(box_planner, default_scenario):
-    import dataclasses
-
-    from usn_drake.planning.grasp_motion import GraspMotionPlanner
-
-    robot, _ = box_planner
-    trial = dataclasses.replace(default_scenario.trial, synchronised_close=True)
-    planner = GraspMotionPlanner(robot, trial, np.asarray(default_scenario.model_drivers["panda"].initial_position))
-    motion = planner.plan(_palm_down([0.55, 0.0, BOX_SIZE[2] + 0.01]), spread=0.0, contact_flexion=[1.2, 1.3, 0.9])
-    close = motion.stage("close")
-    arrive = close.start + trial.sync_fraction * trial.close_duration
-    np.testing.assert_allclose(motion.hand.value(arrive).ravel()[1:], [1.2, 1.3, 0.9], atol=1e-9)
-    assert motion.hand.value(close.end).ravel()[1:] == pytest.approx([trial.finger_close_angle] * 3)
-
-
 def test_planner_reports_why_a_grasp_cannot_be_executed(box_planner):
     from usn_drake.planning.grasp_motion import MotionPlanningError
 

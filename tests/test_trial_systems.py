@@ -408,29 +408,3 @@ def test_a_low_can_gets_fingertip_grasps_in_force_closure_from_a_higher_stand_of
     assert all(len(g.contacts) > 0 for g in laddered), "a grasp whose fingers close on air"
     monkeypatch.setattr(robust, "STANDOFF_LADDER", robust.STANDOFF_LADDER[:1])   # the first stand-off only
     assert sum(g.mean_epsilon > 0 for g in executable()) < in_closure
-
-
-def test_motion_planner_hands_each_grasp_its_contact_angles(monkeypatch):
-    """The motion planner passes the planner's closed proximal angles (joints 1, 3, 5) on, so a
-    synchronised close can time each finger."""
-    from usn_drake.grasping.grasp import Grasp
-    from usn_drake.planning import grasp_motion
-    from usn_drake.systems.motion_planner import MotionPlannerSystem
-    from usn_drake.systems.records import GraspSelection
-
-    seen = []
-
-    def plan(self, X_WP, spread, contact_flexion=None):
-        seen.append(np.asarray(contact_flexion))
-        self.solves = 0
-        raise grasp_motion.MotionPlanningError("grasp_ik_failed", "recorded")
-
-    monkeypatch.setattr(grasp_motion.GraspMotionPlanner, "__init__", lambda self, *a, **k: None)
-    monkeypatch.setattr(grasp_motion.GraspMotionPlanner, "plan", plan)
-    joints = np.array([0.5, 1.1, 0.4, 1.2, 0.5, 0.9, 0.6])
-    grasp = Grasp(rank=0, candidate=0, X_WP=np.eye(4), spread=0.5, joints=joints, contacts=[],
-                  epsilon=np.array([0.1]), volume=np.array([0.2]))
-    system = MotionPlannerSystem(lambda mesh: None, TrialConfig(synchronised_close=True))
-    result = system.plan(GraspSelection(1, (grasp,), 1, 1), None, np.zeros(7), 0.0)
-    assert result.motion is None and result.rejected == ((0, "grasp_ik_failed"),)
-    np.testing.assert_array_equal(seen[0], [1.1, 1.2, 0.9])

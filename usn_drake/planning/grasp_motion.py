@@ -180,11 +180,8 @@ class GraspMotionPlanner:
                 raise MotionPlanningError("reach_in_collision", f"at {s:.0%} of the reach")
 
     # -- the whole trial --------------------------------------------------------------------------
-    def plan(self, X_WP: np.ndarray, spread: float, contact_flexion: np.ndarray | None = None) -> GraspMotion:
-        """Plan the trial for one grasp (palm pose at contact, spread) or raise MotionPlanningError.
-
-        ``contact_flexion`` (the three proximal angles at which the planner's fingers touch) times
-        the fingers when the config asks for a synchronised close (``finger_schedule``)."""
+    def plan(self, X_WP: np.ndarray, spread: float) -> GraspMotion:
+        """Plan the trial for one grasp (palm pose at contact, spread) or raise MotionPlanningError."""
         c = self.config
         X_WP = np.asarray(X_WP, float)
         rot = np.deg2rad(c.rotation_deg)
@@ -244,41 +241,19 @@ class GraspMotionPlanner:
         arm = _smooth_through(np.array(times), np.array(knots), np.array(rest))
 
         close = stages[2]
-        motor_times, motor_angles = finger_schedule(c, close.start, t, contact_flexion)
+        motors = [(0.0, 0.0), (close.start, 0.0), (close.start + c.close_duration, c.finger_close_angle),
+                  (t, c.finger_close_angle)]
+        hand_times = [m[0] for m in motors]
         spread_ramp_end = min(stages[0].end, 1.0)
-        hand_times = sorted(set([0.0, spread_ramp_end] + list(motor_times)))
+        hand_times = sorted(set([0.0, spread_ramp_end] + hand_times))
         hand_knots = []
         for ht in hand_times:
-            motor = [np.interp(ht, motor_times, motor_angles[:, k]) for k in range(3)]
+            motor = np.interp(ht, [m[0] for m in motors], [m[1] for m in motors])
             sp = spread * min(1.0, ht / spread_ramp_end)
-            hand_knots.append([sp, *motor])
+            hand_knots.append([sp, motor, motor, motor])
         hand = PiecewisePolynomial.FirstOrderHold(hand_times, np.array(hand_knots).T)
         return GraspMotion(arm, hand, stages, q_grasp, X_WP, self.solves,
                            {"pregrasp": q_pre, "grasp": q_grasp, "lift": lift[-1]})
-
-
-def finger_schedule(c: TrialConfig, close_start: float, end: float, contact_flexion: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Knot times (K) and the three flexion motors' angles there (K x 3) for the trial's close.
-
-    Together, the motors ramp from open to ``finger_close_angle`` over ``close_duration``: each
-    finger touches when the ramp passes its own contact angle, the least first, and that finger
-    pushes a free object alone until the others arrive. Synchronised (``c.synchronised_close``
-    with the planner's ``contact_flexion``), each motor reaches its finger's contact angle at
-    ``sync_fraction`` of the close, all at once as the planner assumes, and they squeeze on to
-    ``finger_close_angle`` together."""
-    squeeze = close_start + c.close_duration
-    if not c.synchronised_close or contact_flexion is None:
-        times = np.array([0.0, close_start, squeeze, end])
-        return times, np.outer([0.0, 0.0, c.finger_close_angle, c.finger_close_angle], np.ones(3))
-    touch = np.minimum(np.asarray(contact_flexion, float).reshape(3), c.finger_close_angle)
-    if not np.all(np.isfinite(touch)) or touch.min() < 0:
-        raise ValueError(f"contact_flexion must be three finite angles >= 0, got {contact_flexion}")
-    arrive = close_start + c.sync_fraction * c.close_duration
-    times = np.array([0.0, close_start, arrive, squeeze, end])
-    angles = np.stack([np.zeros(3), np.zeros(3), touch, np.full(3, c.finger_close_angle),
-                       np.full(3, c.finger_close_angle)])
-    return times, angles
 
 
 def _smooth_through(times: np.ndarray, knots: np.ndarray, rest: np.ndarray) -> PiecewisePolynomial:

@@ -157,13 +157,6 @@ class TrialConfig:
         line_speed: palm speed (m/s) along the straight approach, lift and return.
         finger_close_angle: flexion motor target when closing (rad); contact stalls
             the fingers before it.
-        synchronised_close: ramp each flexion motor so that its finger reaches the
-            planner's contact angle at the same moment as the others
-            (``sync_fraction`` of ``close_duration``), then all on to
-            ``finger_close_angle``; off: the three ramp together, and the finger
-            with the least way to go touches first and pushes the object alone.
-        sync_fraction: when in the close the fingers reach their contact angles (at most
-            0.95, leaving time to squeeze).
         slip_tolerance: the object may move this far in the palm frame after the
             grasp closed and still count as held.
         drop_distance: farther than this from its grasped place, it has left the hand.
@@ -180,8 +173,6 @@ class TrialConfig:
     min_motion_duration: float = 1.0
     line_speed: float = 0.15
     finger_close_angle: float = 2.2
-    synchronised_close: bool = False
-    sync_fraction: float = 0.7
     slip_tolerance: float = 0.03
     drop_distance: float = 0.08
     min_clearance: float = 0.005
@@ -409,7 +400,6 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
     _in_range(path, "trial.min_motion_duration", t.min_motion_duration, 0.05, 30.0)
     _in_range(path, "trial.line_speed", t.line_speed, 0.0, 1.0, lo_open=True)
     _in_range(path, "trial.finger_close_angle", t.finger_close_angle, 0.1, 2.44)
-    _in_range(path, "trial.sync_fraction", t.sync_fraction, 0.0, 0.95, lo_open=True)
     _in_range(path, "trial.slip_tolerance", t.slip_tolerance, 0.0, 0.5, lo_open=True)
     _in_range(path, "trial.drop_distance", t.drop_distance, t.slip_tolerance, 1.0, lo_open=True)
     _in_range(path, "trial.min_clearance", t.min_clearance, 0.0, 0.1)

@@ -62,7 +62,7 @@ class MotionPlannerSystem(LeafSystem):
         solves = 0
         for grasp in grasps:
             try:
-                motion = planner.plan(grasp.X_WP, grasp.spread, contact_flexion=grasp.joints[1::2])
+                motion = planner.plan(grasp.X_WP, grasp.spread)
             except MotionPlanningError as exc:
                 rejected.append((grasp.rank, exc.reason))
                 solves += planner.solves
