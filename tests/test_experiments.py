@@ -446,3 +446,22 @@ def test_one_stored_row_reruns_alone_from_the_command_line(tmp_path, capsys):
     assert main(["experiment", "uncertainty", "--out", str(tmp_path / "none"), *args, "--only", "holdout_model/99"]) == 2
     assert "--only: 'holdout_model/99' is not an item" in capsys.readouterr().err
     assert not (tmp_path / "none").exists()
+
+
+def test_benchmarks_end_to_end_algorithm1_is_the_planner_from_the_cloud():
+    """``bench grasping``'s end-to-end entry runs the real completion, signed distances and
+    planner on a real view, and its parts add up to no more than its total."""
+    from usn_drake.app.bench import _algorithm1_end_to_end
+    from usn_drake.completion.sampler import ShapeCompleter
+    from usn_drake.data import catalog
+    from usn_drake.data.views import look_at, render_partial_view
+
+    mesh = catalog.load_object("005_tomato_soup_can").copy()
+    mesh.apply_translation([0.55, 0.0, 0.0])
+    X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.05])
+    view = render_partial_view(mesh, X_WC)
+    out = _algorithm1_end_to_end(ShapeCompleter.from_checkpoint("usn"), view.points_W, X_WC, 2, 24)
+    assert out["grasps"] > 0 and 0 < out["pairs_closed"] <= 24 * 2
+    parts = ("completion_s", "signed_distance_s", "closure_s", "quality_s", "volume_of_kept_s")
+    assert all(out[p] > 0 for p in parts) and sum(out[p] for p in parts) <= out["total_s"] + 1e-3
+    assert out["meets_target"] == (out["total_s"] <= out["target_s"] == 2.0)

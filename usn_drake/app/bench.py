@@ -181,8 +181,9 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
     on USN samples of the station's mustard-bottle view.
 
     Also measured in the same run: the volumes of the 20 kept grasps and of every
-    pair (what ranking by volume costs), and qhull on a random subset of the pairs
-    (the reference for both errors, and the cost of the old all-qhull path)."""
+    pair (what ranking by volume costs), qhull on a random subset of the pairs
+    (the reference for both errors, and the cost of the old all-qhull path), and
+    Algorithm 1 end to end from the cloud (``algorithm1_end_to_end``, target 2 s)."""
     import numpy as np
 
     from usn_drake.completion.sampler import ShapeCompleter
@@ -198,7 +199,8 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
     mesh.apply_translation([0.55, 0.0, 0.0])
     X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.08])
     view = render_partial_view(mesh, X_WC)
-    completion = ShapeCompleter.from_checkpoint("usn", checkpoint).complete(view.points_W, X_WC[:3, :3], samples)
+    completer = ShapeCompleter.from_checkpoint("usn", checkpoint)
+    completion = completer.complete(view.points_W, X_WC[:3, :3], samples)
     t = time.perf_counter()  # the first call in the process also loads the compiled transforms
     sdf = sdf_from_probability_grids(completion.samples, completion.frame, observed_points_W=view.points_W)
     t_sdf = time.perf_counter() - t
@@ -234,6 +236,7 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
         errors.append(abs(ref.epsilon - scores.epsilon[c, s]))
         volume_errors.append(abs(ref.volume - all_volumes[c, s]) / max(ref.volume, 1e-12))
     qhull_per_pair = (time.perf_counter() - t) / len(pick)
+    end_to_end = _algorithm1_end_to_end(completer, view.points_W, X_WC, samples, candidates)
     pairs = len(cands) * samples
     total = t_close + t_eps
     return {"benchmark": "grasping", "candidates": len(cands), "samples": samples, "pairs": pairs,
@@ -249,7 +252,35 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
                                 "all_pairs_on_2_cores_s": round(qhull_per_pair * pairs / 2, 2),
                                 "epsilon_speedup": round(qhull_per_pair * pairs / 2 / t_eps, 1),
                                 "volume_speedup": round(qhull_per_pair * pairs / 2 / t_vol_all, 1)},
+            "algorithm1_end_to_end": end_to_end,
             "machine": machine_info()}
+
+
+def _algorithm1_end_to_end(completer, points_W, X_WC, samples: int, candidates: int) -> dict:
+    """Algorithm 1 once more from the cloud, with the kernels and the network already loaded (what
+    every grasp after the first costs in a process): completion, signed distances of the mean and
+    the samples, closure on both, epsilon, volumes of the kept grasps. Target 2 s (issue 10); the
+    first call in a fresh process adds numba's start, about 0.3 s (``usn-drake grasp``)."""
+    import numpy as np
+
+    from usn_drake.grasping.planner import DEFAULT_TOP, default_candidates, plan_grasps
+    from usn_drake.grasping.sdf import occupied_bounds, sdf_from_probability_grids
+
+    t0 = time.perf_counter()
+    completion = completer.complete(points_W, X_WC[:3, :3], samples, seed=1)
+    t_completion = time.perf_counter() - t0
+    t = time.perf_counter()
+    shapes = sdf_from_probability_grids(np.concatenate([np.asarray(completion.mean)[None], completion.samples]),
+                                        completion.frame, observed_points_W=points_W)
+    mean_sdf, sample_sdf = shapes.select([0]), shapes.select(np.arange(1, len(shapes)))
+    t_sdf = time.perf_counter() - t
+    cands = default_candidates(occupied_bounds(mean_sdf), candidates, min_height=0.03)
+    plan = plan_grasps(mean_sdf, sample_sdf, cands, top=DEFAULT_TOP)
+    total = time.perf_counter() - t0
+    return {"total_s": round(total, 3), "target_s": 2.0, "meets_target": total <= 2.0,
+            "completion_s": round(t_completion, 3), "signed_distance_s": round(t_sdf, 3),
+            **{f"{k}_s": round(v, 3) for k, v in plan.timings.items()},
+            "pairs_closed": plan.pairs_closed, "grasps": len(plan.grasps)}
 
 
 TRIAL_YAWS = ("yaw_000", "yaw_072", "yaw_144", "yaw_216", "yaw_288")
