@@ -127,10 +127,14 @@ def _cmd_data_make(args: argparse.Namespace) -> int:
 
     from usn_drake.data.user_meshes import find_mesh_files
 
+    if args.augment_fraction is not None and not (args.augment and 0.0 <= args.augment_fraction <= 1.0):
+        raise UserError(f"--augment-fraction: must be in [0, 1] and needs --augment, got {args.augment_fraction}"
+                        + ("" if args.augment else " without --augment"))
     spec = DatasetSpec(procedural_per_family=args.procedural, procedural_holdout_per_family=args.procedural_holdout,
                        use_ycb=not args.no_ycb, views_train=args.views, views_holdout_view=args.views_holdout_view,
                        views_holdout_model=args.views_holdout_model, noise=not args.no_noise, seed=args.seed,
                        shard_size=args.shard_size, augment=args.augment,
+                       augment_fraction=1.0 if args.augment_fraction is None else args.augment_fraction,
                        meshes_train=find_mesh_files(args.meshes, "--meshes") if args.meshes else (),
                        meshes_holdout=(find_mesh_files(args.meshes_holdout, "--meshes-holdout")
                                        if args.meshes_holdout else ()),
@@ -414,6 +418,9 @@ def build_parser() -> argparse.ArgumentParser:
     make.add_argument("--no-noise", action="store_true", help="perfect depth (no sensor noise model)")
     make.add_argument("--augment", action="store_true",
                       help="randomise training views: noise, dropout, occlusion, viewpoint, scale (ViewAugmentation)")
+    make.add_argument("--augment-fraction", type=float, default=None, metavar="F",
+                      help="with --augment: randomise only this share of the training views (0-1; default 1), "
+                           "the rest as the station's camera sees them")
     make.add_argument("--splits", help="comma-separated subset of train,holdout_view,holdout_model")
     make.add_argument("--seed", type=seed_value, default=0)
     make.add_argument("--shard-size", type=positive_int, default=256)

@@ -48,12 +48,15 @@ class DatasetSpec:
     shard_size: int = 256
     grid_size: int = GRID_SIZE
     augment: bool = False                  # randomised training views (ViewAugmentation); train split only
+    augment_fraction: float = 1.0          # ... this share of them (the rest rendered as the station sees)
     meshes_train: tuple[str, ...] = ()     # the user's own mesh files (absolute paths) trained on
     meshes_holdout: tuple[str, ...] = ()   # ... and kept for the holdout_model split
     views_meshes: int = 0                  # training views per own mesh (0: views_train), to weigh them up
     views_ycb: int = 0                     # training views per YCB training object (0: views_train)
 
     def __post_init__(self):
+        if not 0.0 <= self.augment_fraction <= 1.0:
+            raise DatasetError(f"spec.augment_fraction: must be in [0, 1], got {self.augment_fraction}")
         # From a dataset.json the lists come back as lists: the spec stays hashable and comparable.
         for name in ("meshes_train", "meshes_holdout"):
             value = getattr(self, name)
@@ -117,6 +120,16 @@ def augmentation_for(spec: DatasetSpec, split: str) -> ViewAugmentation | None:
     return ViewAugmentation() if spec.augment and split == "train" else None
 
 
+def is_augmented(spec: DatasetSpec, job: Job) -> bool:
+    """Whether this view is randomised: all of them at ``augment_fraction`` 1 (as before); else a
+    coin of the view's own, drawn apart from its rendering stream so that stream is unchanged."""
+    if not spec.augment or job.split != "train":
+        return False
+    if spec.augment_fraction >= 1.0:
+        return True
+    return bool(np.random.default_rng((*job.seed, 0xA5)).random() < spec.augment_fraction)
+
+
 def make_example(mesh, rng: np.random.Generator, spec: DatasetSpec,
                  intrinsics: CameraIntrinsics = CameraIntrinsics(),
                  augmentation: ViewAugmentation | None = None) -> Example:
@@ -158,7 +171,8 @@ def _build_shard(args: tuple[DatasetSpec, str, int, list[Job], str]) -> tuple[st
     augmentation = augmentation_for(spec, split)
     for job in jobs:
         mesh = catalog.load_object(job.object_name)
-        ex = make_example(mesh, np.random.default_rng(job.seed), spec, augmentation=augmentation)
+        ex = make_example(mesh, np.random.default_rng(job.seed), spec,
+                          augmentation=augmentation if is_augmented(spec, job) else None)
         inputs.append(np.packbits(ex.inputs.ravel()))
         targets.append(np.packbits(ex.targets.ravel()))
         frames.append(ex.frame.as_array())
