@@ -312,6 +312,32 @@ def test_augmented_dataset_randomises_training_views_only(tmp_path):
     assert np.ptp(ratio) > 0.2
 
 
+def test_augment_fraction_randomises_that_share_of_the_training_views(tmp_path):
+    """With ``augment_fraction`` each training view is either the fully augmented one or the plain
+    one, example for example (the view's rendering stream is untouched), in about that share; the
+    holdout splits are never randomised, and 1 is the dataset ``augment`` always made."""
+    from usn_drake.data.dataset import is_augmented
+
+    kw = dict(procedural_per_family=1, procedural_holdout_per_family=0, use_ycb=False, views_train=3,
+              views_holdout_view=0, views_holdout_model=0, shard_size=64)
+    for name, extra in (("plain", {}), ("all", dict(augment=True)), ("half", dict(augment=True, augment_fraction=0.5))):
+        build_dataset(tmp_path / name, DatasetSpec(**kw, **extra), workers=1, progress=False, splits=("train",))
+    plain, every, half = (load_split(tmp_path / n, "train") for n in ("plain", "all", "half"))
+    spec = DatasetSpec(**kw, augment=True, augment_fraction=0.5)
+    chosen = np.array([is_augmented(spec, job) for job in jobs_for(spec, "train")])
+    assert 0 < chosen.sum() < len(chosen)
+    for i, augmented in enumerate(chosen):
+        like = every if augmented else plain
+        assert np.array_equal(half.X_WC[i], like.X_WC[i]) and np.array_equal(half.inputs[i], like.inputs[i])
+    many = [is_augmented(DatasetSpec(augment=True, augment_fraction=0.3), job)
+            for job in jobs_for(DatasetSpec(augment=True, augment_fraction=0.3), "train")]
+    assert abs(np.mean(many) - 0.3) < 0.03
+    held = DatasetSpec(augment=True, augment_fraction=0.5, procedural_holdout_per_family=1)
+    assert not any(is_augmented(held, job) for job in jobs_for(held, "holdout_model"))
+    with pytest.raises(DatasetError, match="augment_fraction"):
+        DatasetSpec(augment=True, augment_fraction=1.5)
+
+
 @pytest.mark.parametrize("effect, expected", [("occlusion", 0.7), ("dropout", 0.5)])
 def test_make_example_applies_the_augmentation_to_the_view(effect, expected):
     """A neutral augmentation (the plain camera band, no scale, no roll) with one effect on:
