@@ -261,18 +261,15 @@ def _algorithm1_end_to_end(completer, points_W, X_WC, samples: int, candidates: 
     every grasp after the first costs in a process): completion, signed distances of the mean and
     the samples, closure on both, epsilon, volumes of the kept grasps. Target 2 s (issue 10); the
     first call in a fresh process adds numba's start, about 0.3 s (``usn-drake grasp``)."""
-    import numpy as np
-
     from usn_drake.grasping.planner import DEFAULT_TOP, default_candidates, plan_grasps
-    from usn_drake.grasping.sdf import occupied_bounds, sdf_from_probability_grids
+    from usn_drake.grasping.robust import sdfs_from_samples
+    from usn_drake.grasping.sdf import occupied_bounds
 
     t0 = time.perf_counter()
     completion = completer.complete(points_W, X_WC[:3, :3], samples, seed=1)
     t_completion = time.perf_counter() - t0
     t = time.perf_counter()
-    shapes = sdf_from_probability_grids(np.concatenate([np.asarray(completion.mean)[None], completion.samples]),
-                                        completion.frame, observed_points_W=points_W)
-    mean_sdf, sample_sdf = shapes.select([0]), shapes.select(np.arange(1, len(shapes)))
+    mean_sdf, sample_sdf = sdfs_from_samples(completion.samples, completion.frame, points_W)
     t_sdf = time.perf_counter() - t
     cands = default_candidates(occupied_bounds(mean_sdf), candidates, min_height=0.03)
     plan = plan_grasps(mean_sdf, sample_sdf, cands, top=DEFAULT_TOP)

@@ -26,7 +26,8 @@ from usn_drake.grasping.mesh_contacts import contacts_on_mesh
 from usn_drake.grasping.grasp import Grasp
 from usn_drake.grasping.planner import (DEFAULT_TOP, anneal_candidates, default_candidates, plan_grasps,
                                         score_closures)
-from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
+from usn_drake.grasping.robust import sdfs_from_samples
+from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh
 
 
 def check_grasp_outputs(out: Path, inputs: list[Path], plot: bool) -> Path | None:
@@ -58,10 +59,7 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     completion = completer.complete(cloud.points, cloud.X_WC[:3, :3], n_samples=samples, seed=seed)
     timings["completion"] = time.perf_counter() - t0
     t = time.perf_counter()
-    # The mean and the samples in one batch (its threads share out all the shapes), then apart (views).
-    shapes = sdf_from_probability_grids(np.concatenate([np.asarray(completion.mean)[None], completion.samples]),
-                                        completion.frame, observed_points_W=cloud.points)
-    mean_sdf, sample_sdf = shapes.select([0]), shapes.select(np.arange(1, len(shapes)))
+    mean_sdf, sample_sdf = sdfs_from_samples(completion.samples, completion.frame, cloud.points)
     timings["signed_distance"] = time.perf_counter() - t
     # "Up": world z for a world-frame cloud (and keep the palm 3 cm above the table); -y for a camera frame.
     if cloud.frame == "world":

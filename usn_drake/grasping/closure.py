@@ -243,7 +243,9 @@ def close_hand(X_WP_aim: np.ndarray, spread: np.ndarray, sdf: SignedDistanceBatc
         if only.dtype == bool:
             raise ValueError("only: candidate indices, not a mask (use np.flatnonzero(mask))")
         only = only.astype(np.int64)
-        setup, X0, spread = _setup_rows(setup, only), X0[only], spread[only]
+        if not np.array_equal(only, np.arange(len(X0))):   # all of them, in order: nothing to select
+            setup = _setup_rows(setup, only)
+        X0, spread = X0[only], spread[only]
         stop_travel = None if stop_travel is None else np.asarray(stop_travel, float)[only]
         palm_travel = None if palm_travel is None else np.asarray(palm_travel, float)[only]
     C, S = len(X0), len(sdf)

@@ -136,10 +136,11 @@ def _contacts(mean_closure: ClosureResult, c: int) -> list[Contact]:
     return contacts
 
 
-def _grasp_record(rank: int, c: int, mean_closure: ClosureResult, scores: Scores) -> Grasp:
+def _grasp_record(rank: int, c: int, mean_closure: ClosureResult, scores: Scores, row: int) -> Grasp:
+    """Candidate ``c``'s grasp; its per-sample scores are row ``row`` of ``scores``."""
     return Grasp(rank=rank, candidate=int(c), X_WP=mean_closure.X_WP[c, 0],
                  spread=float(mean_closure.joints[c, 0, 0]), joints=mean_closure.joints[c, 0],
-                 contacts=_contacts(mean_closure, c), epsilon=scores.epsilon[c], volume=scores.volume[c])
+                 contacts=_contacts(mean_closure, c), epsilon=scores.epsilon[row], volume=scores.volume[row])
 
 
 def rank_candidates(scores: Scores, metric: str) -> np.ndarray:
@@ -202,17 +203,10 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
         kept = np.isin(live, order)
         live_scores.volume = wrench_volumes(sample_closure, sample_sdf, kept, mu)
         timings["volume_of_kept"] = time.perf_counter() - t
-    scores = _scores_of_all(live_scores, live, len(candidates))
-    grasps = [_grasp_record(r, c, mean_closure, scores) for r, c in zip(ranks, order)]
+    grasps = [_grasp_record(r, c, mean_closure, live_scores, int(np.searchsorted(live, c)))
+              for r, c in zip(ranks, order)]
     return PlanResult(grasps, timings, len(candidates), reached, rejected, pairs_closed=int(live.size * len(sample_sdf)))
 
-
-def _scores_of_all(live_scores: Scores, live: np.ndarray, count: int) -> Scores:
-    """Scores of ``count`` candidates from those of the ``live`` ones (the rest: epsilon 0, volume NaN)."""
-    S = live_scores.epsilon.shape[1]
-    epsilon, volume = np.zeros((count, S)), np.full((count, S), np.nan)
-    epsilon[live], volume[live] = live_scores.epsilon, live_scores.volume
-    return Scores(epsilon, volume, live_scores.epsilon_status)
 
 
 def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains: int = 32, steps: int = 25,
