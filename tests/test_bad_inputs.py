@@ -166,6 +166,8 @@ CASES = [
          "none.pt", "not found"),
     case("complete-checkpoint-text", f"complete --cloud {CLOUD} --checkpoint {{d}}/a_file.txt --out {{d}}/o",
          "a_file.txt", "not a readable checkpoint"),
+    case("complete-checkpoint-json", f"complete --cloud {CLOUD} --checkpoint {{d}}/ck.json --out {{d}}/o", "ck.json",
+         "not a usn-drake checkpoint"),
     case("complete-checkpoint-wrong-kind",
          f"complete --cloud {CLOUD} --method va --checkpoint {{d}}/small_usn.pt --out {{d}}/o", "small_usn.pt",
          "'usn' network"),
@@ -264,6 +266,26 @@ CASES = [
     case("train-export-png", f"train --data {DATA} --out {{d}}/t --export {{d}}/w.png", "--export", "w.png",
          ".pt"),
     case("train-seed-negative", f"train --data {DATA} --seed -3 --out {{d}}/t", "--seed"),
+    case("train-init-other-width", f"train --data {DATA} --init {{d}}/small_usn.pt --width 0.25 --out {{d}}/t",
+         "--width 0.25", "--init", "small_usn.pt", "width 0.125"),
+    case("train-init-other-va-hidden",
+         f"train --data {DATA} --model va --init {{d}}/small_va.pt --va-hidden 16,4 --out {{d}}/t",
+         "--va-hidden", "--init", "small_va.pt", "(16, 8)"),
+    case("train-init-other-kind", f"train --data {DATA} --model va --init {{d}}/small_usn.pt --out {{d}}/t",
+         "--init", "small_usn.pt", "'usn' network", "--model va"),
+    case("train-init-not-a-checkpoint", f"train --data {DATA} --init {{d}}/ck.json --out {{d}}/t", "ck.json",
+         "not a usn-drake checkpoint"),
+    # The same width as the checkpoint's is no conflict: the run gets as far as the (missing) data, and
+    # the folders it made for its --out go again.
+    case("train-init-same-width-then-missing-shard",
+         f"train --data {DATA} --init {{d}}/small_usn.pt --width 0.125 --out {{d}}/new_parent/t",
+         "shard-00000.npz", "missing shard"),
+    case("train-va-hidden-text", f"train --data {DATA} --model va --va-hidden abc --out {{d}}/t", "--va-hidden",
+         "'abc'"),
+    case("train-va-hidden-negative", f"train --data {DATA} --model va --va-hidden 10,-5 --out {{d}}/t",
+         "--va-hidden", "'10,-5'"),
+    case("train-va-filters-for-usn", f"train --data {DATA} --va-filters 8 --out {{d}}/t", "--va-filters",
+         "--model va"),
     # --- evaluate ----------------------------------------------------------------------------
     case("evaluate-data-missing", "evaluate --data {d}/nowhere_ds", "nowhere_ds", "no dataset.json"),
     case("evaluate-bad-manifest", "evaluate --data {d}/ds_grid", "spec.grid_size"),
@@ -325,7 +347,7 @@ def _grasp(X: np.ndarray, spread: float = 0.3) -> dict:
 def workspace(tmp_path_factory) -> Path:
     """Every file the cases read, each spoiled in one way, plus earlier results of other commands."""
     from usn_drake.completion.checkpoints import save_checkpoint
-    from usn_drake.completion.networks import USN, USNConfig
+    from usn_drake.completion.networks import USN, VA, USNConfig, VAConfig
     from usn_drake.data.views import look_at, render_partial_view
     from usn_drake.geometry.cloud_io import ply_with_frame
 
@@ -433,6 +455,7 @@ def workspace(tmp_path_factory) -> Path:
     # Checkpoints: a small real USN, a training run of it, and a corrupt one.
     small = USN(USNConfig(width=0.125))
     save_checkpoint(d / "small_usn.pt", small)
+    save_checkpoint(d / "small_va.pt", VA(VAConfig(filters=4, hidden=(16, 8))))
     (d / "train_run").mkdir()
     save_checkpoint(d / "train_run" / "last.pt", small, extra={
         "train_config": {"model": "usn", "network": {"width": 0.125}, "data": str(d / "ds_ok")}, "epoch": 0})
@@ -462,8 +485,11 @@ def workspace(tmp_path_factory) -> Path:
     }
     for name, text in overlays.items():
         (d / f"{name}.yaml").write_text(_overlay(text))
-    (d / "mm_scenario.yaml").write_text(DEFAULT_SCENARIO.read_text() +
-                                        "\nobject:\n  source: mesh\n  mesh_file: box_mm.obj\n")
+    # A whole scenario whose object is the mm mesh (its own `object:` block, not a second one).
+    base_object = "object:\n  source: ycb\n  name: 006_mustard_bottle\n"
+    assert base_object in DEFAULT_SCENARIO.read_text()
+    (d / "mm_scenario.yaml").write_text(DEFAULT_SCENARIO.read_text().replace(
+        base_object, "object:\n  source: mesh\n  mesh_file: box_mm.obj\n"))
     return d
 
 
@@ -514,3 +540,79 @@ def test_the_table_is_large_and_covers_every_subcommand():
     assert commands == {"run", "objects", "data make", "data show", "complete", "grasp", "quality", "train",
                         "evaluate", "bench", "experiment", "load_scenario"}
     assert len(CASES) >= 80 and len({c.id for c in CASES}) == len(CASES)
+
+
+# --- what the commands say when the input is fine but easy to misread ---------------------------
+
+def test_a_file_that_is_no_checkpoint_gets_no_torch_advice(workspace: Path, tmp_path, capsys):
+    """torch's message advises ``weights_only=False``, which would run the file's code."""
+    status = main(["complete", "--cloud", f"{workspace}/can.npz", "--checkpoint", f"{workspace}/ck.json",
+                   "--out", str(tmp_path / "o")])
+    message = capsys.readouterr().err
+    assert status == 2 and "ck.json: not a readable checkpoint: not a usn-drake checkpoint" in message
+    assert "weights_only" not in message and not (tmp_path / "o").exists()
+
+
+def test_va_hidden_takes_comma_separated_widths():
+    from usn_drake.cli import build_parser
+
+    args = build_parser().parse_args(["train", "--data", "d", "--model", "va", "--va-hidden", "1000, 128"])
+    assert args.va_hidden == (1000, 128)
+
+
+@pytest.mark.parametrize("method, samples, meshes", [("usn", "2", 2), ("sn", "5", 0)])
+def test_complete_names_every_file_and_the_ignored_samples(method, samples, meshes, workspace: Path, tmp_path,
+                                                           capsys):
+    out = tmp_path / method
+    assert main(["complete", "--cloud", f"{workspace}/can.npz", "--checkpoint", f"{workspace}/small_usn.pt",
+                 "--method", method, "--samples", samples, "--out", str(out)]) == 0
+    printed = capsys.readouterr()
+    assert printed.err.count("--samples is ignored") == (method != "usn")
+    wrote = next(line for line in printed.out.splitlines() if "wrote" in line)
+    files = set(os.listdir(out))
+    sample_meshes = {f for f in files if f.startswith("sample_")}
+    assert len(sample_meshes) == meshes and "uncertainty.png" in files
+    assert (f"{meshes} sample meshes" in wrote) == bool(meshes)
+    for name in files - sample_meshes:
+        assert name in wrote, f"{name} not in: {wrote}"
+
+
+def test_grasp_names_its_figure_and_the_anneal_chains(workspace: Path, tmp_path, capsys):
+    out = tmp_path / "g.json"
+    assert main(["grasp", "--cloud", f"{workspace}/can.npz", "--checkpoint", f"{workspace}/small_usn.pt",
+                 "--method", "sn", "--planner", "anneal", "--candidates", "100", "--out", str(out)]) == 0
+    printed = capsys.readouterr()
+    assert "--samples" not in printed.err            # not given: nothing to ignore
+    assert "--planner anneal runs 5 chains" in printed.err
+    assert json.loads(out.read_text())["candidates"] == 5
+    assert f"wrote {out} and {tmp_path / 'g.png'}" in printed.out and (tmp_path / "g.png").is_file()
+
+
+def test_quality_summary_shows_grasps_that_missed_the_mesh(workspace: Path, tmp_path, capsys):
+    assert main(["quality", "--mesh", f"{workspace}/box.obj", "--grasps", f"{workspace}/grasps_ok.json"]) == 0
+    assert "2 grasps scored on" in capsys.readouterr().out.splitlines()[-1]
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 3.0, 3.0]                     # e.g. planned on another object, or another frame
+    (tmp_path / "far.json").write_text(json.dumps({"grasps": [_grasp(far)] * 3}))
+    assert main(["quality", "--mesh", f"{workspace}/box.obj", "--grasps", str(tmp_path / "far.json")]) == 0
+    summary = capsys.readouterr().out.splitlines()[-1]
+    assert "3 grasps scored" in summary and "0 with epsilon > 0" in summary and "0 touched the mesh" in summary
+
+
+@pytest.mark.parametrize("command, option", [
+    ("grasp", "--cloud"), ("grasp", "--samples"), ("grasp", "--candidates"), ("grasp", "--seed"),
+    ("grasp", "--checkpoint"), ("grasp", "--out"), ("grasp", "--planner"), ("complete", "--samples"),
+    ("quality", "--show"), ("data show", "--split"), ("data show", "--index"), ("data make", "--procedural"),
+    ("data make", "--views"), ("experiment jaccard", "--limit")])
+def test_options_say_what_they_do_and_their_default(command: str, option: str):
+    from usn_drake.cli import build_parser
+    import argparse
+
+    parser = build_parser()
+    for name in command.split():
+        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
+    action = next(a for a in parser._actions if option in a.option_strings)
+    text = (action.help or "") % {"default": action.default}
+    expected = {"--cloud": ".npz", "--limit": "stored ones included", "--out": "default: ./grasps.json",
+                "--planner": "--candidates / 20"}.get(option, "default")
+    assert expected in text, f"{command} {option}: {text!r}"

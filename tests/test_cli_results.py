@@ -237,3 +237,21 @@ def test_evaluate_pairs_each_prediction_with_its_own_example(tmp_path, dataset, 
         assert cell["examples"] == 2
         assert cell["jaccard"] == pytest.approx(np.mean(own), abs=PAIRED_JACCARD_TOL), split
         assert abs(np.mean(swapped) - np.mean(own)) > 50 * PAIRED_JACCARD_TOL
+
+
+def test_the_trial_report_says_what_was_chosen_and_warns_when_it_has_no_force_closure():
+    from usn_drake.cli import trial_report_lines
+
+    def result(status: str, mean_epsilon: float) -> dict:
+        return {"status": status, "success": False, "reason": "never_grasped", "stage": "lift", "plan_failure": None,
+                "method": "oracle", "samples": 1, "grasps_ranked": 560, "candidates": 600,
+                "table_check_rejections_in_whole_ranking": 532, "chosen_grasp": {"rank": 498, "mean_epsilon": mean_epsilon},
+                "rejected": {"count": 498, "by_reason": {"pregrasp_below_table": 497, "grasp_ik_failed": 1}}}
+
+    planned = trial_report_lines(result("planned", 0.0))
+    assert planned[1].startswith("chose (not executed) #498 (ranks count from 0; mean epsilon 0.0000); the 498")
+    assert "no grasp the robot can execute is in force closure" in planned[2]
+    assert planned[-1] == "PLANNED (not executed: --until planning)"
+    failed = trial_report_lines(result("failure", 0.0123))
+    assert failed[1].startswith("executed #498") and not any("warning" in line for line in failed)
+    assert failed[-1] == "FAILURE: never_grasped (during lift)"

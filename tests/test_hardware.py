@@ -293,3 +293,19 @@ def test_channels_buses_and_one_entry_for_both_twins(default_scenario, station):
     # One entry, two twins.
     assert isinstance(make_station(default_scenario, hardware=True, lcm=DrakeLcm("memq://")), HardwareInterface)
     assert isinstance(make_station(default_scenario, DEFAULT_SCENARIO), Station)
+
+
+def test_cli_without_a_robot_stops_with_a_message_naming_the_channel(tmp_path, capsys):
+    """`run --hardware` with nothing on the bus: after Drake's first-message wait (10 s), a user
+    error naming the silent channel and what to check, exit 2, no traceback, no result folder."""
+    from usn_drake.cli import main
+
+    silent = tmp_path / "silent_bus.yaml"
+    silent.write_text("lcm_buses:\n  default:\n    lcm_url: memq://nobody_here\n")
+    out = tmp_path / "o"
+    assert main(["run", str(DEFAULT_SCENARIO), str(silent), "--hardware", "--until", "perception",
+                 "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--hardware: Timed out without receiving any message on channel PANDA_STATUS" in err
+    assert "LCM driver running" in err and "Traceback" not in err
+    assert not out.exists()

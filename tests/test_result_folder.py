@@ -52,6 +52,39 @@ def test_output_paths_are_checked_before_any_work(tmp_path, capsys):
     assert a_file.read_text() == "not a folder"
 
 
+def test_files_a_user_added_to_a_result_are_never_deleted_by_the_next_run(tmp_path):
+    """A result lists what it wrote (``summary.json``'s ``result_files``): re-running into it
+    replaces those, but a file the user put there since stops the run before any work."""
+    import json
+
+    out = tmp_path / "res"
+    with ResultFolder(out, command="complete") as work:
+        (work / "summary.json").write_text('{"command": "complete"}')
+        (work / "meshes").mkdir()
+        (work / "meshes" / "mean.obj").write_text("v 0 0 0")
+    assert json.loads((out / "summary.json").read_text())["result_files"] == ["meshes/mean.obj", "summary.json"]
+    with ResultFolder(out, command="complete") as work:        # only its own files: replaced
+        (work / "summary.json").write_text('{"command": "complete"}')
+    (out / "notes.txt").write_text("what I saw")
+    (out / "sub").mkdir()
+    (out / "sub" / "plot.png").write_bytes(b"png")
+    with pytest.raises(OutputError, match=r"did not write \(notes.txt, sub/plot.png\)"):
+        ResultFolder(out, command="complete")
+    assert (out / "notes.txt").read_text() == "what I saw" and (out / "sub" / "plot.png").exists()
+
+
+def test_a_meshcat_page_is_never_written_into_another_result_folder(tmp_path, capsys):
+    from usn_drake.cli import main
+
+    other = tmp_path / "completed"
+    other.mkdir()
+    (other / "summary.json").write_text('{"command": "complete"}')
+    assert main(["run", str(DEFAULT_SCENARIO), "--out", str(tmp_path / "o"), "--html", str(other / "x.html"),
+                 "--quiet"]) == 2
+    assert "inside a `complete` result folder" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists() and sorted(p.name for p in other.iterdir()) == ["summary.json"]
+
+
 def test_ply_clouds_carry_their_frame(tmp_path):
     """A world-frame cloud written as .ply reads back as world-frame with its camera pose; a plain
     .ply (no usn_drake comments) is still a camera-frame cloud."""

@@ -27,9 +27,9 @@ def test_default_scenario_contents(default_scenario):
 
 
 def _write(tmp_path: Path, extra: str) -> Path:
-    base = DEFAULT_SCENARIO.read_text()
+    """An overlay for the default scenario (appending to the base would repeat its top-level keys)."""
     path = tmp_path / "bad.yaml"
-    path.write_text(base + "\n" + extra)
+    path.write_text(extra)
     return path
 
 
@@ -61,11 +61,15 @@ def _write(tmp_path: Path, extra: str) -> Path:
     ("trial:\n  slip_tolerance: 0.1\n  drop_distance: 0.05\n", "trial.drop_distance", "must be in"),
     ("trial:\n  close_durashun: 1\n", "trial.close_durashun", "unknown key"),
     ("table_frame: table_top\n", "table_frame", "'model::frame'"),
+    ("object:\n  x: 0.5\n  x: 0.6\n", "object.x", "given twice in one mapping (first on line 2)"),
+    ("object:\n  source: mesh\n", "object.mesh_file", "is needed with object.source 'mesh'"),
+    ("object:\n  mesh_file: block.obj\n", "object.mesh_file", "add `source: mesh`"),
+    ("cameras:\n  camera_left:\n    name: cam_l\n", "bad.yaml:3: cameras.camera_left.name", "must equal its key"),
 ])
 def test_bad_scenarios_name_file_and_key(tmp_path, extra, key, words):
     path = _write(tmp_path, extra)
     with pytest.raises(ScenarioError) as info:
-        load_scenario(path)
+        load_scenario(DEFAULT_SCENARIO, path)
     message = str(info.value)
     assert str(path) in message
     assert key in message
@@ -82,6 +86,15 @@ def test_error_reports_line_number(tmp_path):
 def test_missing_and_malformed_files(tmp_path):
     with pytest.raises(ScenarioError, match="not found"):
         load_scenario(tmp_path / "absent.yaml")
+    with pytest.raises(ScenarioError, match="is a folder, not a scenario file"):
+        load_scenario(tmp_path)
+    for text in ("", "# nothing but a comment\n"):
+        (tmp_path / "empty.yaml").write_text(text)
+        with pytest.raises(ScenarioError, match="empty.yaml: holds no keys"):
+            load_scenario(DEFAULT_SCENARIO, tmp_path / "empty.yaml")
+    (tmp_path / "alone.yaml").write_text("object:\n  name: 048_hammer\n")
+    with pytest.raises(ScenarioError, match="is this an overlay"):
+        load_scenario(tmp_path / "alone.yaml")
     broken = tmp_path / "broken.yaml"
     broken.write_text("cameras: [unclosed\n")
     with pytest.raises(ScenarioError, match="broken.yaml: not valid YAML"):

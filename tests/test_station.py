@@ -94,8 +94,8 @@ def test_cli_reports_user_errors_without_traceback(tmp_path, capsys):
     from usn_drake.cli import main
 
     bad = tmp_path / "bad.yaml"
-    bad.write_text(DEFAULT_SCENARIO.read_text() + "\nobject:\n  name: not_an_object\n")
-    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    bad.write_text("object:\n  name: not_an_object\n")
+    assert main(["run", str(DEFAULT_SCENARIO), str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "object.name" in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
@@ -104,10 +104,11 @@ def test_cli_reports_user_errors_without_traceback(tmp_path, capsys):
 def test_cli_reports_camera_that_misses_the_object(tmp_path, capsys):
     from usn_drake.cli import main
 
-    bad = tmp_path / "empty.yaml"
-    bad.write_text(DEFAULT_SCENARIO.read_text() + "\nobject:\n  name: 006_mustard_bottle\n  x: -0.3\n")
-    assert main(["run", str(bad), "--until", "perception", "--out", str(tmp_path / "o")]) == 2
-    assert "sees only" in capsys.readouterr().err
+    bad = tmp_path / "away.yaml"
+    bad.write_text("object:\n  name: 006_mustard_bottle\n  x: -0.3\n")
+    assert main(["run", str(DEFAULT_SCENARIO), str(bad), "--until", "perception", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "sees only" in err and "object.x" in err and str(bad) in err     # names the overlay that moved it
 
 
 def _object_moduli(station) -> set[float]:

@@ -138,6 +138,9 @@ def test_oracle_trial_on_a_box_succeeds(tmp_path):
     tried = [r for r, why in rejected.items() if not why.endswith("below_table")]
     assert all(r < chosen["rank"] for r in tried)
     assert result["rejected"]["count"] == sum(result["rejected"]["by_reason"].values())
+    # The motion planner worked on those grasps and the chosen one, of the grasps offered to it.
+    assert result["grasps_tried_by_the_motion_planner"] == len(tried) + 1
+    assert result["grasps_offered_to_the_motion_planner"] == len(grasps)
 
 
 def test_grasp_placed_in_the_air_fails_as_never_grasped(default_scenario, tmp_path):

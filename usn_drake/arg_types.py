@@ -48,3 +48,11 @@ def torsion_radius(text: str) -> float:
     if not math.isfinite(value) or not 0 <= value <= MAX_TORSION_RADIUS:
         raise argparse.ArgumentTypeError(f"must be between 0 and {MAX_TORSION_RADIUS} m, got {text!r}")
     return value
+
+
+def positive_int_list(text: str) -> tuple[int, ...]:
+    """argparse type: comma-separated integers of at least 1, e.g. layer widths ``1000,128``."""
+    parts = [p.strip() for p in text.split(",")]
+    if not all(p.isdecimal() and int(p) >= 1 for p in parts):
+        raise argparse.ArgumentTypeError(f"expected comma-separated whole numbers >= 1, e.g. 1000,128; got {text!r}")
+    return tuple(int(p) for p in parts)

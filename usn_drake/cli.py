@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from usn_drake.arg_types import non_negative_int, positive_float, positive_int, torsion_radius
+from usn_drake.arg_types import non_negative_int, positive_float, positive_int, positive_int_list, torsion_radius
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
 from usn_drake.fileio import OutputError, check_output_file, check_output_folder
 from usn_drake.station.yaml_check import ScenarioError
@@ -74,35 +74,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
                               progress=progress, hardware=args.hardware)
     except RuntimeError as exc:
         if "object points" in str(exc):
-            raise UserError(f"{scenario_path}: {exc.args[0].splitlines()[-1] if exc.args else exc}") from None
+            files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
+            raise UserError(f"{files}: {exc.args[0].splitlines()[-1] if exc.args else exc}") from None
+        if args.hardware and "Timed out without receiving any message" in str(exc):
+            raise UserError(f"--hardware: {str(exc).strip().splitlines()[0]}; is the robot's LCM driver running and "
+                            "publishing on that bus (the scenario's lcm_buses and each driver's lcm_bus)?") from None
         raise
     s = result.summary
     print(f"object {s['object']['name']}: {s['perception']['point_count']} points from "
           f"{s['perception']['camera']}; wrote {out_dir}/summary.json, "
           f"{', '.join(str(out_dir / f) if k != 'html' else f for k, f in s['files'].items())}")
     if result.result is not None:
-        r = result.result
-        if r["status"] == "executed":
-            verdict = "EXECUTED on hardware: judge whether the object stayed in the hand"
-        elif r["status"] == "planned":
-            verdict = "PLANNED (not executed: --until planning)"
-        elif r["success"]:
-            verdict = "SUCCESS: the object stayed in the hand"
-        else:
-            verdict = f"FAILURE: {r['reason']}" + (f" (during {r['stage']})" if r["stage"] else "")
-        if r["plan_failure"]:
-            verdict += f"; {r['plan_failure']}"
-        chosen = r["chosen_grasp"]
-        why = ", ".join(f"{k} {v}" for k, v in r["rejected"]["by_reason"].items())
-        print(f"{r['method']} ({r['samples']} sample(s)): {r['grasps_ranked']} of {r['candidates']} candidates "
-              f"reached the mean shape and were ranked; the table check drops "
-              f"{r['table_check_rejections_in_whole_ranking']} of them")
-        if chosen:
-            print(f"executed #{chosen['rank']} (mean epsilon {chosen['mean_epsilon']:.4f})"
-                  + (f"; the {r['rejected']['count']} ranked above it were rejected: {why}" if why else ""))
-        else:
-            print(f"none executed: {why}")
-        print(verdict)
+        print("\n".join(trial_report_lines(result.result)))
     print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in s["timings"].items()))
     if meshcat is not None and sys.stdin.isatty():
         print(f"Meshcat still serving at {meshcat.web_url()}; press Ctrl+C to quit.")
@@ -112,6 +95,36 @@ def _cmd_run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             pass
     return 0
+
+
+def trial_report_lines(r: dict) -> list[str]:
+    """What `run` prints about a trial's ``result.json``: the ranking, the grasp chosen and why
+    better ones were not, a warning when even that one has no force closure, the verdict."""
+    if r["status"] == "executed":
+        verdict = "EXECUTED on hardware: judge whether the object stayed in the hand"
+    elif r["status"] == "planned":
+        verdict = "PLANNED (not executed: --until planning)"
+    elif r["success"]:
+        verdict = "SUCCESS: the object stayed in the hand"
+    else:
+        verdict = f"FAILURE: {r['reason']}" + (f" (during {r['stage']})" if r["stage"] else "")
+    if r["plan_failure"]:
+        verdict += f"; {r['plan_failure']}"
+    chosen = r["chosen_grasp"]
+    why = ", ".join(f"{k} {v}" for k, v in r["rejected"]["by_reason"].items())
+    lines = [f"{r['method']} ({r['samples']} sample(s)): {r['grasps_ranked']} of {r['candidates']} candidates "
+             f"reached the mean shape and were ranked; the table check drops "
+             f"{r['table_check_rejections_in_whole_ranking']} of them"]
+    if chosen:
+        verb = "chose (not executed)" if r["status"] == "planned" else "executed"
+        lines.append(f"{verb} #{chosen['rank']} (ranks count from 0; mean epsilon {chosen['mean_epsilon']:.4f})"
+                     + (f"; the {r['rejected']['count']} ranked above it were rejected: {why}" if why else ""))
+        if not chosen["mean_epsilon"] > 0:
+            lines.append("warning: no grasp the robot can execute is in force closure on the estimated shape "
+                         "(mean epsilon 0); this one is the best left and is likely to fail")
+    else:
+        lines.append(f"none executed: {why}")
+    return lines + [verdict]
 
 
 def _cmd_objects(args: argparse.Namespace) -> int:
@@ -179,28 +192,39 @@ def _cmd_complete(args: argparse.Namespace) -> int:
     from usn_drake.app.complete_files import complete_file
 
     out = Path(args.out or f"runs/complete_{Path(args.cloud).stem}")
-    s = complete_file(Path(args.cloud), out, samples=args.samples, method=args.method, seed=args.seed,
+    if args.samples is not None and args.method != "usn":
+        print(f"usn-drake: note: --method {args.method} is deterministic (one shape); --samples is ignored",
+              file=sys.stderr)
+    s = complete_file(Path(args.cloud), out, samples=args.samples or 20, method=args.method, seed=args.seed,
                       checkpoint=Path(args.checkpoint) if args.checkpoint else None,
                       sample_meshes=not args.no_sample_meshes, plot=not args.no_plot)
     t = s["timings"]
+    written = [f"{len(f)} sample meshes" if isinstance(f, list) else f for f in s["files"].values()]
     print(f"{args.cloud}: {s['points']} points -> {s['samples']} {args.method} sample(s); wrote {out}/ "
-          f"(mean.obj, {len(s['files'].get('sample_meshes', []))} sample meshes, grids.npz, summary.json)")
+          f"({', '.join(written + ['summary.json'])})")
     print(f"completion + meshes {t['completion_and_meshes']:.3f} s (forward {t['forward']:.3f}, "
           f"meshing {t['meshing']:.3f}); total {t['total']:.2f} s")
     return 0
 
 
 def _cmd_grasp(args: argparse.Namespace) -> int:
-    from usn_drake.app.grasp_files import plan_from_cloud
+    from usn_drake.app.grasp_files import anneal_chains, plan_from_cloud
 
     out = Path(args.out)
-    doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples, candidates=args.candidates,
+    if args.samples is not None and args.method != "usn":
+        print(f"usn-drake: note: --method {args.method} is deterministic (one shape); --samples is ignored",
+              file=sys.stderr)
+    if args.planner == "anneal":
+        print(f"usn-drake: note: --planner anneal runs {anneal_chains(args.candidates)} chains, one candidate each "
+              f"(--candidates {args.candidates} / 20, at least 4)", file=sys.stderr)
+    doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples or 20, candidates=args.candidates,
                           metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
                           checkpoint=Path(args.checkpoint) if args.checkpoint else None,
                           top=None if args.keep_all else args.top, plot=not args.no_plot)
     t = doc["timings"]
     print(f"kept the best {len(doc['grasps'])} of {doc['reached']} grasps reaching the mean shape "
-          f"({doc['candidates']} candidates, {doc['samples']} samples); wrote {out}")
+          f"({doc['candidates']} candidates, {doc['samples']} samples); wrote {out}"
+          + (f" and {out.with_name(doc['figure'])}" if doc["figure"] else ""))
     for g in doc["grasps"][:5]:
         print(f"  #{g['rank']}: mean epsilon {g['mean_epsilon']:.4f}, mean volume {g['mean_volume']:.4f}, "
               f"spread {g['spread']:.2f}, {len(g['contacts'])} contacts")
@@ -219,6 +243,11 @@ def _cmd_quality(args: argparse.Namespace) -> int:
         soft = f", soft-finger epsilon {r['soft_finger_epsilon']:.4f}" if "soft_finger_epsilon" in r else ""
         print(f"  #{r['rank']}: epsilon {r['epsilon']:.4f} (planned mean {planned if planned is None else round(planned, 4)}),"
               f" volume {r['volume']:.4f}{soft}{'' if r['reached'] else ', never reached the mesh'}")
+    rows = doc["results"]
+    touched = sum(r["reached"] for r in rows)
+    print(f"{len(rows)} grasps scored on {args.mesh}: {sum(r['epsilon'] > 0 for r in rows)} with epsilon > 0, "
+          f"{touched} touched the mesh" + ("" if touched else
+                                           " (is it the object they were planned for, in the same frame?)"))
     if args.out:
         print(f"wrote {args.out}")
     return 0
@@ -239,8 +268,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.va_hidden:
         if args.model != "va":
             raise UserError("--va-hidden applies to --model va")
-        network["hidden"] = tuple(int(h) for h in args.va_hidden.split(","))
+        network["hidden"] = args.va_hidden
     if args.va_filters:
+        if args.model != "va":
+            raise UserError("--va-filters applies to --model va")
         network["filters"] = args.va_filters
     if args.dropout is not None:
         if args.model != "usn" or not 0 <= args.dropout < 1:
@@ -257,7 +288,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
                          max_steps_per_epoch=args.max_steps, threads=args.threads, device=args.device,
                          init=args.init, input_dropout=args.input_dropout, lr_schedule=args.lr_schedule,
                          lr_final_fraction=args.lr_final_fraction)
-    result = train(config)
+    made = [p for p in (Path(out), *Path(out).parents) if not p.exists()]    # what train() will create
+    try:
+        result = train(config)
+    except BaseException:
+        for folder in made:    # deepest first: a run that fails before writing anything leaves no empty folder
+            if folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+        raise
     print(f"{out}: {result['epochs']} epochs, best holdout-model Jaccard {result['best_holdout_model_jaccard']:.3f}"
           f" ({result['parameters']:,} parameters, {result['device']}); log in {out}/log.csv")
     if args.export:
@@ -272,7 +310,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _check_train(args: argparse.Namespace, out: str, network: dict | None) -> None:
     """Everything `train` can refuse, before it loads data or builds a network."""
-    from usn_drake.completion.checkpoints import check_device, check_resume
+    from usn_drake.completion.checkpoints import check_device, check_resume, read_checkpoint
     from usn_drake.data.dataset import read_manifest
 
     if not math.isfinite(args.lr):
@@ -280,6 +318,16 @@ def _check_train(args: argparse.Namespace, out: str, network: dict | None) -> No
     read_manifest(Path(args.data))
     check_device(args.device)
     init = getattr(args, "init", None)
+    if init:    # --init brings its own architecture: another one given here could not take its weights
+        record = read_checkpoint(init)
+        if record.get("kind") != args.model:
+            raise CheckpointError(f"--init {init}: holds a {record.get('kind')!r} network, not --model {args.model}")
+        fixed = record.get("config") or {}
+        for key, option in (("width", "--width"), ("filters", "--va-filters"), ("hidden", "--va-hidden")):
+            given, kept = (network or {}).get(key), fixed.get(key)
+            if given is not None and given != (tuple(kept) if isinstance(kept, list) else kept):
+                raise UserError(f"{option} {given}: conflicts with --init {init}, whose network has {key} {kept} "
+                                f"(--init takes its network config from the checkpoint: leave {option} out)")
     check_output_folder(out, "train", inputs=[args.data, *([init] if init else [])])
     check_resume(out, args.model, network)
     if args.export:
@@ -379,7 +427,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario's grasp trial headlessly (see, complete, rank, reach, close, "
                                      "lift, return, rotate) and write its results")
     run.add_argument("scenario", help="scenario YAML, e.g. scenarios/default.yaml")
-    run.add_argument("overlays", nargs="*", help="overlay YAMLs applied in order (each overrides what it names)")
+    run.add_argument("overlays", nargs="*", default=[],
+                     help="overlay YAMLs applied in order (each overrides what it names)")
     run.add_argument("--until", choices=["perception", "planning"],
                      help="stop after this stage (perception: the picture; planning: completion, grasp "
                           "ranking and the motion plan, without executing it)")
@@ -398,7 +447,8 @@ def build_parser() -> argparse.ArgumentParser:
     data = sub.add_parser("data", help="shape-completion datasets").add_subparsers(dest="data_command", required=True)
     make = data.add_parser("make", help="render partial views and voxel grids into compressed shards (resumable)")
     make.add_argument("--out", required=True, help="dataset folder (rerun the same command to resume)")
-    make.add_argument("--procedural", type=non_negative_int, default=40, help="training models per procedural family")
+    make.add_argument("--procedural", type=non_negative_int, default=40,
+                      help="training models per procedural family (default: %(default)s)")
     make.add_argument("--procedural-holdout", type=non_negative_int, default=4, help="holdout models per procedural family")
     make.add_argument("--no-ycb", action="store_true", help="no YCB objects")
     make.add_argument("--meshes", metavar="PATHS",
@@ -412,7 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
                            "scanned objects up against the procedural ones")
     make.add_argument("--meshes-holdout", metavar="PATHS",
                       help="your own objects never trained on, in the holdout_model split (same form as --meshes)")
-    make.add_argument("--views", type=positive_int, default=16, help="views per training model (train split)")
+    make.add_argument("--views", type=positive_int, default=16,
+                      help="views per training model, train split (default: %(default)s)")
     make.add_argument("--views-holdout-view", type=non_negative_int, default=2, help="new views per training model")
     make.add_argument("--views-holdout-model", type=non_negative_int, default=8, help="views per holdout model")
     make.add_argument("--no-noise", action="store_true", help="perfect depth (no sensor noise model)")
@@ -428,16 +479,20 @@ def build_parser() -> argparse.ArgumentParser:
     make.set_defaults(func=_cmd_data_make)
     show = data.add_parser("show", help="save a PNG of one example: partial input and ground truth")
     show.add_argument("--data", required=True)
-    show.add_argument("--split", default="train")
-    show.add_argument("--index", type=non_negative_int, default=0)
+    show.add_argument("--split", default="train",
+                      help="train, holdout_view or holdout_model (default: %(default)s)")
+    show.add_argument("--index", type=non_negative_int, default=0,
+                      help="example number in the split, from 0 (default: %(default)s)")
     show.add_argument("--out", help="PNG path (default: <split>-<index>.png)")
     show.set_defaults(func=_cmd_data_show)
 
     co = sub.add_parser("complete", help="complete one partial cloud: sampled shapes, mean, uncertainty, meshes")
     co.add_argument("--cloud", required=True, help=".npy (camera frame), .npz (points + X_WC) or .ply")
-    co.add_argument("--samples", type=positive_int, default=20)
-    co.add_argument("--method", choices=["usn", "sn", "va"], default="usn")
-    co.add_argument("--seed", type=seed_value, default=0)
+    co.add_argument("--samples", type=positive_int,
+                    help="MC-dropout samples for --method usn; sn and va draw one shape (default: 20)")
+    co.add_argument("--method", choices=["usn", "sn", "va"], default="usn",
+                    help="usn: MC-dropout samples; sn: dropout off; va: Varley et al. (default: %(default)s)")
+    co.add_argument("--seed", type=seed_value, default=0, help="seeds the MC-dropout samples (default: %(default)s)")
     co.add_argument("--checkpoint", help="network file (default: the shipped models/completion/<usn|va>.pt)")
     co.add_argument("--out", help="output folder (default: runs/complete_<cloud name>)")
     co.add_argument("--no-sample-meshes", action="store_true", help="mesh only the mean shape")
@@ -445,22 +500,31 @@ def build_parser() -> argparse.ArgumentParser:
     co.set_defaults(func=_cmd_complete)
 
     gr = sub.add_parser("grasp", help="complete a cloud and plan robust Barrett grasps over the sampled shapes")
-    gr.add_argument("--cloud", required=True)
-    gr.add_argument("--samples", type=positive_int, default=20)
-    gr.add_argument("--candidates", type=positive_int, default=600)
-    gr.add_argument("--metric", choices=["epsilon", "volume"], default="epsilon")
-    gr.add_argument("--method", choices=["usn", "sn", "va"], default="usn")
-    gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform")
+    gr.add_argument("--cloud", required=True, help=".npy (camera frame), .npz (points + X_WC) or .ply")
+    gr.add_argument("--samples", type=positive_int,
+                    help="MC-dropout samples for --method usn; sn and va draw one shape (default: 20)")
+    gr.add_argument("--candidates", type=positive_int, default=600,
+                    help="palm poses to try (default: %(default)s); --planner anneal runs --candidates / 20 "
+                         "chains (at least 4) and keeps one candidate per chain")
+    gr.add_argument("--metric", choices=["epsilon", "volume"], default="epsilon",
+                    help="what the mean over the samples ranks by (default: %(default)s)")
+    gr.add_argument("--method", choices=["usn", "sn", "va"], default="usn",
+                    help="usn: MC-dropout samples; sn: dropout off; va: Varley et al. (default: %(default)s)")
+    gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform",
+                    help="uniform: a grid of --candidates poses; anneal: --candidates / 20 annealing chains, "
+                         "one candidate each (default: %(default)s)")
     gr.add_argument("--mu", type=friction_coefficient, default=1.0,
                     help="friction coefficient, finite and >= 0 (GraspIt's rubber: 1.0)")
-    gr.add_argument("--seed", type=seed_value, default=0)
+    gr.add_argument("--seed", type=seed_value, default=0,
+                    help="seeds the MC-dropout samples and the annealing (default: %(default)s)")
     gr.add_argument("--top", type=positive_int, default=20,
                     help="keep the best N grasps, with their wrench-space volumes (default 20)")
     gr.add_argument("--keep-all", action="store_true",
                     help="keep every grasp that reaches the mean shape (a whole-hull volume per pair: slower)")
     gr.add_argument("--no-plot", action="store_true", help="skip the figure written beside --out (.png)")
-    gr.add_argument("--checkpoint")
-    gr.add_argument("--out", default="grasps.json")
+    gr.add_argument("--checkpoint", help="network file (default: the shipped models/completion/<usn|va>.pt)")
+    gr.add_argument("--out", default="grasps.json",
+                    help="grasps file, .json (default: ./%(default)s); the figure goes beside it as .png")
     gr.set_defaults(func=_cmd_grasp)
 
     qu = sub.add_parser("quality", help="score given grasps on a mesh (e.g. the ground truth) with the same closure")
@@ -471,7 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also score each grasp with soft-finger contacts that resist a twist of up to "
                          "mu * M times their normal force (metres; 0: point contacts only)")
     qu.add_argument("--out", help="write the scores as JSON")
-    qu.add_argument("--show", type=positive_int, default=10)
+    qu.add_argument("--show", type=positive_int, default=10, help="grasps to print, best first (default: %(default)s)")
     qu.set_defaults(func=_cmd_quality)
 
     tr = sub.add_parser("train", help="train a completion network (resumes when --out holds a run)")
@@ -487,13 +551,15 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=seed_value, default=0)
     tr.add_argument("--width", type=float, help="USN width multiplier (1.0 = the paper's 35.5 M parameters)")
     tr.add_argument("--va-filters", type=positive_int, help="VA convolution filters")
-    tr.add_argument("--va-hidden", help="VA dense widths, comma-separated, e.g. 1000,128")
+    tr.add_argument("--va-hidden", type=positive_int_list, metavar="N,N",
+                    help="VA dense widths, comma-separated whole numbers >= 1 (default: 1000,128)")
     tr.add_argument("--val-examples", type=positive_int, default=256, help="examples per validation split per epoch")
     tr.add_argument("--max-steps", type=positive_int, help="cap on steps per epoch (quick runs)")
     tr.add_argument("--threads", type=positive_int, help="torch CPU threads")
     tr.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     tr.add_argument("--export", help="after training, write best.pt in half precision to this file")
-    tr.add_argument("--init", help="fine-tune: start from this checkpoint's weights and network config")
+    tr.add_argument("--init", help="fine-tune: start from this checkpoint's weights and network config "
+                                   "(so not with another --width, --va-filters or --va-hidden; --dropout may change)")
     tr.add_argument("--dropout", type=float, help="USN training dropout rate (default: the config's, 0.2)")
     tr.add_argument("--input-dropout", type=float, default=0.0,
                     help="drop up to this fraction of occupied input voxels per example and step (augmentation)")

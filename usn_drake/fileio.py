@@ -118,7 +118,8 @@ def check_output_folder(out_dir: str | Path, command: str | None = None, inputs:
     """Fail before any work if ``out_dir`` cannot become (or be replaced by) a result folder.
 
     A result folder is replaced whole, so ``out_dir`` must be new, empty, or an earlier result of
-    the same ``command`` (any result when ``command`` is None); it must not hold an input."""
+    the same ``command`` (any result when ``command`` is None) holding only the files that result
+    wrote (``files_added_to_result``); it must not hold an input."""
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise OutputError(f"{out_dir}: exists and is not a folder")
@@ -133,6 +134,11 @@ def check_output_folder(out_dir: str | Path, command: str | None = None, inputs:
                               "replaced whole, so choose a new or empty folder")
         if command is not None and found != command:
             raise OutputError(f"{out_dir}: holds a `{found}` result, not a `{command}` one; choose another folder")
+        added = files_added_to_result(out_dir)
+        if added:
+            shown = ", ".join(added[:5]) + (f" and {len(added) - 5} more" if len(added) > 5 else "")
+            raise OutputError(f"{out_dir}: holds files the earlier `{found}` result did not write ({shown}); "
+                              "the folder is replaced whole, so move them out or choose another folder")
     parent = out_dir.parent
     while not parent.exists():
         parent = parent.parent
@@ -172,6 +178,37 @@ def check_output_file(path: str | Path, suffix: str | tuple[str, ...], option: s
     if not os.access(parent, os.W_OK | os.X_OK) or path.exists() and not os.access(path, os.W_OK):
         raise OutputError(f"{option} {path}: cannot write there")
     return path
+
+
+def _files_under(folder: Path) -> list[str]:
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file() or p.is_symlink())
+
+
+def _record_files(folder: Path) -> None:
+    """List a finished result's files in its ``summary.json`` (``result_files``), so that a later
+    run can tell them from files a user added (``files_added_to_result``)."""
+    summary = folder / "summary.json"
+    try:
+        doc = json.loads(summary.read_text())
+    except (OSError, ValueError):
+        return
+    if isinstance(doc, dict):
+        doc["result_files"] = _files_under(folder)
+        write_json(summary, doc)
+
+
+def files_added_to_result(folder: str | Path) -> list[str]:
+    """Files in a result folder that its command did not write (a user's notes, say), which
+    replacing the folder would delete. Results made before ``result_files`` was kept list none."""
+    folder = Path(folder)
+    try:
+        written = json.loads((folder / "summary.json").read_text())["result_files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    if not isinstance(written, list):
+        return []
+    written = set(written)
+    return [f for f in _files_under(folder) if f not in written]
 
 
 class ResultFolder:
@@ -217,6 +254,7 @@ class ResultFolder:
         if exc_type is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)
             return False
+        _record_files(self.tmp)
         old = None
         if self.out_dir.exists():
             old = Path(tempfile.mkdtemp(dir=self.out_dir.parent, prefix=self._prefix(os.getpid()), suffix=".old"))

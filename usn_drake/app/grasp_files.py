@@ -40,6 +40,13 @@ def check_grasp_outputs(out: Path, inputs: list[Path], plot: bool) -> Path | Non
     return figure
 
 
+def anneal_chains(candidates: int) -> int:
+    """Chains ``--planner anneal`` runs for a ``candidates`` budget, each giving one candidate: a chain
+    closes the hand 26 times on the mean shape, so the search costs about what ``candidates`` uniform
+    poses cost there."""
+    return max(4, candidates // 20)
+
+
 def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: int = 600, metric: str = "epsilon",
                     method: str = "usn", planner: str = "uniform", seed: int = 0, mu: float = 1.0,
                     checkpoint: Path | None = None, top: int | None = DEFAULT_TOP, plot: bool = True) -> dict:
@@ -71,7 +78,7 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     if planner == "uniform":
         cands = default_candidates(bounds, candidates, min_height=min_height, up=up)
     else:
-        cands = anneal_candidates(mean_sdf, bounds, chains=max(4, candidates // 20), metric=metric, mu=mu,
+        cands = anneal_candidates(mean_sdf, bounds, chains=anneal_chains(candidates), metric=metric, mu=mu,
                                   seed=seed, min_height=min_height, up=up)
     timings["candidates"] = time.perf_counter() - t
     result = plan_grasps(mean_sdf, sample_sdf, cands, metric=metric, mu=mu, top=top)

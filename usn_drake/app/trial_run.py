@@ -29,8 +29,8 @@ import trimesh
 from usn_drake.app.machine import machine_info
 from usn_drake.app.plots import save_perception_figure
 from usn_drake.geometry.cloud_io import ply_with_frame
-from usn_drake.fileio import (OutputError, ResultFolder, check_output_folder, write_atomically, write_json,
-                              write_with)
+from usn_drake.fileio import (OutputError, ResultFolder, check_output_file, check_output_folder, write_atomically,
+                              write_json, write_with)
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, object_display_name
 
 STAGES = ("perception", "completion", "grasp_selection", "motion_planning", "execution")
@@ -69,7 +69,8 @@ def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
     if len(points_W) < p.min_points:
         raise RuntimeError(
             f"camera {p.camera!r} sees only {len(points_W)} object points (perception.min_points = "
-            f"{p.min_points}); check the camera pose and perception.workspace_min/max")
+            f"{p.min_points}); check where the object is (object.x, object.y: on the table, in front of the camera), "
+            "the camera pose and perception.workspace_min/max")
 
 
 def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, until: str | None = None,
@@ -87,9 +88,11 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     out_dir = check_output_folder(out_dir, "run")
     if html is not None:
         html = Path(html)
-        if html.exists() and html.is_dir():
+        if _inside(html, out_dir) is None:   # elsewhere: never into another result folder, never over a folder
+            check_output_file(html, ".html", "--html")
+        elif html.exists() and html.is_dir():
             raise OutputError(f"--html {html}: is a folder, not a file")
-        if html.suffix.lower() != ".html":
+        elif html.suffix.lower() != ".html":
             raise OutputError(f"--html {html}: must end in .html")
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -299,7 +302,8 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
                                          if k in ("X_WP", "X_WP_start", "spread", "joints", "mean_epsilon",
                                                   "mean_volume", "epsilon", "volume")}},
         "candidates": selection.candidates, "grasps_ranked": selection.reached,
-        "grasps_tried_by_the_motion_planner": len(selection.grasps),
+        "grasps_offered_to_the_motion_planner": len(selection.grasps),
+        "grasps_tried_by_the_motion_planner": _grasps_tried(selection.grasps, plan.chosen_rank),
         "rejected": {"count": len(rejected), "by_reason": dict(Counter(r["reason"] for r in rejected)),
                      "grasps": rejected,
                      "note": "grasps ranked above the executed one, and why each was not executed"},
@@ -313,6 +317,14 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         "planning_wall_s": round(wall_planning, 4),
         "simulated_motion_s": round(sim_seconds, 4),
     }
+
+
+def _grasps_tried(offered: list, chosen_rank: int | None) -> int:
+    """How many of the offered grasps (best first) the motion planner worked on: up to and
+    including the chosen one, or all when none could be planned."""
+    if chosen_rank is None:
+        return len(offered)
+    return sum(1 for g in offered if g.rank <= chosen_rank)
 
 
 def _draw_planning(meshcat, points_W, estimate, selection, plan) -> None:

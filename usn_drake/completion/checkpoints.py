@@ -46,9 +46,12 @@ def read_checkpoint(path: str | Path) -> dict:
         raise CheckpointError(f"{path}: checkpoint file not found")
     try:
         record = torch.load(path, map_location="cpu", weights_only=True)  # never runs pickled code
-    except Exception as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""     # torch's run on for lines
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {first[:200]})") from None
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot read the checkpoint ({exc.strerror or exc})") from None
+    except Exception:
+        # torch's own message is no help here: it advises weights_only=False, which would run the file's code.
+        raise CheckpointError(f"{path}: not a readable checkpoint: not a usn-drake checkpoint, or a damaged one "
+                              "(expected a .pt file written by `usn-drake train`)") from None
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a usn_drake completion checkpoint")
     if record.get("version") != VERSION:

@@ -40,7 +40,9 @@ def _names(text: str) -> tuple[str, ...]:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="results folder (run the same command again to resume)")
-    p.add_argument("--limit", type=positive_int, help="run only the first N work items this time")
+    p.add_argument("--limit", type=positive_int,
+                   help="run only the first N work items this time, counted from the first item, stored ones "
+                        "included (so on resume, raise N to go further)")
     p.add_argument("--only", metavar="KEYS", type=_names,
                    help="run only these items (comma-separated, the `key` of rows.jsonl; e.g. to re-run one "
                         "stored row alone into a new --out with the same options)")

@@ -225,12 +225,16 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
     origins = KeyOrigins()
     for filename in filenames:
         path = Path(filename)
+        if path.is_dir():
+            raise ScenarioError(f"{path}: is a folder, not a scenario file")
         if not path.is_file():
             raise ScenarioError(f"{path}: scenario file not found")
         try:
             text = path.read_text()
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
+        if _holds_nothing(text):
+            raise ScenarioError(f"{path}: holds no keys (an empty scenario or overlay is most likely the wrong file)")
         check_yaml_against_schema(text, Scenario, path, child_name=scenario_name)
         origins.record(text, path, scenario_name)
         try:
@@ -251,6 +255,16 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
             o.name = ""
     validate_scenario(scenario, origins)
     return scenario
+
+
+def _holds_nothing(text: str) -> bool:
+    """Empty or only comments: YAML gives no document (Drake's loader then fails obscurely)."""
+    import yaml
+
+    try:
+        return yaml.compose(text, Loader=yaml.SafeLoader) is None
+    except yaml.YAMLError:
+        return False   # reported with its line by the schema check
 
 
 class KeyOrigins:
@@ -318,16 +332,31 @@ def validate_scenario(s: Scenario, path: "Path | KeyOrigins") -> None:
         hint = f"; did you mean {', '.join(close)}?" if close else "; run `usn-drake objects` for the list"
         _bad(path, "object.name", f"unknown YCB object {o.name!r}{hint}")
     if o.source == "mesh":
-        if not o.mesh_file or not Path(o.mesh_file).is_file():
+        if not o.mesh_file:
+            _bad(path, "object.mesh_file", "is needed with object.source 'mesh': the path of a closed mesh "
+                                           "(.obj, .stl, .ply, .off, .glb; metres)")
+        if not Path(o.mesh_file).is_file():
             _bad(path, "object.mesh_file", f"mesh file {o.mesh_file!r} not found")
         from usn_drake.data.user_meshes import mesh_file_problem
 
         problem = mesh_file_problem(o.mesh_file)
         if problem:
             _bad(path, "object.mesh_file", f"{o.mesh_file}: {problem}")
+    if o.source == "ycb" and o.mesh_file and isinstance(path, KeyOrigins) and \
+            path.keys.get("object.mesh_file", (-1, 0))[0] >= path.keys.get("object.source", (-1, 0))[0]:
+        _bad(path, "object.mesh_file", "is set but object.source is 'ycb', so it would be ignored; add "
+                                       "`source: mesh` to use the mesh")
     p = s.perception
+    for key, cam in s.cameras.items():
+        if cam.name != key:
+            _bad(path, f"cameras.{key}.name", f"must equal its key, got {cam.name!r}")
     if p.camera not in s.cameras:
-        _bad(path, "perception.camera", f"no camera named {p.camera!r} (cameras: {', '.join(s.cameras) or 'none'})")
+        hint = ""
+        if not s.cameras and not s.directives:
+            hint = ("; is this an overlay? Give the base scenario first, e.g. "
+                    "`usn-drake run scenarios/default.yaml OVERLAY.yaml`")
+        _bad(path, "perception.camera", f"no camera named {p.camera!r} (cameras: {', '.join(s.cameras) or 'none'})"
+             + hint)
     cam = s.cameras[p.camera]
     if not cam.depth:
         _bad(path, f"cameras.{p.camera}.depth", "the perception camera must render depth")

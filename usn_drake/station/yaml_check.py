@@ -63,6 +63,7 @@ class _Checker:
         if origin in (dict, typing.Mapping, typing.Dict) or origin is typing.get_origin(typing.Mapping[str, int]):
             if not isinstance(node, yaml.MappingNode):
                 self.fail(node, path, f"expected a mapping, got {self._describe(node)}")
+            self._no_repeated_keys(node, path)
             for key, value in node.value:
                 self.check(value, args[1] if len(args) > 1 else object, f"{path}.{key.value}" if path else key.value)
             return
@@ -79,6 +80,7 @@ class _Checker:
             return
         if not isinstance(node, yaml.MappingNode):
             self.fail(node, path, f"expected a mapping for {_type_name(schema)}, got {self._describe(node)}")
+        self._no_repeated_keys(node, path)
         for key, value in node.value:
             name = key.value
             sub = f"{path}.{name}" if path else name
@@ -86,6 +88,16 @@ class _Checker:
                 known = ", ".join(sorted(fields))
                 self.fail(key, sub, f"unknown key {name!r} (known keys: {known})")
             self.check(value, fields[name], sub)
+
+    def _no_repeated_keys(self, node: yaml.MappingNode, path: str) -> None:
+        """YAML lets the last of two equal keys win silently; in a scenario that hides a typo."""
+        first: dict[str, int] = {}
+        for key, _ in node.value:
+            name = str(key.value)
+            if name in first:
+                sub = f"{path}.{name}" if path else name
+                self.fail(key, sub, f"given twice in one mapping (first on line {first[name]})")
+            first[name] = key.start_mark.line + 1
 
     def _check_union(self, node: yaml.Node, options, path: str) -> None:
         if type(None) in options and isinstance(node, yaml.ScalarNode) and node.tag.endswith(":null"):

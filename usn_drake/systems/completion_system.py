@@ -71,7 +71,8 @@ class ShapeCompletionSystem(LeafSystem):
             # Raised, not returned as EventStatus.Failed (which crashes pydrake 1.51.1 from Python):
             # the simulator hands it back to the caller of AdvanceTo.
             raise PerceptionError(f"the camera sees only {len(points_W)} object points "
-                                  f"(need {self._min_points}); check the camera pose and workspace")
+                                  f"(need {self._min_points}); check where the object is (object.x, object.y), "
+                                  "the camera pose and the workspace")
         estimate = self.complete(points_W, self._pose.Eval(context), int(asked))
         state.get_mutable_abstract_state(self._estimate).set_value(estimate)
         state.get_mutable_discrete_state(self._requests).set_value(np.array([asked, asked]))
