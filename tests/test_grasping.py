@@ -531,7 +531,8 @@ def _world_z_grid(bounds, n_azimuth=10, elevations_deg=(0.0, 20.0, 40.0, 60.0, 8
 
 
 def test_uniform_candidates_for_world_z_are_unchanged():
-    c = uniform_candidates(BOUNDS)
+    """``approach_points="ellipsoid"`` is the authors' grid, bit for bit."""
+    c = uniform_candidates(BOUNDS, approach_points="ellipsoid")
     # Known poses: the first approaches along -x from (0.25, 0.05, 0.15), palm x down -y.
     first = np.array([[0.0, 0.0, -1.0, 0.25], [-1.0, 0.0, 0.0, 0.05], [0.0, 1.0, 0.0, 0.15], [0, 0, 0, 1]])
     np.testing.assert_allclose(c.X_WP[0], first, atol=1e-15)
@@ -540,14 +541,44 @@ def test_uniform_candidates_for_world_z_are_unchanged():
     d = np.array([np.cos(np.deg2rad(80)) * np.cos(np.deg2rad(324)), np.cos(np.deg2rad(80)) * np.sin(np.deg2rad(324)),
                   np.sin(np.deg2rad(80))])
     np.testing.assert_allclose(last[:3, 3], [0.1, 0.05, 0.15] + np.array([0.15, 0.075, 0.225]) * d, atol=1e-15)
-    lifted = uniform_candidates(BOUNDS, min_height=0.2)
+    lifted = uniform_candidates(BOUNDS, min_height=0.2, approach_points="ellipsoid")
     np.testing.assert_allclose(lifted.X_WP[0, :3, 3], [0.25, 0.05, 0.2], atol=1e-15)
     np.testing.assert_allclose(lifted.X_WP[0, :3, 2], np.array([-0.15, 0.0, -0.05]) / np.hypot(0.15, 0.05), atol=1e-15)
     # The whole grid, bit for bit, with and without lifting, for default and explicit "up".
     for kwargs in ({}, {"min_height": 0.2}, {"n_azimuth": 3, "elevations_deg": (10.0, 70.0), "rolls": 2}):
         ref = _world_z_grid(BOUNDS, **kwargs)
-        np.testing.assert_array_equal(uniform_candidates(BOUNDS, **kwargs).X_WP, ref)
-        np.testing.assert_array_equal(uniform_candidates(BOUNDS, up=(0.0, 0.0, 1.0), **kwargs).X_WP, ref)
+        np.testing.assert_array_equal(uniform_candidates(BOUNDS, approach_points="ellipsoid", **kwargs).X_WP, ref)
+        np.testing.assert_array_equal(uniform_candidates(BOUNDS, up=(0.0, 0.0, 1.0), approach_points="ellipsoid",
+                                                         **kwargs).X_WP, ref)
+
+
+def test_radial_approaches_follow_the_grid_directions_on_a_flat_long_box():
+    """The hammer's box on the table (18 x 33 x 3.3 cm): the authors' points tilt every approach
+    towards the long axes (the steepest comes in at 46 degrees), the radial ones approach along the
+    grid's own directions, up to 80 degrees of elevation; both lie on the same ellipsoid, and on a
+    cube (a sphere) they are the same candidates."""
+    from usn_drake.grasping.candidates import candidates_from_params
+
+    bounds = np.array([[0.46, -0.165, 0.0], [0.64, 0.165, 0.033]])
+    centre, half = bounds.mean(axis=0), (bounds[1] - bounds[0]) / 2 * 1.5
+    radial, authors = uniform_candidates(bounds), uniform_candidates(bounds, approach_points="ellipsoid")
+    for c in (radial, authors):
+        np.testing.assert_allclose(np.sum(((c.X_WP[:, :3, 3] - centre) / half) ** 2, axis=1), 1.0, atol=1e-12)
+    descent = -radial.X_WP[:, 2, 2]
+    assert descent.max() == pytest.approx(np.sin(np.deg2rad(80)), abs=1e-12)
+    np.testing.assert_allclose(np.unique(descent.round(12)), np.sin(np.deg2rad([0, 20, 40, 60, 80])), atol=1e-12)
+    authors_descent = -authors.X_WP[:, 2, 2]
+    assert authors_descent.max() < 0.73 and (authors_descent < 0.3).sum() == 456     # 46 degrees at the steepest
+    # Same directions in the same order as the authors' grid: only where each approach starts moved.
+    np.testing.assert_array_equal(radial.spread, authors.spread)
+    cube = np.array([[0.0, 0.0, 0.0], [0.1, 0.1, 0.1]])
+    np.testing.assert_allclose(uniform_candidates(cube).X_WP, uniform_candidates(cube, approach_points="ellipsoid").X_WP,
+                               atol=1e-15)
+    params = np.array([[0.3, np.deg2rad(80), 0.0, 0.0]])
+    c = candidates_from_params(centre, half, params)
+    assert -c.X_WP[0, 2, 2] == pytest.approx(np.sin(np.deg2rad(80)), abs=1e-12)
+    with pytest.raises(ValueError, match="approach_points must be one of radial, ellipsoid"):
+        uniform_candidates(bounds, approach_points="sphere")
 
 
 def test_uniform_candidates_come_from_above_along_up():
@@ -562,7 +593,10 @@ def test_uniform_candidates_come_from_above_along_up():
     assert np.all(approach @ up <= 1e-12)
     assert np.all(approach[-120:] @ up < -0.8)          # the last elevation (80 deg): from well above
     heights = (p - centre) @ up
-    np.testing.assert_allclose(np.unique(heights.round(12)), half[1] * np.sin(np.deg2rad(elevations)), atol=1e-12)
+    authors = uniform_candidates(BOUNDS, up=up, approach_points="ellipsoid").X_WP[:, :3, 3]
+    np.testing.assert_allclose(np.unique(((authors - centre) @ up).round(12)), half[1] * np.sin(np.deg2rad(elevations)),
+                               atol=1e-12)
+    np.testing.assert_allclose(np.unique((-approach @ up).round(12)), np.sin(np.deg2rad(elevations)), atol=1e-12)
     to_centre = (centre - p) / np.linalg.norm(centre - p, axis=1, keepdims=True)
     np.testing.assert_allclose(np.einsum("ij,ij->i", approach, to_centre), 1.0, atol=1e-12)
     # min_height is measured along up: nothing below it, and only the low ones moved.

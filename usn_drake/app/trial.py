@@ -90,7 +90,8 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
                                            min_points=scenario.perception.min_points)
     builder.AddNamedSystem("shape_completion", completion)
     settings = RobustGraspSettings(candidates=g.candidates, metric=g.metric, mu=g.mu, top=g.top,
-                                   table_clearance=g.table_clearance, pregrasp_distance=t.pregrasp_distance)
+                                   table_clearance=g.table_clearance, pregrasp_distance=t.pregrasp_distance,
+                                   approach_points=g.approach_points)
     selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(settings, station.table_z))
     planner = builder.AddNamedSystem("motion_planner", MotionPlannerSystem(
         lambda mesh: make_robot_plant(scenario, arm_name, mesh), t, seed=scenario.random_seed))

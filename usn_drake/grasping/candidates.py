@@ -3,6 +3,14 @@
 As in the authors' code: approach points on an ellipsoid of 1.5x the half
 bounding box, the palm's +z towards the centre, and regular grids of
 directions, rolls about the approach, and spreads.
+
+One change (``APPROACH_POINTS``): the authors put the point for a grid direction d
+at ``centre + half * d``, which tilts the approach towards the box's long axes.
+On a flat or long object that removes every steep approach: on the hammer lying
+on the table (18 x 33 x 3.3 cm) the steepest of the 600 came in 45 degrees from
+vertical and 480 within 17 degrees of horizontal. Here the point lies on the
+same ellipsoid along d itself (``"radial"``), so the approaches follow the grid's
+directions, whatever the box's proportions; ``"ellipsoid"`` keeps the authors'.
 """
 
 from __future__ import annotations
@@ -48,6 +56,19 @@ def _direction(az: float, el: float, basis: np.ndarray) -> np.ndarray:
     return basis @ np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
 
 
+APPROACH_POINTS = ("radial", "ellipsoid")
+
+
+def _approach_point(centre: np.ndarray, half: np.ndarray, d: np.ndarray, approach_points: str) -> np.ndarray:
+    """The ellipsoid point (semi-axes ``half``) for unit direction ``d``: along ``d`` itself
+    ("radial"), or the authors' ``centre + half * d`` ("ellipsoid", not along ``d``)."""
+    if approach_points == "radial":
+        return centre + d / np.sqrt(np.sum((d / half) ** 2))
+    if approach_points == "ellipsoid":
+        return centre + half * d
+    raise ValueError(f"approach_points must be one of {', '.join(APPROACH_POINTS)}, got {approach_points!r}")
+
+
 def _lift(p: np.ndarray, up: np.ndarray, min_height: float | None) -> np.ndarray:
     """``p`` raised along ``up`` to ``min_height`` (its height along ``up``) where it is lower.
     (Rebuilt from its part across ``up``, so for up = world z only z changes, exactly.)"""
@@ -59,7 +80,8 @@ def _lift(p: np.ndarray, up: np.ndarray, min_height: float | None) -> np.ndarray
 
 def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(0.0, 20.0, 40.0, 60.0, 80.0),
                        rolls: int = 4, spreads=(0.0, np.pi / 3, np.pi / 2), scale: float = 1.5,
-                       min_height: float | None = None, up=(0.0, 0.0, 1.0)) -> Candidates:
+                       min_height: float | None = None, up=(0.0, 0.0, 1.0),
+                       approach_points: str = "radial") -> Candidates:
     """Regular grid of candidates: directions x rolls x spreads (600 by default).
 
     ``bounds`` (2x3) is the shape's bounding box in the cloud's frame and ``up``
@@ -68,7 +90,8 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
     candidate comes from below the object's centre (or from under the table).
     Approach points lower than ``min_height`` along ``up`` are lifted to it
     (keeps the palm above the table). For up = world z the grid is the one of
-    the authors' code, in the same order.
+    the authors' code, in the same order; ``approach_points`` places each
+    direction's point on the ellipsoid (module docstring).
     """
     lo, hi = np.asarray(bounds, float)
     centre, half = (lo + hi) / 2, (hi - lo) / 2 * scale
@@ -76,7 +99,8 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
     poses, spread = [], []
     for el in np.deg2rad(np.asarray(elevations_deg, float)):
         for az in np.linspace(0, 2 * np.pi, n_azimuth, endpoint=False):
-            p = _lift(centre + half * _direction(az, el, basis), basis[:, 2], min_height)
+            p = _lift(_approach_point(centre, half, _direction(az, el, basis), approach_points), basis[:, 2],
+                      min_height)
             for roll in np.linspace(0, np.pi, rolls, endpoint=False):
                 X = palm_pose(p, centre - p, roll)
                 for s in spreads:
@@ -86,11 +110,12 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
 
 
 def candidates_from_params(centre: np.ndarray, half: np.ndarray, params: np.ndarray,
-                           min_height: float | None = None, up=(0.0, 0.0, 1.0)) -> Candidates:
+                           min_height: float | None = None, up=(0.0, 0.0, 1.0),
+                           approach_points: str = "radial") -> Candidates:
     """Candidates from (azimuth, elevation, roll, spread) rows: the annealing planner's state."""
     basis = _up_basis(up)
     poses = []
     for az, el, roll, _ in params:
-        p = _lift(centre + half * _direction(az, el, basis), basis[:, 2], min_height)
+        p = _lift(_approach_point(centre, half, _direction(az, el, basis), approach_points), basis[:, 2], min_height)
         poses.append(palm_pose(p, centre - p, roll))
     return Candidates(np.stack(poses), np.asarray(params[:, 3], float))

@@ -245,13 +245,15 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
 
 
 def default_candidates(bounds: np.ndarray, count: int = 600, min_height: float | None = None,
-                       up=(0.0, 0.0, 1.0)) -> Candidates:
-    """The uniform grid (600 = 50 directions x 4 rolls x 3 spreads), or about ``count`` candidates."""
+                       up=(0.0, 0.0, 1.0), approach_points: str = "radial") -> Candidates:
+    """The uniform grid (600 = 50 directions x 4 rolls x 3 spreads), or about ``count`` candidates;
+    ``approach_points``: see ``candidates``."""
     if count == 600:
-        return uniform_candidates(bounds, min_height=min_height, up=up)
+        return uniform_candidates(bounds, min_height=min_height, up=up, approach_points=approach_points)
     n_dir = max(1, int(round(count / 12)))
     n_el = max(1, int(round(np.sqrt(n_dir / 2))))
     n_az = max(1, int(round(n_dir / n_el)))
     elevations = np.linspace(0, 80, n_el) if n_el > 1 else [30.0]
-    c = uniform_candidates(bounds, n_azimuth=n_az, elevations_deg=elevations, min_height=min_height, up=up)
+    c = uniform_candidates(bounds, n_azimuth=n_az, elevations_deg=elevations, min_height=min_height, up=up,
+                           approach_points=approach_points)
     return Candidates(c.X_WP[:count], c.spread[:count])

@@ -44,6 +44,7 @@ class RobustGraspSettings:
     top: int = 20
     table_clearance: float = 0.01
     pregrasp_distance: float = 0.20
+    approach_points: str = "radial"   # see ``candidates``
 
 
 @dataclass
@@ -146,7 +147,7 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
     t = time.perf_counter()
     bounds = occupied_bounds(mean_sdf)
     cands = default_candidates(bounds, settings.candidates, min_height=table_z + CANDIDATE_FLOOR,
-                                           up=(0.0, 0.0, 1.0))
+                               up=(0.0, 0.0, 1.0), approach_points=settings.approach_points)
     cands.stop_travel = standoff_travel(cands, mean_sdf, table_z, settings.table_clearance, settings.mu,
                                        settings.pregrasp_distance)
     timings["candidates"] = time.perf_counter() - t

@@ -26,6 +26,7 @@ from pydrake.visualization import VisualizationConfig
 from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, OBJECT_MODULUS_RANGE
 from usn_drake.data.ycb import ycb_names
 from usn_drake.geometry.cloud_io import MIN_CLOUD_POINTS
+from usn_drake.grasping.candidates import APPROACH_POINTS
 from usn_drake.station.yaml_check import ScenarioError, check_yaml_against_schema
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -132,6 +133,10 @@ class GraspingConfig:
         top: ranked grasps handed to the motion planner, tried best first.
         table_clearance: metres every hand part keeps above the table top, at the
             pre-grasp, on the way in and closed.
+        approach_points: where each candidate direction's approach starts on the
+            ellipsoid around the shape: "radial" (along the direction, so flat and
+            long objects get steep approaches too) or "ellipsoid" (the authors' code,
+            used for every result before 2026-12-18).
     """
 
     candidates: int = 600
@@ -139,6 +144,7 @@ class GraspingConfig:
     mu: float = 1.0
     top: int = 20
     table_clearance: float = 0.01
+    approach_points: str = "radial"
 
 
 @dc.dataclass
@@ -417,6 +423,8 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
     _in_range(path, "grasping.candidates", g.candidates, 1, 20000)
     if g.metric not in ("epsilon", "volume"):
         _bad(path, "grasping.metric", f"must be 'epsilon' or 'volume', got {g.metric!r}")
+    if g.approach_points not in APPROACH_POINTS:
+        _bad(path, "grasping.approach_points", f"must be one of {', '.join(APPROACH_POINTS)}, got {g.approach_points!r}")
     _in_range(path, "grasping.mu", g.mu, 0.0, 10.0, lo_open=True)
     _in_range(path, "grasping.top", g.top, 1, 1000)
     _in_range(path, "grasping.table_clearance", g.table_clearance, 0.0, 0.2)
