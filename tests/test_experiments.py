@@ -465,3 +465,22 @@ def test_benchmarks_end_to_end_algorithm1_is_the_planner_from_the_cloud():
     parts = ("completion_s", "signed_distance_s", "closure_s", "quality_s", "volume_of_kept_s")
     assert all(out[p] > 0 for p in parts) and sum(out[p] for p in parts) <= out["total_s"] + 1e-3
     assert out["meets_target"] == (out["total_s"] <= out["target_s"] == 2.0)
+
+
+def test_where_candidates_start_is_part_of_each_experiments_settings(tmp_path):
+    """A folder made with the authors' approach points (before 2026-12-18) has other settings than
+    one made now, so the store refuses to resume one into the other instead of mixing them."""
+    from usn_drake.experiments import grasp_sim, trials
+
+    assert trials.TrialsConfig().as_json()["approach_points"] == "radial"
+    from conftest import DEFAULT_SCENARIO
+
+    ellipsoid = tmp_path / "authors.yaml"
+    assert "\ngrasping:" not in DEFAULT_SCENARIO.read_text()      # so appending it gives no repeated key
+    ellipsoid.write_text(DEFAULT_SCENARIO.read_text() + "\ngrasping:\n  approach_points: ellipsoid\n")
+    assert trials.TrialsConfig(scenario=str(ellipsoid)).as_json()["approach_points"] == "ellipsoid"
+    assert grasp_sim.GraspSimConfig().as_json()["approach_points"] == "radial"
+    old = {k: v for k, v in grasp_sim.GraspSimConfig().as_json().items() if k != "approach_points"}
+    ResultStore(tmp_path / "e2", "grasp-sim", old)
+    with pytest.raises(ExperimentError, match="other settings"):
+        ResultStore(tmp_path / "e2", "grasp-sim", grasp_sim.GraspSimConfig().as_json())

@@ -216,7 +216,8 @@ def test_probability_grid_shapes(cylinder):
 
 
 # The annealed chains must beat where they started by a clear margin: over 8 chains from seed 1 on
-# the cylinder, 6 steps lift the mean epsilon from 0.22 to 0.33 (measured); without the annealing
+# the cylinder, 6 steps lift the mean epsilon from 0.25 to 0.35 (measured, radial approach points;
+# 0.26 to 0.35 with the authors'); without the annealing
 # steps the gain is exactly 0.
 ANNEAL_MIN_GAIN = 0.05     # mean epsilon (dimensionless, torque scaled by the object's radius)
 
@@ -579,11 +580,13 @@ def test_radial_approaches_follow_the_grid_directions_on_a_flat_long_box():
     assert -c.X_WP[0, 2, 2] == pytest.approx(np.sin(np.deg2rad(80)), abs=1e-12)
     with pytest.raises(ValueError, match="approach_points must be one of radial, ellipsoid"):
         uniform_candidates(bounds, approach_points="sphere")
+    with pytest.raises(ValueError, match="positive size on every axis"):
+        uniform_candidates(np.array([[0.0, 0.0, 0.1], [0.1, 0.1, 0.1]]))
 
 
 def test_uniform_candidates_come_from_above_along_up():
-    """A camera-frame box (up = -y): every approach is level or downward along up, and the
-    approach points sit at the elevation grid's heights above the centre."""
+    """A camera-frame box (up = -y): every approach is level or downward along up, at the
+    elevation grid's angles (the authors' points sit at the grid's heights above the centre)."""
     up = np.array([0.0, -1.0, 0.0])
     centre, half = BOUNDS.mean(axis=0), (BOUNDS[1] - BOUNDS[0]) / 2 * 1.5
     elevations = (0.0, 20.0, 40.0, 60.0, 80.0)

@@ -71,6 +71,19 @@ def test_files_a_user_added_to_a_result_are_never_deleted_by_the_next_run(tmp_pa
     with pytest.raises(OutputError, match=r"did not write \(notes.txt, sub/plot.png\)"):
         ResultFolder(out, command="complete")
     assert (out / "notes.txt").read_text() == "what I saw" and (out / "sub" / "plot.png").exists()
+    (out / "notes.txt").unlink()
+    (out / "sub" / "plot.png").unlink()
+    (out / ".DS_Store").write_bytes(b"browser")             # a file browser's own litter never blocks
+    with ResultFolder(out, command="complete") as work:
+        (work / "summary.json").write_text('{"command": "complete"}')
+        (work / "meshes").mkdir()
+        (work / "meshes" / "mean.obj").write_text("v 1 1 1")
+        (out / "late.txt").write_text("added while it ran")  # after the check: kept, moved across
+        (out / "meshes").mkdir()
+        (out / "meshes" / "mean.obj").write_text("mine")    # a clash with a new result file: kept aside
+    assert (out / "late.txt").read_text() == "added while it ran"
+    assert (out / "meshes" / "mean.obj").read_text() == "v 1 1 1"
+    assert (out / "meshes" / "mean.obj.kept").read_text() == "mine"
 
 
 def test_a_meshcat_page_is_never_written_into_another_result_folder(tmp_path, capsys):

@@ -88,7 +88,7 @@ def test_missing_and_malformed_files(tmp_path):
         load_scenario(tmp_path / "absent.yaml")
     with pytest.raises(ScenarioError, match="is a folder, not a scenario file"):
         load_scenario(tmp_path)
-    for text in ("", "# nothing but a comment\n"):
+    for text in ("", "# nothing but a comment\n", "{}\n", "---\n"):
         (tmp_path / "empty.yaml").write_text(text)
         with pytest.raises(ScenarioError, match="empty.yaml: holds no keys"):
             load_scenario(DEFAULT_SCENARIO, tmp_path / "empty.yaml")

@@ -13,6 +13,7 @@ from pathlib import Path
 from usn_drake.arg_types import non_negative_int, positive_float, positive_int, positive_int_list, torsion_radius
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
 from usn_drake.fileio import OutputError, check_output_file, check_output_folder
+from usn_drake.grasping.candidates import APPROACH_POINTS
 from usn_drake.station.yaml_check import ScenarioError
 
 
@@ -219,6 +220,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
               f"(--candidates {args.candidates} / 20, at least 4)", file=sys.stderr)
     doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples or 20, candidates=args.candidates,
                           metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
+                          approach_points=args.approach_points,
                           checkpoint=Path(args.checkpoint) if args.checkpoint else None,
                           top=None if args.keep_all else args.top, plot=not args.no_plot)
     t = doc["timings"]
@@ -322,10 +324,12 @@ def _check_train(args: argparse.Namespace, out: str, network: dict | None) -> No
         record = read_checkpoint(init)
         if record.get("kind") != args.model:
             raise CheckpointError(f"--init {init}: holds a {record.get('kind')!r} network, not --model {args.model}")
-        fixed = record.get("config") or {}
+        fixed = record.get("config")
+        if not isinstance(fixed, dict) or not fixed:
+            raise CheckpointError(f"--init {init}: holds no network config (not written by `usn-drake train`?)")
         for key, option in (("width", "--width"), ("filters", "--va-filters"), ("hidden", "--va-hidden")):
             given, kept = (network or {}).get(key), fixed.get(key)
-            if given is not None and given != (tuple(kept) if isinstance(kept, list) else kept):
+            if given is not None and kept is not None and given != (tuple(kept) if isinstance(kept, list) else kept):
                 raise UserError(f"{option} {given}: conflicts with --init {init}, whose network has {key} {kept} "
                                 f"(--init takes its network config from the checkpoint: leave {option} out)")
     check_output_folder(out, "train", inputs=[args.data, *([init] if init else [])])
@@ -510,6 +514,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="what the mean over the samples ranks by (default: %(default)s)")
     gr.add_argument("--method", choices=["usn", "sn", "va"], default="usn",
                     help="usn: MC-dropout samples; sn: dropout off; va: Varley et al. (default: %(default)s)")
+    gr.add_argument("--approach-points", choices=list(APPROACH_POINTS), default=APPROACH_POINTS[0],
+                    help="where each candidate direction's approach starts on the ellipsoid around the shape: "
+                         "along the direction (radial), or the authors' centre + half box x direction "
+                         "(ellipsoid; tilts approaches towards horizontal on flat objects) (default: %(default)s)")
     gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform",
                     help="uniform: a grid of --candidates poses; anneal: --candidates / 20 annealing chains, "
                          "one candidate each (default: %(default)s)")

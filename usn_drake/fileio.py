@@ -197,6 +197,10 @@ def _record_files(folder: Path) -> None:
         write_json(summary, doc)
 
 
+# Files a file browser leaves behind by itself: never a reason to refuse a folder, never kept.
+_BROWSER_LITTER = frozenset({".DS_Store", "Thumbs.db", "desktop.ini"})
+
+
 def files_added_to_result(folder: str | Path) -> list[str]:
     """Files in a result folder that its command did not write (a user's notes, say), which
     replacing the folder would delete. Results made before ``result_files`` was kept list none."""
@@ -207,8 +211,19 @@ def files_added_to_result(folder: str | Path) -> list[str]:
         return []
     if not isinstance(written, list):
         return []
-    written = set(written)
-    return [f for f in _files_under(folder) if f not in written]
+    written = {f for f in written if isinstance(f, str)}
+    return [f for f in _files_under(folder) if f not in written and Path(f).name not in _BROWSER_LITTER]
+
+
+def _keep_added_files(old: Path, new: Path) -> None:
+    """Move files someone added to ``old`` while the run was working into ``new`` (a clash with a
+    new result file keeps the user's under ``<name>.kept``), so that swapping in ``new`` loses none."""
+    for name in files_added_to_result(old):
+        target = new / name
+        if target.exists():
+            target = target.with_name(target.name + ".kept")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(old / name, target)
 
 
 class ResultFolder:
@@ -255,6 +270,8 @@ class ResultFolder:
             shutil.rmtree(self.tmp, ignore_errors=True)
             return False
         _record_files(self.tmp)
+        if self.out_dir.is_dir():   # checked before the work; files added since then are kept too
+            _keep_added_files(self.out_dir, self.tmp)
         old = None
         if self.out_dir.exists():
             old = Path(tempfile.mkdtemp(dir=self.out_dir.parent, prefix=self._prefix(os.getpid()), suffix=".old"))

@@ -49,7 +49,8 @@ def anneal_chains(candidates: int) -> int:
 
 def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: int = 600, metric: str = "epsilon",
                     method: str = "usn", planner: str = "uniform", seed: int = 0, mu: float = 1.0,
-                    checkpoint: Path | None = None, top: int | None = DEFAULT_TOP, plot: bool = True) -> dict:
+                    checkpoint: Path | None = None, top: int | None = DEFAULT_TOP, plot: bool = True,
+                    approach_points: str = "radial") -> dict:
     from usn_drake.app.machine import machine_info
     from usn_drake.geometry.cloud_io import read_cloud
 
@@ -76,10 +77,10 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     bounds = occupied_bounds(mean_sdf)
     t = time.perf_counter()
     if planner == "uniform":
-        cands = default_candidates(bounds, candidates, min_height=min_height, up=up)
+        cands = default_candidates(bounds, candidates, min_height=min_height, up=up, approach_points=approach_points)
     else:
         cands = anneal_candidates(mean_sdf, bounds, chains=anneal_chains(candidates), metric=metric, mu=mu,
-                                  seed=seed, min_height=min_height, up=up)
+                                  seed=seed, min_height=min_height, up=up, approach_points=approach_points)
     timings["candidates"] = time.perf_counter() - t
     result = plan_grasps(mean_sdf, sample_sdf, cands, metric=metric, mu=mu, top=top)
     timings.update(result.timings)
@@ -87,7 +88,8 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     doc = {"command": "grasp", "grasps": [g.to_json() for g in result.grasps],
            "timings": {k: round(v, 4) for k, v in timings.items()},
            "cloud": str(cloud_path), "frame": cloud.frame, "method": method, "samples": int(len(completion.samples)),
-           "metric": metric, "mu": mu, "planner": planner, "candidates": len(cands), "reached": result.reached,
+           "metric": metric, "mu": mu, "planner": planner, "approach_points": approach_points,
+           "candidates": len(cands), "reached": result.reached,
            "seed": seed, "figure": figure.name if figure else None, "machine": machine_info(),
            "pairs_scored": result.pairs_closed,   # the candidates that reach the mean, on every sample
            "pairs_scored_per_s": round(result.pairs_closed / max(timings["closure"] + timings["quality"], 1e-9), 1)}

@@ -357,6 +357,7 @@ def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict
     write_json(out_dir / "grasps.json", {
         "grasps": [g.to_json() for g in selection.grasps], "frame": "world", "method": estimate.method,
         "samples": estimate.num_samples, "metric": scenario.grasping.metric, "mu": scenario.grasping.mu,
+        "approach_points": scenario.grasping.approach_points,
         "candidates": selection.candidates, "reached": selection.reached,
         "timings": {k: round(v, 4) for k, v in selection.timings.items()}})
     files["grasps"] = "grasps.json"

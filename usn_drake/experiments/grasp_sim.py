@@ -63,6 +63,7 @@ class GraspSimConfig:
     dropout_rate: float | None = None
     mu: float = 1.0
     volume_shortlist: int = 60
+    approach_points: str = "radial"   # grasping.candidates; part of the settings, so old folders are not mixed in
     usn_checkpoint: str = ""
     va_checkpoint: str = ""
     methods: tuple[str, ...] = METHOD_ORDER
@@ -159,7 +160,8 @@ def _best(values: np.ndarray, allowed: np.ndarray) -> int:
     return int(np.lexsort((np.arange(len(v)), -v))[0])
 
 
-def pick_grasps(mean_sdf, sample_sdf, n_candidates: int, mu: float, shortlist: int, floor_z: float) -> Picks:
+def pick_grasps(mean_sdf, sample_sdf, n_candidates: int, mu: float, shortlist: int, floor_z: float,
+                approach_points: str = "radial") -> Picks:
     """Algorithm 1 for one method: candidates around its mean, closed on the mean and every sample,
     best mean ε and best mean v (over its samples) among the candidates that reach the mean."""
     from usn_drake.grasping.closure import close_hand
@@ -167,7 +169,8 @@ def pick_grasps(mean_sdf, sample_sdf, n_candidates: int, mu: float, shortlist: i
     from usn_drake.grasping.sdf import occupied_bounds
 
     t = time.perf_counter()
-    cands = default_candidates(occupied_bounds(mean_sdf), n_candidates, min_height=floor_z, up=(0.0, 0.0, 1.0))
+    cands = default_candidates(occupied_bounds(mean_sdf), n_candidates, min_height=floor_z, up=(0.0, 0.0, 1.0),
+                               approach_points=approach_points)
     mean_cl = close_hand(cands.X_WP, cands.spread, mean_sdf)
     single = sample_sdf is mean_sdf
     samp_cl = mean_cl if single else close_hand(cands.X_WP, cands.spread, sample_sdf)
@@ -249,7 +252,8 @@ def grasp_sim_item(params: dict[str, Any]) -> dict[str, Any]:
         timings[f"{method}_completion_and_sdf"] = time.perf_counter() - t
     for name, (mean_sdf, sample_sdf) in shapes.items():
         t = time.perf_counter()
-        picks = pick_grasps(mean_sdf, sample_sdf, cfg["candidates"], cfg["mu"], cfg["volume_shortlist"], floor_z)
+        picks = pick_grasps(mean_sdf, sample_sdf, cfg["candidates"], cfg["mu"], cfg["volume_shortlist"], floor_z,
+                            cfg.get("approach_points", "ellipsoid"))
         eps, vol, vol_of_eps_pick, eps_of_vol_pick = score_on_truth(truth, picks, cfg["mu"])
         row.update({f"{name}_eps": eps, f"{name}_vol": vol, f"{name}_vol_of_eps_pick": vol_of_eps_pick,
                     f"{name}_eps_of_vol_pick": eps_of_vol_pick,

@@ -65,9 +65,18 @@ class TrialsConfig:
 
     def as_json(self) -> dict[str, Any]:
         # The station's object masses are part of the settings: rows made at 500 kg/m^3 (before
-        # the published masses) must not be resumed into, nor mixed with, rows made at these.
+        # the published masses) must not be resumed into, nor mixed with, rows made at these;
+        # nor rows whose candidates started elsewhere (grasping.approach_points, 2026-12-18).
         return {**{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()},
-                "object_masses": OBJECT_MASSES}
+                "object_masses": OBJECT_MASSES, "approach_points": self._approach_points()}
+
+    def _approach_points(self) -> str:
+        from usn_drake.station.scenario import ScenarioError, load_scenario
+
+        try:
+            return load_scenario(self.base()).grasping.approach_points
+        except ScenarioError:   # a missing or bad scenario is reported by ``items``, with its name
+            return "unknown"
 
 
 def items(config: TrialsConfig, out: Path | None = None) -> list[tuple[str, dict[str, Any]]]:

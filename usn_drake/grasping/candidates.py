@@ -7,8 +7,9 @@ directions, rolls about the approach, and spreads.
 One change (``APPROACH_POINTS``): the authors put the point for a grid direction d
 at ``centre + half * d``, which tilts the approach towards the box's long axes.
 On a flat or long object that removes every steep approach: on the hammer lying
-on the table (18 x 33 x 3.3 cm) the steepest of the 600 came in 45 degrees from
-vertical and 480 within 17 degrees of horizontal. Here the point lies on the
+on the table (18 x 33 x 3.3 cm; approach points lifted to 3 cm above the table,
+as the trial does) the steepest of the 600 came in 45 degrees from vertical and
+480 within 17 degrees of horizontal. Here the point lies on the
 same ellipsoid along d itself (``"radial"``), so the approaches follow the grid's
 directions, whatever the box's proportions; ``"ellipsoid"`` keeps the authors'.
 """
@@ -63,6 +64,8 @@ def _approach_point(centre: np.ndarray, half: np.ndarray, d: np.ndarray, approac
     """The ellipsoid point (semi-axes ``half``) for unit direction ``d``: along ``d`` itself
     ("radial"), or the authors' ``centre + half * d`` ("ellipsoid", not along ``d``)."""
     if approach_points == "radial":
+        if np.any(half <= 0):
+            raise ValueError(f"candidates need a box of positive size on every axis, got half extents {half}")
         return centre + d / np.sqrt(np.sum((d / half) ** 2))
     if approach_points == "ellipsoid":
         return centre + half * d
@@ -89,9 +92,10 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
     plane normal to ``up`` (azimuths about it), so with ``up`` along an axis no
     candidate comes from below the object's centre (or from under the table).
     Approach points lower than ``min_height`` along ``up`` are lifted to it
-    (keeps the palm above the table). For up = world z the grid is the one of
-    the authors' code, in the same order; ``approach_points`` places each
-    direction's point on the ellipsoid (module docstring).
+    (keeps the palm above the table). For up = world z and ``approach_points``
+    "ellipsoid" the grid is the one of the authors' code, in the same order;
+    "radial" (the default) keeps its directions and order and moves each
+    approach point along its direction (module docstring).
     """
     lo, hi = np.asarray(bounds, float)
     centre, half = (lo + hi) / 2, (hi - lo) / 2 * scale

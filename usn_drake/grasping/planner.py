@@ -211,7 +211,8 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
 
 def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains: int = 32, steps: int = 25,
                       metric: str = "epsilon", mu: float = 1.0, seed: int = 0, scale: float = 1.5,
-                      min_height: float | None = None, temperature: float = 0.05, up=(0.0, 0.0, 1.0)) -> Candidates:
+                      min_height: float | None = None, temperature: float = 0.05, up=(0.0, 0.0, 1.0),
+                      approach_points: str = "radial") -> Candidates:
     """Simulated annealing over (azimuth, elevation, roll, spread) on the mean shape.
 
     ``chains`` parallel chains with Metropolis acceptance and a geometric
@@ -224,7 +225,7 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
     state = rng.uniform(limits[:, 0], limits[:, 1], size=(chains, 4))
 
     def energy(params: np.ndarray) -> np.ndarray:
-        cands = candidates_from_params(centre, half, params, min_height, up)
+        cands = candidates_from_params(centre, half, params, min_height, up, approach_points)
         closure = close_hand(cands.X_WP, cands.spread, mean_sdf)
         return getattr(score_closures(closure, mean_sdf, mu, volume=metric == "volume"), metric)[:, 0]
 
@@ -241,7 +242,7 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
         state[accept], value[accept] = proposal[accept], new[accept]
         better = value > best_value
         best[better], best_value[better] = state[better], value[better]
-    return candidates_from_params(centre, half, best, min_height, up)
+    return candidates_from_params(centre, half, best, min_height, up, approach_points)
 
 
 def default_candidates(bounds: np.ndarray, count: int = 600, min_height: float | None = None,

@@ -268,9 +268,11 @@ def _holds_nothing(text: str) -> bool:
     import yaml
 
     try:
-        return yaml.compose(text, Loader=yaml.SafeLoader) is None
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError:
         return False   # reported with its line by the schema check
+    return root is None or (isinstance(root, yaml.MappingNode) and not root.value) or \
+        (isinstance(root, yaml.ScalarNode) and root.tag.endswith(":null"))
 
 
 class KeyOrigins:
@@ -355,7 +357,8 @@ def validate_scenario(s: Scenario, path: "Path | KeyOrigins") -> None:
     p = s.perception
     for key, cam in s.cameras.items():
         if cam.name != key:
-            _bad(path, f"cameras.{key}.name", f"must equal its key, got {cam.name!r}")
+            _bad(path, f"cameras.{key}.name", f"must equal its key, got {cam.name!r} (give each camera "
+                                               f"`name: {key}`)")
     if p.camera not in s.cameras:
         hint = ""
         if not s.cameras and not s.directives:
