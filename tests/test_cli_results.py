@@ -86,7 +86,7 @@ def test_grasp_is_reproducible_from_its_seed(tmp_path, can_cloud):
 
     a, b, c = grasp("a.json", 7), grasp("b.json", 7), grasp("c.json", 8)
     assert a["grasps"] and _without_timings(a) == _without_timings(b)
-    assert a["approach_points"] == "radial"     # where the candidates started is part of the record
+    assert a["approach_points"] == "ellipsoid"  # where the candidates started is part of the record
     # Another seed: other sampled shapes, so other per-sample scores; the uniform grid of
     # candidates does not depend on the seed.
     assert c["seed"] == 8 and c["candidates"] == a["candidates"] == 12

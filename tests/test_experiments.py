@@ -468,19 +468,19 @@ def test_benchmarks_end_to_end_algorithm1_is_the_planner_from_the_cloud():
 
 
 def test_where_candidates_start_is_part_of_each_experiments_settings(tmp_path):
-    """A folder made with the authors' approach points (before 2026-12-18) has other settings than
-    one made now, so the store refuses to resume one into the other instead of mixing them."""
-    from usn_drake.experiments import grasp_sim, trials
-
-    assert trials.TrialsConfig().as_json()["approach_points"] == "radial"
+    """Folders made with the authors' approach points (the default, and every folder made before
+    the option) keep their settings; a radial run has other settings, so the store refuses to
+    resume one into the other instead of mixing them."""
     from conftest import DEFAULT_SCENARIO
 
-    ellipsoid = tmp_path / "authors.yaml"
+    from usn_drake.experiments import grasp_sim, trials
+
+    assert "approach_points" not in trials.TrialsConfig().as_json()
+    radial = tmp_path / "radial.yaml"
     assert "\ngrasping:" not in DEFAULT_SCENARIO.read_text()      # so appending it gives no repeated key
-    ellipsoid.write_text(DEFAULT_SCENARIO.read_text() + "\ngrasping:\n  approach_points: ellipsoid\n")
-    assert trials.TrialsConfig(scenario=str(ellipsoid)).as_json()["approach_points"] == "ellipsoid"
-    assert grasp_sim.GraspSimConfig().as_json()["approach_points"] == "radial"
-    old = {k: v for k, v in grasp_sim.GraspSimConfig().as_json().items() if k != "approach_points"}
-    ResultStore(tmp_path / "e2", "grasp-sim", old)
+    radial.write_text(DEFAULT_SCENARIO.read_text() + "\ngrasping:\n  approach_points: radial\n")
+    assert trials.TrialsConfig(scenario=str(radial)).as_json()["approach_points"] == "radial"
+    assert "approach_points" not in grasp_sim.GraspSimConfig().as_json()
+    ResultStore(tmp_path / "e2", "grasp-sim", grasp_sim.GraspSimConfig().as_json())
     with pytest.raises(ExperimentError, match="other settings"):
-        ResultStore(tmp_path / "e2", "grasp-sim", grasp_sim.GraspSimConfig().as_json())
+        ResultStore(tmp_path / "e2", "grasp-sim", grasp_sim.GraspSimConfig(approach_points="radial").as_json())

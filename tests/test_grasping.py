@@ -532,7 +532,8 @@ def _world_z_grid(bounds, n_azimuth=10, elevations_deg=(0.0, 20.0, 40.0, 60.0, 8
 
 
 def test_uniform_candidates_for_world_z_are_unchanged():
-    """``approach_points="ellipsoid"`` is the authors' grid, bit for bit."""
+    """``approach_points="ellipsoid"`` (the default) is the authors' grid, bit for bit."""
+    np.testing.assert_array_equal(uniform_candidates(BOUNDS).X_WP, uniform_candidates(BOUNDS, approach_points="ellipsoid").X_WP)
     c = uniform_candidates(BOUNDS, approach_points="ellipsoid")
     # Known poses: the first approaches along -x from (0.25, 0.05, 0.15), palm x down -y.
     first = np.array([[0.0, 0.0, -1.0, 0.25], [-1.0, 0.0, 0.0, 0.05], [0.0, 1.0, 0.0, 0.15], [0, 0, 0, 1]])
@@ -562,7 +563,7 @@ def test_radial_approaches_follow_the_grid_directions_on_a_flat_long_box():
 
     bounds = np.array([[0.46, -0.165, 0.0], [0.64, 0.165, 0.033]])
     centre, half = bounds.mean(axis=0), (bounds[1] - bounds[0]) / 2 * 1.5
-    radial, authors = uniform_candidates(bounds), uniform_candidates(bounds, approach_points="ellipsoid")
+    radial, authors = uniform_candidates(bounds, approach_points="radial"), uniform_candidates(bounds)
     for c in (radial, authors):
         np.testing.assert_allclose(np.sum(((c.X_WP[:, :3, 3] - centre) / half) ** 2, axis=1), 1.0, atol=1e-12)
     descent = -radial.X_WP[:, 2, 2]
@@ -573,20 +574,21 @@ def test_radial_approaches_follow_the_grid_directions_on_a_flat_long_box():
     # Same directions in the same order as the authors' grid: only where each approach starts moved.
     np.testing.assert_array_equal(radial.spread, authors.spread)
     cube = np.array([[0.0, 0.0, 0.0], [0.1, 0.1, 0.1]])
-    np.testing.assert_allclose(uniform_candidates(cube).X_WP, uniform_candidates(cube, approach_points="ellipsoid").X_WP,
+    np.testing.assert_allclose(uniform_candidates(cube, approach_points="radial").X_WP, uniform_candidates(cube).X_WP,
                                atol=1e-15)
     params = np.array([[0.3, np.deg2rad(80), 0.0, 0.0]])
-    c = candidates_from_params(centre, half, params)
+    c = candidates_from_params(centre, half, params, approach_points="radial")
     assert -c.X_WP[0, 2, 2] == pytest.approx(np.sin(np.deg2rad(80)), abs=1e-12)
-    with pytest.raises(ValueError, match="approach_points must be one of radial, ellipsoid"):
+    with pytest.raises(ValueError, match="approach_points must be one of ellipsoid, radial"):
         uniform_candidates(bounds, approach_points="sphere")
     with pytest.raises(ValueError, match="positive size on every axis"):
-        uniform_candidates(np.array([[0.0, 0.0, 0.1], [0.1, 0.1, 0.1]]))
+        uniform_candidates(np.array([[0.0, 0.0, 0.1], [0.1, 0.1, 0.1]]), approach_points="radial")
 
 
 def test_uniform_candidates_come_from_above_along_up():
-    """A camera-frame box (up = -y): every approach is level or downward along up, at the
-    elevation grid's angles (the authors' points sit at the grid's heights above the centre)."""
+    """A camera-frame box (up = -y): every approach is level or downward along up, and the
+    authors' approach points sit at the elevation grid's heights above the centre (radial ones
+    approach at the grid's angles)."""
     up = np.array([0.0, -1.0, 0.0])
     centre, half = BOUNDS.mean(axis=0), (BOUNDS[1] - BOUNDS[0]) / 2 * 1.5
     elevations = (0.0, 20.0, 40.0, 60.0, 80.0)
@@ -596,10 +598,9 @@ def test_uniform_candidates_come_from_above_along_up():
     assert np.all(approach @ up <= 1e-12)
     assert np.all(approach[-120:] @ up < -0.8)          # the last elevation (80 deg): from well above
     heights = (p - centre) @ up
-    authors = uniform_candidates(BOUNDS, up=up, approach_points="ellipsoid").X_WP[:, :3, 3]
-    np.testing.assert_allclose(np.unique(((authors - centre) @ up).round(12)), half[1] * np.sin(np.deg2rad(elevations)),
-                               atol=1e-12)
-    np.testing.assert_allclose(np.unique((-approach @ up).round(12)), np.sin(np.deg2rad(elevations)), atol=1e-12)
+    np.testing.assert_allclose(np.unique(heights.round(12)), half[1] * np.sin(np.deg2rad(elevations)), atol=1e-12)
+    radial = uniform_candidates(BOUNDS, up=up, approach_points="radial").X_WP[:, :3, 2]   # at the grid's own angles
+    np.testing.assert_allclose(np.unique((-radial @ up).round(12)), np.sin(np.deg2rad(elevations)), atol=1e-12)
     to_centre = (centre - p) / np.linalg.norm(centre - p, axis=1, keepdims=True)
     np.testing.assert_allclose(np.einsum("ij,ij->i", approach, to_centre), 1.0, atol=1e-12)
     # min_height is measured along up: nothing below it, and only the low ones moved.

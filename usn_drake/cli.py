@@ -13,7 +13,7 @@ from pathlib import Path
 from usn_drake.arg_types import non_negative_int, positive_float, positive_int, positive_int_list, torsion_radius
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
 from usn_drake.fileio import OutputError, check_output_file, check_output_folder
-from usn_drake.grasping.candidates import APPROACH_POINTS
+from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS
 from usn_drake.station.yaml_check import ScenarioError
 
 
@@ -514,10 +514,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="what the mean over the samples ranks by (default: %(default)s)")
     gr.add_argument("--method", choices=["usn", "sn", "va"], default="usn",
                     help="usn: MC-dropout samples; sn: dropout off; va: Varley et al. (default: %(default)s)")
-    gr.add_argument("--approach-points", choices=list(APPROACH_POINTS), default=APPROACH_POINTS[0],
-                    help="where each candidate direction's approach starts on the ellipsoid around the shape: "
-                         "along the direction (radial), or the authors' centre + half box x direction "
-                         "(ellipsoid; tilts approaches towards horizontal on flat objects) (default: %(default)s)")
+    gr.add_argument("--approach-points", choices=list(APPROACH_POINTS), default=DEFAULT_APPROACH_POINTS,
+                    help="where each candidate direction's approach starts on the ellipsoid around the shape: the "
+                         "authors' centre + half box x direction (ellipsoid; tilts approaches towards horizontal on "
+                         "flat objects), or along the direction (radial) (default: %(default)s)")
     gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform",
                     help="uniform: a grid of --candidates poses; anneal: --candidates / 20 annealing chains, "
                          "one candidate each (default: %(default)s)")

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from usn_drake.data import catalog
+from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS
 
 METHOD_ORDER = ("oracle", "usn", "sn", "va")
 CANDIDATE_FLOOR = 0.03     # m above the object's base (the table top), as the trial's selector keeps them
@@ -63,7 +64,7 @@ class GraspSimConfig:
     dropout_rate: float | None = None
     mu: float = 1.0
     volume_shortlist: int = 60
-    approach_points: str = "radial"   # grasping.candidates; part of the settings, so old folders are not mixed in
+    approach_points: str = DEFAULT_APPROACH_POINTS   # see grasping.candidates
     usn_checkpoint: str = ""
     va_checkpoint: str = ""
     methods: tuple[str, ...] = METHOD_ORDER
@@ -76,6 +77,8 @@ class GraspSimConfig:
 
     def as_json(self) -> dict[str, Any]:
         d = asdict(self)
+        if d["approach_points"] == DEFAULT_APPROACH_POINTS:   # as in every folder made before the option
+            del d["approach_points"]
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
 
@@ -161,7 +164,7 @@ def _best(values: np.ndarray, allowed: np.ndarray) -> int:
 
 
 def pick_grasps(mean_sdf, sample_sdf, n_candidates: int, mu: float, shortlist: int, floor_z: float,
-                approach_points: str = "radial") -> Picks:
+                approach_points: str = DEFAULT_APPROACH_POINTS) -> Picks:
     """Algorithm 1 for one method: candidates around its mean, closed on the mean and every sample,
     best mean ε and best mean v (over its samples) among the candidates that reach the mean."""
     from usn_drake.grasping.closure import close_hand
@@ -253,7 +256,7 @@ def grasp_sim_item(params: dict[str, Any]) -> dict[str, Any]:
     for name, (mean_sdf, sample_sdf) in shapes.items():
         t = time.perf_counter()
         picks = pick_grasps(mean_sdf, sample_sdf, cfg["candidates"], cfg["mu"], cfg["volume_shortlist"], floor_z,
-                            cfg.get("approach_points", "ellipsoid"))
+                            cfg.get("approach_points", DEFAULT_APPROACH_POINTS))
         eps, vol, vol_of_eps_pick, eps_of_vol_pick = score_on_truth(truth, picks, cfg["mu"])
         row.update({f"{name}_eps": eps, f"{name}_vol": vol, f"{name}_vol_of_eps_pick": vol_of_eps_pick,
                     f"{name}_eps_of_vol_pick": eps_of_vol_pick,

@@ -66,9 +66,14 @@ class TrialsConfig:
     def as_json(self) -> dict[str, Any]:
         # The station's object masses are part of the settings: rows made at 500 kg/m^3 (before
         # the published masses) must not be resumed into, nor mixed with, rows made at these;
-        # nor rows whose candidates started elsewhere (grasping.approach_points, 2026-12-18).
-        return {**{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()},
-                "object_masses": OBJECT_MASSES, "approach_points": self._approach_points()}
+        # nor rows whose candidates started elsewhere (grasping.approach_points other than the
+        # authors', which every folder made before the option used).
+        from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS
+
+        d = {**{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()},
+             "object_masses": OBJECT_MASSES}
+        points = self._approach_points()
+        return d if points == DEFAULT_APPROACH_POINTS else {**d, "approach_points": points}
 
     def _approach_points(self) -> str:
         from usn_drake.station.scenario import ScenarioError, load_scenario

@@ -4,14 +4,16 @@ As in the authors' code: approach points on an ellipsoid of 1.5x the half
 bounding box, the palm's +z towards the centre, and regular grids of
 directions, rolls about the approach, and spreads.
 
-One change (``APPROACH_POINTS``): the authors put the point for a grid direction d
-at ``centre + half * d``, which tilts the approach towards the box's long axes.
-On a flat or long object that removes every steep approach: on the hammer lying
-on the table (18 x 33 x 3.3 cm; approach points lifted to 3 cm above the table,
-as the trial does) the steepest of the 600 came in 45 degrees from vertical and
-480 within 17 degrees of horizontal. Here the point lies on the
-same ellipsoid along d itself (``"radial"``), so the approaches follow the grid's
-directions, whatever the box's proportions; ``"ellipsoid"`` keeps the authors'.
+The authors put the point for a grid direction d at ``centre + half * d``
+(``approach_points="ellipsoid"``, the default), which tilts the approach towards
+the box's long axes. On a flat or long object that removes every steep
+approach: on the hammer lying on the table (18 x 33 x 3.3 cm; approach points
+lifted to 3 cm above the table, as the trial does) the steepest of the 600 came
+in 45 degrees from vertical and 480 within 17 degrees of horizontal. The option
+``"radial"`` puts the point on the same ellipsoid along d itself, so the
+approaches follow the grid's directions whatever the box's proportions. In
+Drake it is no better overall (E3, ``docs/RESULTS.md``): flat objects gain, the
+baseball and others lose, so the authors' points stay the default.
 """
 
 from __future__ import annotations
@@ -57,7 +59,8 @@ def _direction(az: float, el: float, basis: np.ndarray) -> np.ndarray:
     return basis @ np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
 
 
-APPROACH_POINTS = ("radial", "ellipsoid")
+APPROACH_POINTS = ("ellipsoid", "radial")
+DEFAULT_APPROACH_POINTS = "ellipsoid"
 
 
 def _approach_point(centre: np.ndarray, half: np.ndarray, d: np.ndarray, approach_points: str) -> np.ndarray:
@@ -84,7 +87,7 @@ def _lift(p: np.ndarray, up: np.ndarray, min_height: float | None) -> np.ndarray
 def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(0.0, 20.0, 40.0, 60.0, 80.0),
                        rolls: int = 4, spreads=(0.0, np.pi / 3, np.pi / 2), scale: float = 1.5,
                        min_height: float | None = None, up=(0.0, 0.0, 1.0),
-                       approach_points: str = "radial") -> Candidates:
+                       approach_points: str = DEFAULT_APPROACH_POINTS) -> Candidates:
     """Regular grid of candidates: directions x rolls x spreads (600 by default).
 
     ``bounds`` (2x3) is the shape's bounding box in the cloud's frame and ``up``
@@ -93,9 +96,9 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
     candidate comes from below the object's centre (or from under the table).
     Approach points lower than ``min_height`` along ``up`` are lifted to it
     (keeps the palm above the table). For up = world z and ``approach_points``
-    "ellipsoid" the grid is the one of the authors' code, in the same order;
-    "radial" (the default) keeps its directions and order and moves each
-    approach point along its direction (module docstring).
+    "ellipsoid" (the default) the grid is the one of the authors' code, in the
+    same order; "radial" keeps its directions and order and moves each approach
+    point along its direction (module docstring).
     """
     lo, hi = np.asarray(bounds, float)
     centre, half = (lo + hi) / 2, (hi - lo) / 2 * scale
@@ -115,7 +118,7 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
 
 def candidates_from_params(centre: np.ndarray, half: np.ndarray, params: np.ndarray,
                            min_height: float | None = None, up=(0.0, 0.0, 1.0),
-                           approach_points: str = "radial") -> Candidates:
+                           approach_points: str = DEFAULT_APPROACH_POINTS) -> Candidates:
     """Candidates from (azimuth, elevation, roll, spread) rows: the annealing planner's state."""
     basis = _up_basis(up)
     poses = []

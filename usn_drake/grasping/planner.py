@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usn_drake.grasping import wrench_space
-from usn_drake.grasping.candidates import Candidates, candidates_from_params, uniform_candidates
+from usn_drake.grasping.candidates import (DEFAULT_APPROACH_POINTS, Candidates, candidates_from_params,
+                                          uniform_candidates)
 from usn_drake.grasping.closure import CONTACT_LINK, LINKS, ClosureResult, close_hand
 from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
 from usn_drake.grasping.quality import CONE_EDGES, grasp_quality
@@ -212,7 +213,7 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
 def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains: int = 32, steps: int = 25,
                       metric: str = "epsilon", mu: float = 1.0, seed: int = 0, scale: float = 1.5,
                       min_height: float | None = None, temperature: float = 0.05, up=(0.0, 0.0, 1.0),
-                      approach_points: str = "radial") -> Candidates:
+                      approach_points: str = DEFAULT_APPROACH_POINTS) -> Candidates:
     """Simulated annealing over (azimuth, elevation, roll, spread) on the mean shape.
 
     ``chains`` parallel chains with Metropolis acceptance and a geometric
@@ -246,7 +247,7 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
 
 
 def default_candidates(bounds: np.ndarray, count: int = 600, min_height: float | None = None,
-                       up=(0.0, 0.0, 1.0), approach_points: str = "radial") -> Candidates:
+                       up=(0.0, 0.0, 1.0), approach_points: str = DEFAULT_APPROACH_POINTS) -> Candidates:
     """The uniform grid (600 = 50 directions x 4 rolls x 3 spreads), or about ``count`` candidates;
     ``approach_points``: see ``candidates``."""
     if count == 600:

@@ -29,7 +29,7 @@ import numpy as np
 import trimesh
 
 from usn_drake.geometry.grids import GridFrame
-from usn_drake.grasping.candidates import Candidates
+from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, Candidates
 from usn_drake.grasping.planner import default_candidates, plan_grasps
 from usn_drake.grasping.sdf import SignedDistanceBatch, occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
 
@@ -44,7 +44,7 @@ class RobustGraspSettings:
     top: int = 20
     table_clearance: float = 0.01
     pregrasp_distance: float = 0.20
-    approach_points: str = "radial"   # see ``candidates``
+    approach_points: str = DEFAULT_APPROACH_POINTS   # see ``candidates``
 
 
 @dataclass

@@ -26,7 +26,7 @@ from pydrake.visualization import VisualizationConfig
 from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, OBJECT_MODULUS_RANGE
 from usn_drake.data.ycb import ycb_names
 from usn_drake.geometry.cloud_io import MIN_CLOUD_POINTS
-from usn_drake.grasping.candidates import APPROACH_POINTS
+from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS
 from usn_drake.station.yaml_check import ScenarioError, check_yaml_against_schema
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -134,9 +134,9 @@ class GraspingConfig:
         table_clearance: metres every hand part keeps above the table top, at the
             pre-grasp, on the way in and closed.
         approach_points: where each candidate direction's approach starts on the
-            ellipsoid around the shape: "radial" (along the direction, so flat and
-            long objects get steep approaches too) or "ellipsoid" (the authors' code,
-            used for every result before 2026-12-18).
+            ellipsoid around the shape: "ellipsoid" (the authors' code, the default)
+            or "radial" (along the direction, so flat and long objects get steep
+            approaches too; no better in Drake overall, see docs/RESULTS.md).
     """
 
     candidates: int = 600
@@ -144,7 +144,7 @@ class GraspingConfig:
     mu: float = 1.0
     top: int = 20
     table_clearance: float = 0.01
-    approach_points: str = "radial"
+    approach_points: str = DEFAULT_APPROACH_POINTS
 
 
 @dc.dataclass
