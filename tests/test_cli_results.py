@@ -256,3 +256,16 @@ def test_the_trial_report_says_what_was_chosen_and_warns_when_it_has_no_force_cl
     failed = trial_report_lines(result("failure", 0.0123))
     assert failed[1].startswith("executed #498") and not any("warning" in line for line in failed)
     assert failed[-1] == "FAILURE: never_grasped (during lift)"
+
+
+def test_a_cloud_without_a_camera_pose_is_said_to_be_read_in_the_camera_frame(tmp_path, can_cloud, capsys):
+    """Points alone in a .npz are taken as camera-frame; a world-frame cloud saved that way would
+    give a wrong completion with no error, so `complete` says what it assumed (not for .npy, whose
+    frame is documented, nor for a cloud that brings its X_WC)."""
+    bare = tmp_path / "bare.npz"
+    np.savez(bare, points=np.load(can_cloud)["points"])
+    args = ["--samples", "1", "--no-plot", "--no-sample-meshes"]
+    assert main(["complete", "--cloud", str(bare), *args, "--out", str(tmp_path / "a")]) == 0
+    assert "bare.npz has no camera pose" in capsys.readouterr().err
+    assert main(["complete", "--cloud", str(can_cloud), *args, "--out", str(tmp_path / "b")]) == 0
+    assert "has no camera pose" not in capsys.readouterr().err

@@ -189,6 +189,15 @@ def _cmd_data_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _note_assumed_camera_frame(cloud: str, frame: str) -> None:
+    """A .npz or .ply without a camera pose is read as camera-frame points (as a .npy always is);
+    world-frame points read that way give a wrong completion without any error, so say so."""
+    if frame == "camera" and Path(cloud).suffix.lower() in (".npz", ".ply"):
+        print(f"usn-drake: note: {cloud} has no camera pose (no X_WC array, no usn_drake header comments): "
+              "its points are taken as camera-frame (z along the view); save X_WC with world-frame points",
+              file=sys.stderr)
+
+
 def _cmd_complete(args: argparse.Namespace) -> int:
     from usn_drake.app.complete_files import complete_file
 
@@ -199,6 +208,7 @@ def _cmd_complete(args: argparse.Namespace) -> int:
     s = complete_file(Path(args.cloud), out, samples=args.samples or 20, method=args.method, seed=args.seed,
                       checkpoint=Path(args.checkpoint) if args.checkpoint else None,
                       sample_meshes=not args.no_sample_meshes, plot=not args.no_plot)
+    _note_assumed_camera_frame(args.cloud, s["frame"])
     t = s["timings"]
     written = [f"{len(f)} sample meshes" if isinstance(f, list) else f for f in s["files"].values()]
     print(f"{args.cloud}: {s['points']} points -> {s['samples']} {args.method} sample(s); wrote {out}/ "
@@ -223,6 +233,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
                           approach_points=args.approach_points,
                           checkpoint=Path(args.checkpoint) if args.checkpoint else None,
                           top=None if args.keep_all else args.top, plot=not args.no_plot)
+    _note_assumed_camera_frame(args.cloud, doc["frame"])
     t = doc["timings"]
     print(f"kept the best {len(doc['grasps'])} of {doc['reached']} grasps reaching the mean shape "
           f"({doc['candidates']} candidates, {doc['samples']} samples); wrote {out}"
