@@ -527,7 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="usn: MC-dropout samples; sn: dropout off; va: Varley et al. (default: %(default)s)")
     gr.add_argument("--approach-points", choices=list(APPROACH_POINTS), default=DEFAULT_APPROACH_POINTS,
                     help="where each candidate direction's approach starts on the ellipsoid around the shape: the "
-                         "authors' centre + half box x direction (ellipsoid; tilts approaches towards horizontal on "
+                         "authors' centre + 1.5 x half box x direction (ellipsoid; tilts approaches towards horizontal on "
                          "flat objects), or along the direction (radial) (default: %(default)s)")
     gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform",
                     help="uniform: a grid of --candidates poses; anneal: --candidates / 20 annealing chains, "
