@@ -189,6 +189,13 @@ def _cmd_data_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _note_ignored_samples(args: argparse.Namespace) -> None:
+    """sn and va are deterministic: a --samples given with them is ignored, and said so."""
+    if args.samples is not None and args.method != "usn":
+        print(f"usn-drake: note: --method {args.method} is deterministic (one shape); --samples is ignored",
+              file=sys.stderr)
+
+
 def _note_assumed_camera_frame(cloud: str, frame: str) -> None:
     """A .npz or .ply without a camera pose is read as camera-frame points (as a .npy always is);
     world-frame points read that way give a wrong completion without any error, so say so."""
@@ -202,9 +209,7 @@ def _cmd_complete(args: argparse.Namespace) -> int:
     from usn_drake.app.complete_files import complete_file
 
     out = Path(args.out or f"runs/complete_{Path(args.cloud).stem}")
-    if args.samples is not None and args.method != "usn":
-        print(f"usn-drake: note: --method {args.method} is deterministic (one shape); --samples is ignored",
-              file=sys.stderr)
+    _note_ignored_samples(args)
     s = complete_file(Path(args.cloud), out, samples=args.samples or 20, method=args.method, seed=args.seed,
                       checkpoint=Path(args.checkpoint) if args.checkpoint else None,
                       sample_meshes=not args.no_sample_meshes, plot=not args.no_plot)
@@ -222,9 +227,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     from usn_drake.app.grasp_files import anneal_chains, plan_from_cloud
 
     out = Path(args.out)
-    if args.samples is not None and args.method != "usn":
-        print(f"usn-drake: note: --method {args.method} is deterministic (one shape); --samples is ignored",
-              file=sys.stderr)
+    _note_ignored_samples(args)
     if args.planner == "anneal":
         print(f"usn-drake: note: --planner anneal runs {anneal_chains(args.candidates)} chains, one candidate each "
               f"(--candidates {args.candidates} / 20, at least 4)", file=sys.stderr)

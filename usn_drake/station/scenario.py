@@ -239,8 +239,6 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
             text = path.read_text()
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
-        if _holds_nothing(text):
-            raise ScenarioError(f"{path}: holds no keys (an empty scenario or overlay is most likely the wrong file)")
         check_yaml_against_schema(text, Scenario, path, child_name=scenario_name)
         origins.record(text, path, scenario_name)
         try:
@@ -261,18 +259,6 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
             o.name = ""
     validate_scenario(scenario, origins)
     return scenario
-
-
-def _holds_nothing(text: str) -> bool:
-    """Empty or only comments: YAML gives no document (Drake's loader then fails obscurely)."""
-    import yaml
-
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError:
-        return False   # reported with its line by the schema check
-    return root is None or (isinstance(root, yaml.MappingNode) and not root.value) or \
-        (isinstance(root, yaml.ScalarNode) and root.tag.endswith(":null"))
 
 
 class KeyOrigins:

@@ -158,8 +158,10 @@ def check_yaml_against_schema(text: str, schema, filename: str | Path, child_nam
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{filename}: not valid YAML: {exc}") from None
-    if root is None:
-        return
+    if root is None or (isinstance(root, yaml.MappingNode) and not root.value) or \
+            (isinstance(root, yaml.ScalarNode) and root.tag.endswith(":null")):
+        # Empty, only comments, {} or ---: Drake's loader would fail obscurely on it.
+        raise ScenarioError(f"{filename}: holds no keys (an empty scenario or overlay is most likely the wrong file)")
     if child_name is not None:
         if not isinstance(root, yaml.MappingNode):
             raise ScenarioError(f"{filename}: expected a mapping at the top level")
