@@ -7,7 +7,7 @@ import trimesh
 from usn_drake.grasping.candidates import palm_pose, uniform_candidates
 from usn_drake.grasping.closure import LINKS, close_hand, palm_points
 from usn_drake.grasping.hand_model import default_hand, finger_link_poses
-from usn_drake.grasping.planner import Scores, rank_candidates, score_closures
+from usn_drake.grasping.planner import Scores, default_candidates, rank_candidates, score_closures
 from usn_drake.grasping.quality import grasp_quality
 from usn_drake.grasping.sdf import sdf_from_mesh, sdf_from_probability_grids
 from usn_drake.robots import barrett as bh
@@ -583,6 +583,32 @@ def test_radial_approaches_follow_the_grid_directions_on_a_flat_long_box():
         uniform_candidates(bounds, approach_points="sphere")
     with pytest.raises(ValueError, match="positive size on every axis"):
         uniform_candidates(np.array([[0.0, 0.0, 0.1], [0.1, 0.1, 0.1]]), approach_points="radial")
+
+
+def test_both_approach_points_offer_the_authors_grid_then_the_new_radial_candidates():
+    """``"both"``: the authors' 600 first, unchanged and in their order, then the radial
+    candidates that are not among them (on the hammer's box the two grids share the 24 level
+    candidates along its long axis; on a cube they are the same 600); the other sizes of grid
+    keep about that many of each, and the annealing planner, one placement a chain, refuses it."""
+    from usn_drake.grasping.candidates import candidates_from_params
+
+    bounds = np.array([[0.46, -0.165, 0.0], [0.64, 0.165, 0.033]])
+    both, authors = uniform_candidates(bounds, approach_points="both"), uniform_candidates(bounds)
+    radial = uniform_candidates(bounds, approach_points="radial")
+    assert len(both) == 1176
+    np.testing.assert_array_equal(both.X_WP[:600], authors.X_WP)
+    np.testing.assert_array_equal(both.spread[:600], authors.spread)
+    shared = np.abs(radial.X_WP - authors.X_WP).max(axis=(1, 2)) <= 1e-9
+    assert shared.sum() == 24 and np.allclose(radial.X_WP[shared, 2, 2], 0.0)   # level, along the long axis
+    np.testing.assert_array_equal(both.X_WP[600:], radial.X_WP[~shared])
+    cube = np.array([[0.0, 0.0, 0.0], [0.1, 0.1, 0.1]])
+    assert len(uniform_candidates(cube, approach_points="both")) == 600
+    small = default_candidates(bounds, 300, approach_points="both")
+    np.testing.assert_array_equal(small.X_WP[:288], default_candidates(bounds, 300).X_WP)
+    assert 288 < len(small) <= 576
+    centre, half = bounds.mean(axis=0), (bounds[1] - bounds[0]) / 2 * 1.5
+    with pytest.raises(ValueError, match="uniform grid"):
+        candidates_from_params(centre, half, np.zeros((1, 4)), approach_points="both")
 
 
 def test_uniform_candidates_come_from_above_along_up():

@@ -228,6 +228,9 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     _note_ignored_samples(args)
+    if args.planner == "anneal" and args.approach_points == "both":
+        raise UserError("--approach-points both offers both grids to the uniform planner; --planner anneal needs "
+                        "one placement (ellipsoid or radial)")
     if args.planner == "anneal":
         print(f"usn-drake: note: --planner anneal runs {anneal_chains(args.candidates)} chains, one candidate each "
               f"(--candidates {args.candidates} / 20, at least 4)", file=sys.stderr)
@@ -531,7 +534,8 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--approach-points", choices=list(APPROACH_POINTS), default=DEFAULT_APPROACH_POINTS,
                     help="where each candidate direction's approach starts on the ellipsoid around the shape: the "
                          "authors' centre + 1.5 x half box x direction (ellipsoid; tilts approaches towards horizontal on "
-                         "flat objects), or along the direction (radial) (default: %(default)s)")
+                         "flat objects), along the direction (radial), or both grids, twice the candidates (both; uniform planner "
+                         "only) (default: %(default)s)")
     gr.add_argument("--planner", choices=["uniform", "anneal"], default="uniform",
                     help="uniform: a grid of --candidates poses; anneal: --candidates / 20 annealing chains, "
                          "one candidate each (default: %(default)s)")

@@ -13,7 +13,10 @@ in 45 degrees from vertical and 480 within 17 degrees of horizontal. The option
 ``"radial"`` puts the point on the same ellipsoid along d itself, so the
 approaches follow the grid's directions whatever the box's proportions. In
 Drake it is no better overall (E3, ``docs/RESULTS.md``): flat objects gain, the
-baseball and others lose, so the authors' points stay the default.
+baseball and others lose, so the authors' points stay the default. ``"both"``
+offers both grids to Algorithm 1 (the authors' first, in their order, then the
+radial candidates that differ from them): about twice the candidates, and twice
+the grasp evaluation.
 """
 
 from __future__ import annotations
@@ -59,7 +62,8 @@ def _direction(az: float, el: float, basis: np.ndarray) -> np.ndarray:
     return basis @ np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
 
 
-APPROACH_POINTS = ("ellipsoid", "radial")
+APPROACH_POINTS = ("ellipsoid", "radial", "both")
+SAME_POINT = 1e-9   # m: a radial approach point this close to the authors' is the same candidate
 DEFAULT_APPROACH_POINTS = "ellipsoid"
 
 
@@ -88,7 +92,9 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
                        rolls: int = 4, spreads=(0.0, np.pi / 3, np.pi / 2), scale: float = 1.5,
                        min_height: float | None = None, up=(0.0, 0.0, 1.0),
                        approach_points: str = DEFAULT_APPROACH_POINTS) -> Candidates:
-    """Regular grid of candidates: directions x rolls x spreads (600 by default).
+    """Regular grid of candidates: directions x rolls x spreads (600 by default; with
+    ``approach_points="both"``, the authors' grid followed by the radial one, less the radial
+    directions whose approach point is the authors' own, e.g. along the box's axes).
 
     ``bounds`` (2x3) is the shape's bounding box in the cloud's frame and ``up``
     that frame's up (world z; -y for a camera frame). Elevations are above the
@@ -103,23 +109,43 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
     lo, hi = np.asarray(bounds, float)
     centre, half = (lo + hi) / 2, (hi - lo) / 2 * scale
     basis = _up_basis(up)
+    if approach_points == "both":
+        grid = dict(n_azimuth=n_azimuth, elevations_deg=elevations_deg, rolls=rolls, spreads=spreads, scale=scale,
+                    min_height=min_height, up=up)
+        return merged(uniform_candidates(bounds, approach_points="ellipsoid", **grid),
+                      uniform_candidates(bounds, approach_points="radial", **grid))
+    points = [_lift(_approach_point(centre, half, _direction(az, el, basis), approach_points), basis[:, 2], min_height)
+              for el in np.deg2rad(np.asarray(elevations_deg, float))
+              for az in np.linspace(0, 2 * np.pi, n_azimuth, endpoint=False)]
     poses, spread = [], []
-    for el in np.deg2rad(np.asarray(elevations_deg, float)):
-        for az in np.linspace(0, 2 * np.pi, n_azimuth, endpoint=False):
-            p = _lift(_approach_point(centre, half, _direction(az, el, basis), approach_points), basis[:, 2],
-                      min_height)
-            for roll in np.linspace(0, np.pi, rolls, endpoint=False):
-                X = palm_pose(p, centre - p, roll)
-                for s in spreads:
-                    poses.append(X)
-                    spread.append(s)
+    for p in points:
+        for roll in np.linspace(0, np.pi, rolls, endpoint=False):
+            X = palm_pose(p, centre - p, roll)
+            for s in spreads:
+                poses.append(X)
+                spread.append(s)
     return Candidates(np.stack(poses), np.asarray(spread, float))
+
+
+def merged(first: Candidates, second: Candidates) -> Candidates:
+    """``first``, then the candidates of ``second`` that are not in it (the same spread and a palm
+    pose within ``SAME_POINT``): the two placements' grids share the directions along the box's axes."""
+    if first.stop_travel is not None or second.stop_travel is not None:
+        raise ValueError("merge candidates before their stand-offs are set")
+    same_pose = np.abs(second.X_WP[:, None] - first.X_WP[None]).max(axis=(2, 3)) <= SAME_POINT
+    repeated = (same_pose & (second.spread[:, None] == first.spread[None])).any(axis=1)
+    return Candidates(np.concatenate([first.X_WP, second.X_WP[~repeated]]),
+                      np.concatenate([first.spread, second.spread[~repeated]]))
 
 
 def candidates_from_params(centre: np.ndarray, half: np.ndarray, params: np.ndarray,
                            min_height: float | None = None, up=(0.0, 0.0, 1.0),
                            approach_points: str = DEFAULT_APPROACH_POINTS) -> Candidates:
-    """Candidates from (azimuth, elevation, roll, spread) rows: the annealing planner's state."""
+    """Candidates from (azimuth, elevation, roll, spread) rows: the annealing planner's state
+    (one placement: a row is one candidate, so not ``"both"``)."""
+    if approach_points == "both":
+        raise ValueError("approach_points 'both' is for the uniform grid; the annealing planner needs one "
+                         "placement (ellipsoid or radial)")
     basis = _up_basis(up)
     poses = []
     for az, el, roll, _ in params:

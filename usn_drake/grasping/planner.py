@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usn_drake.grasping import wrench_space
-from usn_drake.grasping.candidates import (DEFAULT_APPROACH_POINTS, Candidates, candidates_from_params,
+from usn_drake.grasping.candidates import (DEFAULT_APPROACH_POINTS, Candidates, candidates_from_params, merged,
                                           uniform_candidates)
 from usn_drake.grasping.closure import CONTACT_LINK, LINKS, ClosureResult, close_hand
 from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
@@ -249,7 +249,11 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
 def default_candidates(bounds: np.ndarray, count: int = 600, min_height: float | None = None,
                        up=(0.0, 0.0, 1.0), approach_points: str = DEFAULT_APPROACH_POINTS) -> Candidates:
     """The uniform grid (600 = 50 directions x 4 rolls x 3 spreads), or about ``count`` candidates;
-    ``approach_points``: see ``candidates``."""
+    ``approach_points``: see ``candidates`` ("both": about ``count`` of each placement)."""
+    if approach_points == "both":
+        grid = dict(count=count, min_height=min_height, up=up)
+        return merged(default_candidates(bounds, approach_points="ellipsoid", **grid),
+                      default_candidates(bounds, approach_points="radial", **grid))
     if count == 600:
         return uniform_candidates(bounds, min_height=min_height, up=up, approach_points=approach_points)
     n_dir = max(1, int(round(count / 12)))

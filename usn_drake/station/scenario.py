@@ -136,7 +136,9 @@ class GraspingConfig:
         approach_points: where each candidate direction's approach starts on the
             ellipsoid around the shape: "ellipsoid" (the authors' code, the default)
             or "radial" (along the direction, so flat and long objects get steep
-            approaches too; no better in Drake overall, see docs/RESULTS.md).
+            approaches too; no better in Drake overall, see docs/RESULTS.md), or
+            "both" (both grids offered to Algorithm 1: about 1,200 candidates,
+            twice the grasp evaluation).
     """
 
     candidates: int = 600
