@@ -10,7 +10,7 @@ import pytest
 from usn_drake.cli import main
 
 # Keys of the JSON results that measure or name the machine, not the result.
-TIMING_KEYS = ("timings", "pairs_scored_per_s", "machine")
+TIMING_KEYS = ("timings", "pairs_per_s", "machine")
 
 DATA_MAKE = ["--procedural", "1", "--procedural-holdout", "1", "--no-ycb", "--views", "1",
              "--views-holdout-view", "1", "--views-holdout-model", "1", "--workers", "1"]

@@ -261,15 +261,20 @@ def _random_grasps(n: int, seed: int):
     return grasps
 
 
-def _kernel_epsilon(grasps, mu=1.0, centroid=(0.5, 0.1, 0.2), radius=0.05):
-    from usn_drake.grasping import wrench_space as E
-
-    L = 7
+def _kernel_arrays(grasps, L=7):
     P = len(grasps)
     pts, nrm, mask = np.zeros((P, L, 3)), np.ones((P, L, 3)), np.zeros((P, L), bool)
     for i, (p, n) in enumerate(grasps):
         pts[i, :len(p)], nrm[i, :len(p)], mask[i, :len(p)] = p, n, True
-    return E.epsilon_batch(pts, nrm, mask, np.tile(centroid, (P, 1)), np.full(P, radius), mu, 8)
+    return pts, nrm, mask
+
+
+def _kernel_epsilon(grasps, mu=1.0, centroid=(0.5, 0.1, 0.2), radius=0.05, directions=0):
+    from usn_drake.grasping import wrench_space as E
+
+    P = len(grasps)
+    return E.epsilon_batch(*_kernel_arrays(grasps), np.tile(centroid, (P, 1)), np.full(P, radius), mu, 8,
+                           directions=directions)
 
 
 def test_fast_epsilon_matches_qhull():
@@ -285,6 +290,60 @@ def test_fast_epsilon_matches_qhull():
     assert (ref > 0).sum() > 50 and (ref == 0).sum() > 20  # both kinds are exercised
     np.testing.assert_allclose(eps[decided], ref[decided], atol=2e-6)
     assert np.all((eps[decided] > 0) == (ref[decided] > 2e-6))
+
+
+def test_support_bounds_are_upper_bounds_tight_in_the_nearest_facets_directions():
+    """epsilon is at most the wrench space's support in any unit direction: in the directions of a
+    grasp's own nearest facets that bound is its epsilon (to the margin), in those of another
+    grasp it is larger; no direction gives no bound, fewer than two contacts give 0."""
+    from usn_drake.grasping import wrench_space as E
+
+    grasps = [g for g in _random_grasps(300, seed=5) if len(g[0]) >= 3]
+    eps, status, dirs = _kernel_epsilon(grasps, directions=4)
+    answered = (status == E.OK) | (status == E.NO_CLOSURE)
+    assert answered.mean() > 0.97 and (eps > 0).sum() > 50
+    np.testing.assert_allclose(np.linalg.norm(dirs[answered], axis=-1), 1.0, atol=1e-9)   # unit normals
+    pts, nrm, mask = _kernel_arrays(grasps)
+    P = len(grasps)
+    args = (pts, nrm, mask, np.tile([0.5, 0.1, 0.2], (P, 1)), np.full(P, 0.05), 1.0, 8)
+    own = E.support_bounds(*args, dirs)
+    scale = 3.0   # the wrenches' largest entry is about 1 + mu (the cone edges), under 3
+    assert np.all(own[answered] >= eps[answered])
+    assert np.all(own[answered & (eps > 0)] - eps[answered & (eps > 0)] <= E.BOUND_MARGIN * scale + 1e-6)
+    others = E.support_bounds(*args, np.roll(dirs, 1, axis=0))
+    assert np.all(others[answered] >= eps[answered]) and np.median(others[eps > 0] - eps[eps > 0]) > 0.01
+    assert np.all(np.isinf(E.support_bounds(*args, np.zeros_like(dirs))))
+    two = [(p[:1], n[:1]) for p, n in grasps[:3]]
+    assert np.all(E.support_bounds(*_kernel_arrays(two), np.tile([0.5, 0.1, 0.2], (3, 1)), np.full(3, 0.05), 1.0, 8,
+                                   dirs[:3]) == 0.0)
+
+
+def test_exact_prefix_orders_the_kept_candidates_exactly_and_measures_few():
+    """With bounds above the true means, the ranking as far as the ``top``-th accepted candidate
+    (held-back ones last, ties by index) is the exact one, and candidates whose bound cannot
+    reach it are never measured."""
+    from usn_drake.grasping.planner import _exact_prefix
+
+    rng = np.random.default_rng(3)
+    for trial in range(20):
+        C = 200
+        true = rng.choice(rng.random(60), size=C)          # repeated values: ties by index count
+        bound = true + rng.exponential(0.05, C) * (rng.random(C) < 0.8)   # some bounds exact
+        held = rng.random(C) < 0.2
+        accepted = rng.random(C) < 0.6
+        measured_rows = []
+
+        def measure(rows):
+            measured_rows.extend(rows.tolist())
+            return true[rows]
+
+        top = int(rng.integers(1, 30))
+        order, measured, length = _exact_prefix(bound, held, accepted, top, measure)
+        exact = np.lexsort((np.arange(C), -true, held))
+        np.testing.assert_array_equal(order[:length], exact[:length])
+        assert accepted[exact[:length]].sum() == min(top, accepted.sum()) and accepted[exact[length - 1]]
+        assert len(measured_rows) == len(set(measured_rows)) == measured.sum() < C
+        assert sorted(order.tolist()) == list(range(C))
 
 
 def test_fast_wrenches_are_the_reference_wrenches():
@@ -1030,16 +1089,19 @@ def test_plan_closes_on_the_samples_only_the_candidates_that_reach_the_mean(cyli
         ranked = [int(i) for i in rank_candidates(scores, metric) if reach[i]]
         ranked = [i for i in ranked if not held[i]] + [i for i in ranked if held[i]]
 
-        def every_other(X_WP, joints, spread):
-            ok = np.arange(len(X_WP)) % 2 == 0
+        def no_wide_spread(X_WP, joints, spread):   # a verdict per grasp, as the table check's
+            ok = spread < 1.5
             return ok, ["refused" if not k else "" for k in ok]
 
         closed.clear()
-        plan = planner.plan_grasps(sdf, samples, cands, metric=metric, top=None, accept=every_other)
+        plan = planner.plan_grasps(sdf, samples, cands, metric=metric, top=None, accept=no_wide_spread)
         assert closed == [(1, len(cands)), (len(samples), reach.sum())]
         assert plan.pairs_closed == reach.sum() * len(samples) and plan.reached == reach.sum()
-        assert [(g.rank, g.candidate) for g in plan.grasps] == [(r, ranked[r]) for r in range(0, len(ranked), 2)]
-        assert [r for r, _ in plan.rejected] == list(range(1, len(ranked), 2))
+        refused = [r for r in range(len(ranked)) if cands.spread[ranked[r]] >= 1.5]
+        assert 0 < len(refused) < len(ranked)
+        assert [(g.rank, g.candidate) for g in plan.grasps] == [(r, ranked[r]) for r in range(len(ranked))
+                                                                if r not in refused]
+        assert [r for r, _ in plan.rejected] == refused
         volumes = score_closures(everything, samples, volume=True).volume
         for g in plan.grasps:
             np.testing.assert_array_equal(g.epsilon, scores.epsilon[g.candidate])
@@ -1049,7 +1111,49 @@ def test_plan_closes_on_the_samples_only_the_candidates_that_reach_the_mean(cyli
         close_hand(cands.X_WP, cands.spread, sdf, only=reach)
 
 
-def test_shape_statistics_are_those_of_the_surface_voxels():
+def test_bounded_plan_keeps_the_grasps_ranks_and_scores_of_scoring_every_pair(cylinder):
+    """``plan_grasps`` measures epsilon only for candidates that could be kept; on five different
+    sampled shapes, with stand-offs and a per-grasp refusal, the kept grasps, their ranks, per-sample
+    epsilon and volumes, and the refusals as far as the ranking is exact, are those of scoring
+    every pair, with fewer pairs scored."""
+    from usn_drake.geometry.grids import solid_voxelize, varley_fit
+    from usn_drake.grasping import planner
+    from usn_drake.grasping.candidates import Candidates
+
+    mesh, _ = cylinder
+    frame = varley_fit(mesh.vertices, np.eye(3))
+    shapes = []
+    for radius, height in ((0.03, 0.15), (0.035, 0.14), (0.04, 0.15), (0.033, 0.16), (0.037, 0.13)):
+        m = trimesh.creation.cylinder(radius=radius, height=height, sections=64)
+        m.apply_translation([0.5, 0.0, height / 2])
+        shapes.append(solid_voxelize(m, frame).astype(np.float32))
+    samples = sdf_from_probability_grids(np.stack(shapes), frame)
+    mean = sdf_from_probability_grids(np.mean(shapes, axis=0), frame)
+    c = uniform_candidates(mesh.bounds, n_azimuth=8, elevations_deg=(0.0, 30.0, 60.0), min_height=0.02)
+    stop = np.full(len(c), np.nan)
+    stop[5::7] = 0.12
+    cands = Candidates(c.X_WP, c.spread, stop)
+
+    def no_wide_spread(X_WP, joints, spread):
+        ok = spread < 1.5
+        return ok, np.where(ok, "", "refused")
+
+    for accept in (None, no_wide_spread):
+        full = planner.plan_grasps(mean, samples, cands, top=6, accept=accept, bounded=False)
+        bounded = planner.plan_grasps(mean, samples, cands, top=6, accept=accept)
+        assert len(bounded.grasps) == 6 and bounded.pairs_scored < full.pairs_scored == full.pairs_closed
+        assert [(g.rank, g.candidate) for g in bounded.grasps] == [(g.rank, g.candidate) for g in full.grasps]
+        for g, h in zip(bounded.grasps, full.grasps):
+            np.testing.assert_array_equal(g.epsilon, h.epsilon)
+            np.testing.assert_array_equal(g.volume, h.volume)
+        exact = bounded.ranked_exactly
+        assert exact >= bounded.grasps[-1].rank + 1
+        assert [x for x in bounded.rejected if x[0] < exact] == [x for x in full.rejected if x[0] < exact]
+        assert len(bounded.rejected) == len(full.rejected) and bounded.reached == full.reached
+    assert full.rejected
+
+
+
     """Centroid of the occupied centres and the farthest surface centre (plus half a voxel), as
     listing the voxels and eroding the solid gives them, on random grids, balls and slabs."""
     from scipy import ndimage

@@ -71,12 +71,15 @@ def test_exported_ports(station):
 
 
 @pytest.mark.slow
-def test_cli_run_writes_summary_cloud_and_recording(tmp_path):
+def test_cli_run_writes_summary_cloud_and_recording(tmp_path, capsys):
     from usn_drake.cli import main
 
     out = tmp_path / "run"
     html = tmp_path / "rec.html"
     assert main(["run", str(DEFAULT_SCENARIO), "--until", "perception", "--out", str(out), "--html", str(html)]) == 0
+    said = capsys.readouterr().out   # the run says where it stopped and why there is no result.json
+    assert "STOPPED after the picture (--until perception)" in said and str(out / "object_cloud.npz") in said
+    assert not (out / "result.json").exists()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["perception"]["point_count"] >= 500
     assert summary["object"]["name"] == "006_mustard_bottle"

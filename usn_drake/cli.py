@@ -87,6 +87,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{', '.join(str(out_dir / f) if k != 'html' else f for k, f in s['files'].items())}")
     if result.result is not None:
         print("\n".join(trial_report_lines(result.result)))
+    else:
+        print(f"STOPPED after the picture (--until perception): no completion, grasp or motion, so no "
+              f"result.json; the cloud is in {out_dir / s['files']['npz']}")
     print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in s["timings"].items()))
     if meshcat is not None and sys.stdin.isatty():
         print(f"Meshcat still serving at {meshcat.web_url()}; press Ctrl+C to quit.")
@@ -248,7 +251,8 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
         print(f"  #{g['rank']}: mean epsilon {g['mean_epsilon']:.4f}, mean volume {g['mean_volume']:.4f}, "
               f"spread {g['spread']:.2f}, {len(g['contacts'])} contacts")
     print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()) +
-          f"; {doc['pairs_scored_per_s']} grasp-shape pairs scored per second")
+          f"; {doc['pairs_per_s']} grasp-shape pairs ranked per second ({doc['pairs_closed']} closed, epsilon "
+          f"computed for the {doc['pairs_scored']} that could be kept)")
     return 0
 
 

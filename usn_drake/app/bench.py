@@ -277,7 +277,7 @@ def _algorithm1_end_to_end(completer, points_W, X_WC, samples: int, candidates: 
     return {"total_s": round(total, 3), "target_s": 2.0, "meets_target": total <= 2.0,
             "completion_s": round(t_completion, 3), "signed_distance_s": round(t_sdf, 3),
             **{f"{k}_s": round(v, 3) for k, v in plan.timings.items()},
-            "pairs_closed": plan.pairs_closed, "grasps": len(plan.grasps)}
+            "pairs_closed": plan.pairs_closed, "pairs_scored": plan.pairs_scored, "grasps": len(plan.grasps)}
 
 
 TRIAL_YAWS = ("yaw_000", "yaw_072", "yaw_144", "yaw_216", "yaw_288")

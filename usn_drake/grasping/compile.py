@@ -14,16 +14,16 @@ import trimesh
 
 
 def warm_up() -> float:
-    """Close and score (epsilon and volume) one grasp on a small sphere: that compiles every kernel."""
-    from usn_drake.grasping.candidates import palm_pose
-    from usn_drake.grasping.closure import close_hand
-    from usn_drake.grasping.planner import score_closures
+    """Plan one grasp on a small sphere (closure, the epsilon bounds, epsilon and volume): that
+    compiles every kernel."""
+    from usn_drake.grasping.candidates import Candidates, palm_pose
+    from usn_drake.grasping.planner import plan_grasps
     from usn_drake.grasping.sdf import sdf_from_mesh
 
     t = time.perf_counter()
     sdf = sdf_from_mesh(trimesh.creation.icosphere(subdivisions=2, radius=0.04), voxel_size=0.004)
     X = palm_pose(np.array([-0.2, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), 0.0)
-    score_closures(close_hand(X[None], np.array([0.5]), sdf), sdf, volume=True)
+    plan_grasps(sdf, sdf, Candidates(X[None], np.array([0.5])), top=1)
     return time.perf_counter() - t
 
 

@@ -76,6 +76,61 @@ def _measure(quantity: str, result: ClosureResult, sdf: SignedDistanceBatch, pai
     return out, counts
 
 
+BOUND_DIRECTIONS = 20   # nearest facets of each candidate's wrench space on the mean: the samples' bounds
+
+
+def _bound_directions(mean_closure: ClosureResult, mean_sdf: SignedDistanceBatch, live: np.ndarray,
+                      mu: float) -> np.ndarray:
+    """(len(live), D, 6): the normals of each live candidate's D facets nearest the origin on the
+    mean shape (zeros where the kernel handed the pair to qhull: no bound from it)."""
+    pairs = np.stack([live, np.zeros_like(live)], axis=1)
+    points, normals, in_contact, centroids, radii = _pair_arrays(mean_closure, mean_sdf, pairs)
+    _, _, directions = wrench_space.epsilon_batch(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0),
+                                                  in_contact, centroids, radii, float(mu), CONE_EDGES,
+                                                  directions=BOUND_DIRECTIONS)
+    return directions
+
+
+def epsilon_bounds(result: ClosureResult, sdf: SignedDistanceBatch, directions: np.ndarray,
+                   mu: float = 1.0) -> np.ndarray:
+    """C x S upper bounds on every pair's epsilon (``wrench_space.support_bounds``), each candidate's
+    ``directions`` (C x D x 6) used on all its shapes."""
+    C, S = result.touched.shape
+    pairs = np.argwhere(np.ones((C, S), bool))
+    points, normals, in_contact, centroids, radii = _pair_arrays(result, sdf, pairs)
+    return wrench_space.support_bounds(np.nan_to_num(points), np.nan_to_num(normals, nan=1.0), in_contact,
+                                       centroids, radii, float(mu), CONE_EDGES,
+                                       directions[pairs[:, 0]]).reshape(C, S)
+
+
+def _exact_prefix(bound: np.ndarray, held_back: np.ndarray, accepted: np.ndarray, top: int,
+                  measure) -> tuple[np.ndarray, np.ndarray, int]:
+    """The ranking (held-back candidates last, then best mean epsilon first, ties by index) exact as
+    far as its ``top``-th accepted candidate, measuring as few candidates' epsilon as that needs.
+
+    ``bound`` (C,) bounds each candidate's mean epsilon from above; ``measure(indices)`` returns
+    their exact means. Order by the exact mean where it is known and by the bound elsewhere; while
+    an unmeasured candidate is in the prefix up to the ``top``-th accepted one, measure every
+    such one and order again. Once the prefix is all measured, an unmeasured candidate's true
+    place is no earlier than its bound's, which is after the prefix. Returns the order (past
+    the prefix by bound), which candidates were measured, and the prefix's length."""
+    C = len(bound)
+    value = bound.astype(float).copy()
+    measured = np.zeros(C, bool)
+    index = np.arange(C)
+    while True:
+        order = np.lexsort((index, -value, held_back))
+        ok = np.cumsum(accepted[order])
+        ends = np.flatnonzero(ok >= top) if top > 0 else np.array([-1])
+        length = int(ends[0]) + 1 if len(ends) else (int(np.flatnonzero(accepted[order])[-1]) + 1
+                                                     if accepted.any() else 0)
+        need = order[:length][~measured[order[:length]]]
+        if len(need) == 0:
+            return order, measured, length
+        value[need] = measure(need)
+        measured[need] = True
+
+
 def score_closures(result: ClosureResult, sdf: SignedDistanceBatch, mu: float = 1.0,
                    volume: bool | np.ndarray = True, epsilon: np.ndarray | None = None) -> Scores:
     """epsilon for every (candidate, shape) pair of a closure result (or only for the candidates
@@ -119,7 +174,9 @@ class PlanResult:
     candidates: int = 0
     reached: int = 0      # candidates whose approach reached the mean shape
     rejected: list = field(default_factory=list)   # (rank, reason) of ranked grasps `accept` refused
-    pairs_closed: int = 0  # (candidate, sample) pairs closed and scored: the candidates that reach the mean
+    pairs_closed: int = 0  # (candidate, sample) pairs closed: the candidates that reach the mean
+    pairs_scored: int = 0  # of those, the pairs whose epsilon was computed (``plan_grasps``: bounded)
+    ranked_exactly: int = 0  # the ranking's first entries in their exact order (past them: by an upper bound)
 
 
 def _contacts(mean_closure: ClosureResult, c: int) -> list[Contact]:
@@ -154,13 +211,20 @@ def rank_candidates(scores: Scores, metric: str) -> np.ndarray:
 
 def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, candidates: Candidates,
                 metric: str = "epsilon", mu: float = 1.0, top: int | None = DEFAULT_TOP,
-                accept=None) -> PlanResult:
+                accept=None, bounded: bool = True) -> PlanResult:
     """Algorithm 1: close every candidate on the mean, and those that reach it on each sample; rank
     by the mean over samples.
 
-    Ranking by epsilon scores every pair with the expanding-polytope kernel and
-    computes volumes only for the ``top`` grasps kept; ranking by volume needs
-    every pair's whole hull and is several times slower. ``top=None`` keeps every grasp.
+    Ranking by epsilon scores pairs with the expanding-polytope kernel and computes
+    volumes only for the ``top`` grasps kept; ranking by volume needs every pair's
+    whole hull and is several times slower. ``top=None`` keeps every grasp.
+
+    ``bounded`` (epsilon, with a ``top``): a candidate's epsilon on the samples is only computed
+    when it could rank among the kept grasps. Its support in the directions of its nearest
+    facets on the mean shape bounds every sample's epsilon from above (``epsilon_bounds``), and
+    a candidate whose bounded mean falls below the ``top``-th accepted grasp's exact mean cannot
+    be kept (``_exact_prefix``). The kept grasps, their ranks and scores are those of scoring
+    every pair; past the last kept grasp the ranking follows the bounds (``ranked_exactly``).
 
     ``accept(X_WP (K,4,4), joints (K,7), spread (K,)) -> (ok (K,) bool, reasons)`` filters the
     ranked grasps before the ``top`` are kept (e.g. the table check), so refused grasps never
@@ -177,37 +241,67 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
     sample_closure = close_hand(candidates.X_WP, candidates.spread, sample_sdf, stop_travel=candidates.stop_travel,
                                 only=live)
     timings["closure"] = time.perf_counter() - t
+    # Stand-off grasps (fingertips only, closed from short of the shape) come after every grasp
+    # that reaches it: measured in Drake, they lift estimated shapes less often (E3).
+    held_back = (np.isfinite(candidates.stop_travel[live]) if candidates.stop_travel is not None
+                 else np.zeros(len(live), bool))
+    ok, reasons = np.ones(len(live), bool), [None] * len(live)
+    if accept is not None and len(live):
+        ok, reasons = accept(mean_closure.X_WP[live, 0], mean_closure.joints[live, 0], mean_closure.joints[live, 0, 0])
+        ok = np.asarray(ok, bool)
     t = time.perf_counter()
-    live_scores = score_closures(sample_closure, sample_sdf, mu, volume=metric == "volume")
+    S = len(sample_sdf)
+    if bounded and metric == "epsilon" and top is not None:
+        live_scores, order, ranked_exactly = _bounded_scores(mean_closure, mean_sdf, sample_closure, sample_sdf, live,
+                                                             held_back, ok, top, mu, timings)
+    else:
+        live_scores = score_closures(sample_closure, sample_sdf, mu, volume=metric == "volume")
+        mean = getattr(live_scores, metric).mean(axis=1)
+        order, ranked_exactly = np.lexsort((np.arange(len(live)), -mean, held_back)), len(live)
     timings["quality"] = time.perf_counter() - t
-    # Ranked over the live candidates; positions map back to candidate indices, and since ``live``
-    # is increasing, ties still break by candidate index.
-    order = [int(live[i]) for i in rank_candidates(live_scores, metric)]
-    if candidates.stop_travel is not None:
-        # Stand-off grasps (fingertips only, closed from short of the shape) come after every
-        # grasp that reaches it: measured in Drake, they lift estimated shapes less often (E3).
-        held_back = np.isfinite(candidates.stop_travel)
-        order = [c for c in order if not held_back[c]] + [c for c in order if held_back[c]]
+    # Positions in ``order`` are rows of ``live``; since ``live`` is increasing, ties by row are
+    # ties by candidate index.
     reached = len(order)
-    ranks = list(range(reached))
-    rejected = []
-    if accept is not None and order:
-        idx = np.asarray(order)
-        ok, reasons = accept(mean_closure.X_WP[idx, 0], mean_closure.joints[idx, 0], mean_closure.joints[idx, 0, 0])
-        rejected = [(r, reasons[r]) for r in range(reached) if not ok[r]]
-        ranks = [r for r in range(reached) if ok[r]]
-        order = [order[r] for r in ranks]
+    rejected = [(r, reasons[order[r]]) for r in range(reached) if not ok[order[r]]]
+    ranks = [r for r in range(reached) if ok[order[r]]]
+    rows = [int(order[r]) for r in ranks]
     if top is not None:
-        order, ranks = order[:top], ranks[:top]
+        rows, ranks = rows[:top], ranks[:top]
     if metric != "volume":
         t = time.perf_counter()
-        kept = np.isin(live, order)
+        kept = np.zeros(len(live), bool)
+        kept[rows] = True
         live_scores.volume = wrench_volumes(sample_closure, sample_sdf, kept, mu)
         timings["volume_of_kept"] = time.perf_counter() - t
-    grasps = [_grasp_record(r, c, mean_closure, live_scores, int(np.searchsorted(live, c)))
-              for r, c in zip(ranks, order)]
-    return PlanResult(grasps, timings, len(candidates), reached, rejected, pairs_closed=int(live.size * len(sample_sdf)))
+    grasps = [_grasp_record(r, int(live[row]), mean_closure, live_scores, row) for r, row in zip(ranks, rows)]
+    scored = int(np.isfinite(live_scores.epsilon).all(axis=1).sum()) * S
+    return PlanResult(grasps, timings, len(candidates), reached, rejected, pairs_closed=int(live.size * S),
+                      pairs_scored=scored, ranked_exactly=ranked_exactly)
 
+
+def _bounded_scores(mean_closure: ClosureResult, mean_sdf: SignedDistanceBatch, sample_closure: ClosureResult,
+                    sample_sdf: SignedDistanceBatch, live: np.ndarray, held_back: np.ndarray, ok: np.ndarray,
+                    top: int, mu: float, timings: dict) -> tuple[Scores, np.ndarray, int]:
+    """``plan_grasps``' scores when only the candidates that could be kept are measured: epsilon
+    of every sample for those (NaN for the rest), the ranking, and how far it is exact."""
+    t = time.perf_counter()
+    directions = _bound_directions(mean_closure, mean_sdf, live, mu)
+    bound = epsilon_bounds(sample_closure, sample_sdf, directions, mu).mean(axis=1)
+    timings["epsilon_bounds"] = time.perf_counter() - t
+    S = len(sample_sdf)
+    eps = np.full((len(live), S), np.nan)
+    status: dict[str, int] = {}
+
+    def measure(rows: np.ndarray) -> np.ndarray:
+        pairs = np.stack([np.repeat(rows, S), np.tile(np.arange(S), len(rows))], axis=1)
+        values, counts = _measure("epsilon", sample_closure, sample_sdf, pairs, mu)
+        eps[rows] = values.reshape(len(rows), S)
+        for k, v in counts.items():
+            status[k] = status.get(k, 0) + v
+        return eps[rows].mean(axis=1)
+
+    order, _, length = _exact_prefix(bound, held_back, ok, top, measure)
+    return Scores(eps, np.full((len(live), S), np.nan), status), order, length
 
 
 def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains: int = 32, steps: int = 25,

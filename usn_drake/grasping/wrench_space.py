@@ -400,8 +400,9 @@ def _add_point(W, arg, target, gap, nf, it, work, interior, scale):
 
 
 @numba.njit(cache=True)
-def _epsilon(W, work):
-    """The expanding inner polytope, towards the origin only."""
+def _epsilon(W, work, directions):
+    """The expanding inner polytope, towards the origin only. On an answer (OK or NO_CLOSURE),
+    ``directions`` (D x 6) gets the unit normals of Q's D nearest facets (``_nearest_normals``)."""
     fv, fn, fb, alive = work[0], work[2], work[3], work[4]
     N = W.shape[0]
     scale, status, used, interior = _start(W, work)
@@ -422,6 +423,7 @@ def _epsilon(W, work):
         if support <= fb[target] + max(tol, CONVERGED * scale):
             if not _planes_hold(W, fv, fn, fb, alive, nf, 100 * tol):
                 return 0.0, FAILED
+            _nearest_normals(fn, fb, alive, nf, directions)
             if fb[target] <= ZERO * scale:  # on the boundary, to within the joggle
                 return 0.0, NO_CLOSURE
             return fb[target], OK
@@ -432,6 +434,29 @@ def _epsilon(W, work):
             return 0.0, FAILED
         used[arg] = True
     return 0.0, FAILED
+
+
+@numba.njit(cache=True)
+def _nearest_normals(fn, fb, alive, nf, directions):
+    """The normals of the D alive facets with the smallest offsets, nearest first, into
+    ``directions`` (rows past the facet count stay zero)."""
+    D = directions.shape[0]
+    picked = np.full(D, -1, np.int64)
+    for d in range(D):
+        best = -1
+        for f in range(nf):
+            if alive[f] and (best < 0 or fb[f] < fb[best]):
+                taken = False
+                for e in range(d):
+                    if picked[e] == f:
+                        taken = True
+                if not taken:
+                    best = f
+        if best < 0:
+            return
+        picked[d] = best
+        for c in range(6):
+            directions[d, c] = fn[best, c]
 
 
 @numba.njit(cache=True)
@@ -586,7 +611,7 @@ def _grasp_wrenches(points, normals, in_contact, centroid, radius, mu, edges):
 
 
 @numba.njit(parallel=True, cache=True)
-def _batch(points, normals, in_contact, centroids, radii, mu, edges, whole):
+def _batch(points, normals, in_contact, centroids, radii, mu, edges, whole, directions):
     P = in_contact.shape[0]
     out = np.zeros(P)
     status = np.zeros(P, np.int64)
@@ -602,18 +627,65 @@ def _batch(points, normals, in_contact, centroids, radii, mu, edges, whole):
             elif whole:
                 out[g], status[g] = _whole_hull(W, work)
             else:
-                out[g], status[g] = _epsilon(W, work)
+                out[g], status[g] = _epsilon(W, work, directions[g])
     return out, status
 
 
 def epsilon_batch(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarray, centroids: np.ndarray,
-                  radii: np.ndarray, mu: float, edges: int) -> tuple[np.ndarray, np.ndarray]:
+                  radii: np.ndarray, mu: float, edges: int, directions: int = 0
+                  ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """epsilon and status for P grasps: contacts and outward normals (P x L x 3, finite), their
-    masks (P x L), each grasp's centroid (P x 3) and torque scale (P)."""
-    return _batch(points, normals, in_contact, centroids, radii, float(mu), int(edges), False)
+    masks (P x L), each grasp's centroid (P x 3) and torque scale (P).
+
+    With ``directions`` = D > 0, also the unit normals of the D facets nearest the origin when each
+    answer was found (P x D x 6; zero rows where there is none, e.g. a pair handed back): a
+    similar grasp's support in those directions bounds its epsilon (``support_bounds``)."""
+    dirs = np.zeros((len(in_contact), directions, 6))
+    eps, status = _batch(points, normals, in_contact, centroids, radii, float(mu), int(edges), False, dirs)
+    return (eps, status, dirs) if directions else (eps, status)
 
 
 def volume_batch(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarray, centroids: np.ndarray,
                  radii: np.ndarray, mu: float, edges: int) -> tuple[np.ndarray, np.ndarray]:
     """Volume and status for P grasps, from each one's whole hull (inputs as ``epsilon_batch``)."""
-    return _batch(points, normals, in_contact, centroids, radii, float(mu), int(edges), True)
+    return _batch(points, normals, in_contact, centroids, radii, float(mu), int(edges), True,
+                  np.zeros((len(in_contact), 0, 6)))
+
+
+BOUND_MARGIN = 1e-5   # of the wrench scale: covers the joggle, and qhull on the pairs the kernel hands back
+
+
+@numba.njit(parallel=True, cache=True)
+def _support_bounds(points, normals, in_contact, centroids, radii, mu, edges, directions):
+    P = in_contact.shape[0]
+    out = np.full(P, np.inf)
+    for g in numba.prange(P):
+        W = _grasp_wrenches(points[g], normals[g], in_contact[g], centroids[g], radii[g], mu, edges)
+        if W.shape[0] == 0:   # fewer than two contacts: no force closure
+            out[g] = 0.0
+            continue
+        scale = 0.0
+        for i in range(W.shape[0]):
+            for j in range(6):
+                scale = max(scale, abs(W[i, j]))
+        for d in range(directions.shape[1]):
+            if _dot(directions[g, d], directions[g, d]) < 0.5:   # no such facet
+                continue
+            support = -np.inf
+            for i in range(W.shape[0]):
+                support = max(support, _rowvec(W, i, directions[g, d]))
+            out[g] = min(out[g], support)
+        if out[g] < np.inf:
+            out[g] = max(out[g], 0.0) + BOUND_MARGIN * scale
+    return out
+
+
+def support_bounds(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarray, centroids: np.ndarray,
+                   radii: np.ndarray, mu: float, edges: int, directions: np.ndarray) -> np.ndarray:
+    """An upper bound on each grasp's epsilon without its hull (inputs as ``epsilon_batch``, plus
+    unit directions P x D x 6): the ball of radius epsilon lies inside the wrench space, so
+    epsilon is at most the space's support max_i u.w_i in any unit direction u; the least over the
+    directions given (infinite where none is; 0 with fewer than two contacts), plus
+    ``BOUND_MARGIN``. The directions of a similar grasp's nearest facets make it tight."""
+    return _support_bounds(points, normals, in_contact, centroids, radii, float(mu), int(edges),
+                           np.ascontiguousarray(directions, dtype=np.float64))
