@@ -438,25 +438,26 @@ def _epsilon(W, work, directions):
 
 @numba.njit(cache=True)
 def _nearest_normals(fn, fb, alive, nf, directions):
-    """The normals of the D alive facets with the smallest offsets, nearest first, into
-    ``directions`` (rows past the facet count stay zero)."""
+    """The normals of the D alive facets with the smallest offsets, nearest first (ties by facet
+    index), into ``directions`` (rows past the facet count stay zero): one pass, keeping the D
+    best so far in order."""
     D = directions.shape[0]
-    picked = np.full(D, -1, np.int64)
-    for d in range(D):
-        best = -1
-        for f in range(nf):
-            if alive[f] and (best < 0 or fb[f] < fb[best]):
-                taken = False
-                for e in range(d):
-                    if picked[e] == f:
-                        taken = True
-                if not taken:
-                    best = f
-        if best < 0:
-            return
-        picked[d] = best
+    if D == 0:
+        return
+    best = np.empty(D, np.int64)
+    kept = 0
+    for f in range(nf):
+        if not alive[f] or (kept == D and fb[f] >= fb[best[D - 1]]):
+            continue
+        k = min(kept, D - 1)   # insertion: shift the worse ones down one place
+        while k > 0 and fb[best[k - 1]] > fb[f]:
+            best[k] = best[k - 1]
+            k -= 1
+        best[k] = f
+        kept = min(kept + 1, D)
+    for d in range(kept):
         for c in range(6):
-            directions[d, c] = fn[best, c]
+            directions[d, c] = fn[best[d], c]
 
 
 @numba.njit(cache=True)
