@@ -313,6 +313,22 @@ def test_support_bounds_are_upper_bounds_tight_in_the_nearest_facets_directions(
     others = E.support_bounds(*args, np.roll(dirs, 1, axis=0))
     assert np.all(others[answered] >= eps[answered]) and np.median(others[eps > 0] - eps[eps > 0]) > 0.01
     assert np.all(np.isinf(E.support_bounds(*args, np.zeros_like(dirs))))
+    # Every grasp, those the kernel hands to qhull included (two contacts: five dimensions), in
+    # random directions: above the epsilon the planner uses (the kernel's, else qhull's).
+    every = _random_grasps(300, seed=8)
+    eps_all, status_all = _kernel_epsilon(every)
+    handed = (status_all == E.DEGENERATE) | (status_all == E.FAILED)
+    assert handed.sum() > 20
+    for i in np.flatnonzero(handed):
+        eps_all[i] = grasp_quality(every[i][0], every[i][1], np.array([0.5, 0.1, 0.2]), 0.05).epsilon
+    random_dirs = np.random.default_rng(2).normal(size=(len(every), 6, 6))
+    random_dirs /= np.linalg.norm(random_dirs, axis=-1, keepdims=True)
+    pts, nrm, mask = _kernel_arrays(every)
+    bound = E.support_bounds(pts, nrm, mask, np.tile([0.5, 0.1, 0.2], (len(every), 1)), np.full(len(every), 0.05),
+                             1.0, 8, random_dirs)
+    assert np.all(bound >= eps_all) and (eps_all > 0).sum() > 50
+    with pytest.raises(ValueError, match="one set per grasp"):
+        E.support_bounds(*args, dirs[:1])
     two = [(p[:1], n[:1]) for p, n in grasps[:3]]
     assert np.all(E.support_bounds(*_kernel_arrays(two), np.tile([0.5, 0.1, 0.2], (3, 1)), np.full(3, 0.05), 1.0, 8,
                                    dirs[:3]) == 0.0)
@@ -338,11 +354,22 @@ def test_exact_prefix_orders_the_kept_candidates_exactly_and_measures_few():
             return true[rows]
 
         top = int(rng.integers(1, 30))
+        if trial == 1:
+            bound[:50] = np.inf          # no bound for some: always measured
+        if trial == 2:
+            top = 10_000                 # more than are accepted: up to the last accepted one
+        if trial == 3:
+            accepted[:] = False          # none accepted: nothing needs measuring
+        if trial == 4:
+            top = 0
         order, measured, length = _exact_prefix(bound, held, accepted, top, measure)
         exact = np.lexsort((np.arange(C), -true, held))
         np.testing.assert_array_equal(order[:length], exact[:length])
-        assert accepted[exact[:length]].sum() == min(top, accepted.sum()) and accepted[exact[length - 1]]
-        assert len(measured_rows) == len(set(measured_rows)) == measured.sum() < C
+        assert accepted[exact[:length]].sum() == min(top, accepted.sum())
+        assert length == 0 or accepted[exact[length - 1]]
+        assert len(measured_rows) == len(set(measured_rows)) == measured.sum()
+        assert measured.sum() < C or trial == 2
+        assert trial not in (3, 4) or (length == 0 and not measured_rows)
         assert sorted(order.tolist()) == list(range(C))
 
 
@@ -1138,6 +1165,11 @@ def test_bounded_plan_keeps_the_grasps_ranks_and_scores_of_scoring_every_pair(cy
         ok = spread < 1.5
         return ok, np.where(ok, "", "refused")
 
+    closures = planner.close_hand(cands.X_WP, cands.spread, samples, stop_travel=stop)
+    mean_closure = planner.close_hand(cands.X_WP, cands.spread, mean, stop_travel=stop)
+    every = np.arange(len(cands))
+    bounds = planner.epsilon_bounds(closures, samples, planner._bound_directions(mean_closure, mean, every, 1.0))
+    assert np.all(bounds >= score_closures(closures, samples, volume=False).epsilon)   # every pair, not just the kept
     for accept in (None, no_wide_spread):
         full = planner.plan_grasps(mean, samples, cands, top=6, accept=accept, bounded=False)
         bounded = planner.plan_grasps(mean, samples, cands, top=6, accept=accept)
@@ -1153,7 +1185,7 @@ def test_bounded_plan_keeps_the_grasps_ranks_and_scores_of_scoring_every_pair(cy
     assert full.rejected
 
 
-
+def test_shape_statistics_are_those_of_the_surface_voxels():
     """Centroid of the occupied centres and the farthest surface centre (plus half a voxel), as
     listing the voxels and eroding the solid gives them, on random grids, balls and slabs."""
     from scipy import ndimage

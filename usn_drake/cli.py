@@ -58,8 +58,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         c = scenario.completion
         try:
-            check_request(c.samples if c.method == "usn" else 1, scenario.random_seed, scenario.grasping.candidates,
-                          names=("completion.samples", "random_seed", "grasping.candidates"))
+            both = scenario.grasping.approach_points == "both"   # about twice the candidates
+            check_request(c.samples if c.method == "usn" else 1, scenario.random_seed,
+                          scenario.grasping.candidates * (2 if both else 1),
+                          names=("completion.samples", "random_seed",
+                                 "grasping.candidates (x2 with approach_points both)" if both else
+                                 "grasping.candidates"))
         except RequestError as exc:
             raise UserError(f"{args.overlays[-1] if args.overlays else scenario_path}: {exc}") from None
     meshcat = None
@@ -251,8 +255,9 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
         print(f"  #{g['rank']}: mean epsilon {g['mean_epsilon']:.4f}, mean volume {g['mean_volume']:.4f}, "
               f"spread {g['spread']:.2f}, {len(g['contacts'])} contacts")
     print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()) +
-          f"; {doc['pairs_per_s']} grasp-shape pairs ranked per second ({doc['pairs_closed']} closed, epsilon "
-          f"computed for the {doc['pairs_scored']} that could be kept)")
+          f"; {doc['pairs_per_s']} grasp-shape pairs ranked per second ({doc['pairs_closed']} closed, "
+          + ("all scored)" if doc['pairs_scored'] == doc['pairs_closed'] else
+             f"epsilon computed for the {doc['pairs_scored']} that could be kept)"))
     return 0
 
 

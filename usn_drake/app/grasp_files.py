@@ -57,7 +57,10 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     cloud_path, out = Path(cloud_path), Path(out)
     if planner not in ("uniform", "anneal"):
         raise GraspFileError(f"unknown planner {planner!r} (uniform or anneal)")
-    check_request(samples if method == "usn" else 1, seed, candidates)     # sn and va draw one shape
+    # sn and va draw one shape; "both" approach points make about twice the candidates
+    check_request(samples if method == "usn" else 1, seed, candidates * (2 if approach_points == "both" else 1),
+                  names=("--samples", "--seed", "--candidates (x2 with --approach-points both)"
+                         if approach_points == "both" else "--candidates"))
     inputs = [cloud_path] + ([Path(checkpoint)] if checkpoint else [])
     figure = check_grasp_outputs(out, inputs, plot)
     t0 = time.perf_counter()

@@ -288,8 +288,11 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     # The ranking is Algorithm 1's over every grasp that reached the mean shape. What the user
     # needs is why the better-ranked grasps were not executed; the table check's verdicts on
     # the rest of the ranking are only counted.
+    # With no grasp executed, the refusals above the last one offered: the ranking is exact that far
+    # (``planner.plan_grasps`` orders the rest by upper bounds of epsilon).
     everything = sorted(((int(r), why) for r, why in plan.rejected), key=lambda x: x[0])
-    cut = plan.chosen_rank if plan.chosen_rank is not None else np.inf
+    cut = plan.chosen_rank if plan.chosen_rank is not None else \
+        (selection.grasps[-1].rank + 1 if selection.grasps else 0)
     rejected = [{"rank": r, "reason": why} for r, why in everything if r < cut]
     return {
         "status": outcome.status, "reason": outcome.reason, "stage": outcome.stage,
@@ -306,7 +309,8 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         "grasps_tried_by_the_motion_planner": _grasps_tried(selection.grasps, plan.chosen_rank),
         "rejected": {"count": len(rejected), "by_reason": dict(Counter(r["reason"] for r in rejected)),
                      "grasps": rejected,
-                     "note": "grasps ranked above the executed one, and why each was not executed"},
+                     "note": "grasps ranked above the executed one (none executed: above the last one offered), "
+                             "and why each was not executed"},
         "table_check_rejections_in_whole_ranking": sum(why.endswith("below_table") for _, why in everything),
         "plan_failure": plan.failure,
         "simulation_error": simulation_error,

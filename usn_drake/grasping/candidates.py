@@ -132,8 +132,14 @@ def merged(first: Candidates, second: Candidates) -> Candidates:
     pose within ``SAME_POINT``): the two placements' grids share the directions along the box's axes."""
     if first.stop_travel is not None or second.stop_travel is not None:
         raise ValueError("merge candidates before their stand-offs are set")
-    same_pose = np.abs(second.X_WP[:, None] - first.X_WP[None]).max(axis=(2, 3)) <= SAME_POINT
-    repeated = (same_pose & (second.spread[:, None] == first.spread[None])).any(axis=1)
+    from scipy.spatial import cKDTree
+
+    # Only candidates at the same approach point can be the same (a tree, not all pairs: memory
+    # stays linear in the candidates); those then compare whole poses and spreads.
+    near = cKDTree(first.X_WP[:, :3, 3]).query_ball_point(second.X_WP[:, :3, 3], r=SAME_POINT, p=np.inf)
+    repeated = np.array([any(np.abs(second.X_WP[i] - first.X_WP[j]).max() <= SAME_POINT
+                             and second.spread[i] == first.spread[j] for j in js) for i, js in enumerate(near)],
+                        bool).reshape(len(second))
     return Candidates(np.concatenate([first.X_WP, second.X_WP[~repeated]]),
                       np.concatenate([first.spread, second.spread[~repeated]]))
 

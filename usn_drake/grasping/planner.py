@@ -2,10 +2,12 @@
 
 Candidates are generated around the mean shape and closed on it (that gives
 each grasp's palm pose, joints and contacts); every candidate that reaches it
-is then closed on every sampled shape from the same start and scored there (one
-that misses the mean is no grasp, whatever the samples say). Grasps are ranked
-by the mean of epsilon (or volume) over the samples; the per-sample values are
-kept. Ties break by candidate index, so the ranking is deterministic.
+is then closed on every sampled shape from the same start (one that misses the
+mean is no grasp, whatever the samples say). Grasps are ranked by the mean of
+epsilon (or volume) over the samples; the per-sample values are kept. Ties
+break by candidate index, so the ranking is deterministic. Ranking by epsilon
+for the best ``top``, a candidate's epsilon is computed only when an upper bound
+says it could be among them (``plan_grasps``): the same grasps, ranks and scores.
 """
 
 from __future__ import annotations
@@ -226,12 +228,15 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
     be kept (``_exact_prefix``). The kept grasps, their ranks and scores are those of scoring
     every pair; past the last kept grasp the ranking follows the bounds (``ranked_exactly``).
 
-    ``accept(X_WP (K,4,4), joints (K,7), spread (K,)) -> (ok (K,) bool, reasons)`` filters the
-    ranked grasps before the ``top`` are kept (e.g. the table check), so refused grasps never
+    ``accept(X_WP (K,4,4), joints (K,7), spread (K,)) -> (ok (K,) bool, reasons)`` judges each grasp
+    on its own (it is called once, on every candidate that reaches the mean, in candidate order)
+    and filters the ranking before the ``top`` are kept (e.g. the table check), so refused grasps never
     crowd out executable ones; a grasp's ``rank`` stays its place in the whole ranking. Candidates
     with a stand-off (``Candidates.stop_travel``) rank after all the others."""
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
+    if top is not None and top < 0:
+        raise ValueError(f"top must be >= 0 (or None: every grasp), got {top}")
     timings = {}
     t = time.perf_counter()
     mean_closure = close_hand(candidates.X_WP, candidates.spread, mean_sdf, stop_travel=candidates.stop_travel)

@@ -688,5 +688,7 @@ def support_bounds(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarr
     epsilon is at most the space's support max_i u.w_i in any unit direction u; the least over the
     directions given (infinite where none is; 0 with fewer than two contacts), plus
     ``BOUND_MARGIN``. The directions of a similar grasp's nearest facets make it tight."""
-    return _support_bounds(points, normals, in_contact, centroids, radii, float(mu), int(edges),
-                           np.ascontiguousarray(directions, dtype=np.float64))
+    directions = np.ascontiguousarray(directions, dtype=np.float64)
+    if directions.ndim != 3 or directions.shape[0] != len(in_contact) or directions.shape[2] != 6:
+        raise ValueError(f"directions must be {len(in_contact)} x D x 6 (one set per grasp), got {directions.shape}")
+    return _support_bounds(points, normals, in_contact, centroids, radii, float(mu), int(edges), directions)
