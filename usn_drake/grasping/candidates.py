@@ -16,9 +16,9 @@ Drake it is no better overall (E3, ``docs/RESULTS.md``): flat objects gain, the
 baseball and others lose, so the authors' points stay the default. ``"both"``
 offers both grids to Algorithm 1 (the authors' first, in their order, then the
 radial candidates that differ from them): about twice the candidates, and twice
-the grasp evaluation. In E3 it lifted 75 of usn's 120 scenes against 69 with the
-authors' points (the oracle 70 against 70); an option, as the published tables
-use the authors' points.
+the grasp evaluation. In E3 it lifted 75 of usn's 120 scenes against 72 with the
+authors' points on the same code (McNemar p = 0.58: no significant gain), so it
+is an option.
 """
 
 from __future__ import annotations
