@@ -462,7 +462,7 @@ def test_benchmarks_end_to_end_algorithm1_is_the_planner_from_the_cloud():
     view = render_partial_view(mesh, X_WC)
     out = _algorithm1_end_to_end(ShapeCompleter.from_checkpoint("usn"), view.points_W, X_WC, 2, 24)
     assert out["grasps"] > 0 and 0 < out["pairs_closed"] <= 24 * 2
-    parts = ("completion_s", "signed_distance_s", "closure_s", "quality_s", "volume_of_kept_s")
+    parts = ("completion_s", "signed_distance_s", "closure_s", "epsilon_bounds_s", "quality_s", "volume_of_kept_s")
     assert all(out[p] > 0 for p in parts) and sum(out[p] for p in parts) <= out["total_s"] + 1e-3
     assert out["meets_target"] == (out["total_s"] <= out["target_s"] == 2.0)
 

@@ -96,7 +96,8 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
            "seed": seed, "figure": figure.name if figure else None, "machine": machine_info(),
            "pairs_closed": result.pairs_closed,   # the candidates that reach the mean, on every sample
            "pairs_scored": result.pairs_scored,   # of those, the pairs whose epsilon was computed
-           "pairs_per_s": round(result.pairs_closed / max(timings["closure"] + timings["quality"], 1e-9), 1)}
+           "pairs_per_s": round(result.pairs_closed / max(timings["closure"] + timings.get("epsilon_bounds", 0.0)
+                                                          + timings["quality"], 1e-9), 1)}
     _write_pair(out, doc, figure, lambda path: _grasp_figure(path, result, cloud, completion, metric, method,
                                                               cloud_path))
     return doc

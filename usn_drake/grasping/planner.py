@@ -263,7 +263,8 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
         live_scores = score_closures(sample_closure, sample_sdf, mu, volume=metric == "volume")
         mean = getattr(live_scores, metric).mean(axis=1)
         order, ranked_exactly = np.lexsort((np.arange(len(live)), -mean, held_back)), len(live)
-    timings["quality"] = time.perf_counter() - t
+    # ``quality``: epsilon itself; the bounds that spared most of it are ``epsilon_bounds``, apart.
+    timings["quality"] = time.perf_counter() - t - timings.get("epsilon_bounds", 0.0)
     # Positions in ``order`` are rows of ``live``; since ``live`` is increasing, ties by row are
     # ties by candidate index.
     reached = len(order)
