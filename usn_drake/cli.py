@@ -13,7 +13,7 @@ from pathlib import Path
 from usn_drake.arg_types import non_negative_int, positive_float, positive_int, positive_int_list, torsion_radius
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
 from usn_drake.fileio import OutputError, check_output_file, check_output_folder
-from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS
+from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS, candidate_budget
 from usn_drake.station.yaml_check import ScenarioError
 
 
@@ -58,12 +58,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         c = scenario.completion
         try:
-            both = scenario.grasping.approach_points == "both"   # about twice the candidates
-            check_request(c.samples if c.method == "usn" else 1, scenario.random_seed,
-                          scenario.grasping.candidates * (2 if both else 1),
-                          names=("completion.samples", "random_seed",
-                                 "grasping.candidates (x2 with approach_points both)" if both else
-                                 "grasping.candidates"))
+            count, name = candidate_budget(scenario.grasping.candidates, scenario.grasping.approach_points,
+                                           "grasping.candidates")
+            check_request(c.samples if c.method == "usn" else 1, scenario.random_seed, count,
+                          names=("completion.samples", "random_seed", name))
         except RequestError as exc:
             raise UserError(f"{args.overlays[-1] if args.overlays else scenario_path}: {exc}") from None
     meshcat = None

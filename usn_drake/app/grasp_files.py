@@ -20,7 +20,7 @@ import trimesh
 from usn_drake.app.complete_files import check_request, load_completer, memory_limit
 from usn_drake.errors import GraspFileError  # noqa: F401 (re-exported)
 from usn_drake.fileio import check_output_file, write_figure, write_json
-from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, Candidates
+from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, Candidates, candidate_budget
 from usn_drake.grasping.closure import close_hand
 from usn_drake.grasping.mesh_contacts import contacts_on_mesh
 from usn_drake.grasping.grasp import Grasp
@@ -57,10 +57,8 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     cloud_path, out = Path(cloud_path), Path(out)
     if planner not in ("uniform", "anneal"):
         raise GraspFileError(f"unknown planner {planner!r} (uniform or anneal)")
-    # sn and va draw one shape; "both" approach points make about twice the candidates
-    check_request(samples if method == "usn" else 1, seed, candidates * (2 if approach_points == "both" else 1),
-                  names=("--samples", "--seed", "--candidates (x2 with --approach-points both)"
-                         if approach_points == "both" else "--candidates"))
+    count, name = candidate_budget(candidates, approach_points, "--candidates")
+    check_request(samples if method == "usn" else 1, seed, count, names=("--samples", "--seed", name))  # sn, va: one shape
     inputs = [cloud_path] + ([Path(checkpoint)] if checkpoint else [])
     figure = check_grasp_outputs(out, inputs, plot)
     t0 = time.perf_counter()

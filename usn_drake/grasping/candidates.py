@@ -69,6 +69,14 @@ SAME_POINT = 1e-9   # m: a radial approach point this close to the authors' is t
 DEFAULT_APPROACH_POINTS = "ellipsoid"
 
 
+def candidate_budget(count: int, approach_points: str, name: str) -> tuple[int, str]:
+    """About how many candidates ``count`` makes with ``approach_points`` (twice with "both"), and
+    what a memory check should call that number."""
+    if approach_points == "both":
+        return 2 * count, f"{name} (x2 with approach points 'both')"
+    return count, name
+
+
 def _approach_point(centre: np.ndarray, half: np.ndarray, d: np.ndarray, approach_points: str) -> np.ndarray:
     """The ellipsoid point (semi-axes ``half``) for unit direction ``d``: along ``d`` itself
     ("radial"), or the authors' ``centre + half * d`` ("ellipsoid", not along ``d``)."""
