@@ -146,6 +146,8 @@ def _sphere_grasp(contacts: int, radius: float = 0.05):
 def test_degenerate_kernel_status_goes_to_qhull():
     """33 contacts are 264 cone-edge wrenches, more than the kernel's tables take (255): it answers
     DEGENERATE, and the planner must score the pair with qhull, not as no closure."""
+    from scipy.spatial import ConvexHull
+
     from usn_drake.grasping import planner, wrench_space
     from usn_drake.grasping.quality import grasp_quality
 
@@ -156,9 +158,17 @@ def test_degenerate_kernel_status_goes_to_qhull():
     scores = planner.score_closures(result, sdf, volume=True)
     reference = grasp_quality(result.contact_points[0, 0], result.contact_normals[0, 0], np.zeros(3), 0.05)
     assert reference.epsilon > 0
-    assert scores.epsilon[0, 0] == pytest.approx(reference.epsilon, rel=1e-9)
-    assert scores.volume[0, 0] == pytest.approx(reference.volume, rel=1e-9)
+    # qhull's own joggle (~1e-11) against the kernel's (1e-7 of the wrench scale): the same hull
+    assert scores.epsilon[0, 0] == pytest.approx(reference.epsilon, rel=1e-5)
+    assert scores.volume[0, 0] == pytest.approx(reference.volume, rel=1e-5)
     assert scores.epsilon_status["degenerate_to_qhull"] == 1 and scores.epsilon_status["qhull_positive"] == 1
+    # ... and exactly the hull of the kernel's joggled wrenches, whose support bounds that epsilon
+    joggled = wrench_space.joggled_wrenches(result.contact_points[0, 0], result.contact_normals[0, 0],
+                                            result.in_contact[0, 0], np.zeros(3), 0.05, 1.0, 8)
+    assert joggled.shape == (33 * 8, 6)
+    hull = ConvexHull(joggled)
+    assert scores.epsilon[0, 0] == pytest.approx((-hull.equations[:, -1]).min(), rel=1e-12)
+    assert scores.volume[0, 0] == pytest.approx(hull.volume, rel=1e-12)
 
 
 def test_qhull_failure_is_logged_not_silent(monkeypatch, caplog):

@@ -7,7 +7,7 @@ import trimesh
 from usn_drake.grasping.candidates import palm_pose, uniform_candidates
 from usn_drake.grasping.closure import LINKS, close_hand, palm_points
 from usn_drake.grasping.hand_model import default_hand, finger_link_poses
-from usn_drake.grasping.planner import Scores, default_candidates, rank_candidates, score_closures
+from usn_drake.grasping.planner import Scores, default_candidates, qhull_fallback, rank_candidates, score_closures
 from usn_drake.grasping.quality import grasp_quality
 from usn_drake.grasping.sdf import sdf_from_mesh, sdf_from_probability_grids
 from usn_drake.robots import barrett as bh
@@ -319,11 +319,12 @@ def test_support_bounds_are_upper_bounds_tight_in_the_nearest_facets_directions(
     eps_all, status_all = _kernel_epsilon(every)
     handed = (status_all == E.DEGENERATE) | (status_all == E.FAILED)
     assert handed.sum() > 20
+    pts, nrm, mask = _kernel_arrays(every)
     for i in np.flatnonzero(handed):
-        eps_all[i] = grasp_quality(every[i][0], every[i][1], np.array([0.5, 0.1, 0.2]), 0.05).epsilon
+        q = qhull_fallback(pts[i], nrm[i], mask[i], np.array([0.5, 0.1, 0.2]), 0.05, 1.0)
+        eps_all[i] = q.epsilon if q is not None else 0.0
     random_dirs = np.random.default_rng(2).normal(size=(len(every), 6, 6))
     random_dirs /= np.linalg.norm(random_dirs, axis=-1, keepdims=True)
-    pts, nrm, mask = _kernel_arrays(every)
     bound = E.support_bounds(pts, nrm, mask, np.tile([0.5, 0.1, 0.2], (len(every), 1)), np.full(len(every), 0.05),
                              1.0, 8, random_dirs)
     assert np.all(bound >= eps_all) and (eps_all > 0).sum() > 50

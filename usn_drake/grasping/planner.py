@@ -23,7 +23,7 @@ from usn_drake.grasping.candidates import (DEFAULT_APPROACH_POINTS, Candidates, 
                                           uniform_candidates)
 from usn_drake.grasping.closure import CONTACT_LINK, LINKS, ClosureResult, close_hand
 from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
-from usn_drake.grasping.quality import CONE_EDGES, grasp_quality
+from usn_drake.grasping.quality import CONE_EDGES, Quality, contact_wrenches, hull_quality
 from usn_drake.grasping.sdf import SignedDistanceBatch
 
 log = logging.getLogger(__name__)
@@ -44,6 +44,21 @@ def _pair_arrays(result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndar
     centroids = np.array([st.centroid for st in sdf.stats], float)[s]
     radii = np.array([st.max_radius for st in sdf.stats], float)[s]
     return result.contact_points[c, s], result.contact_normals[c, s], result.in_contact[c, s], centroids, radii
+
+
+def qhull_fallback(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarray, centroid: np.ndarray,
+                   radius: float, mu: float) -> Quality | None:
+    """qhull's answer for a pair the kernel hands back (None with fewer than two contacts): the
+    hull of the kernel's own joggled wrenches, so no larger joggle of qhull's can move the answer
+    past the margin of the bounds (``wrench_space.support_bounds``) made from the same wrenches."""
+    mask = np.asarray(in_contact, bool)
+    if mask.sum() < 2:
+        return None
+    points, normals = np.nan_to_num(points), np.nan_to_num(normals, nan=1.0)
+    return hull_quality(contact_wrenches(points[mask], normals[mask], centroid, radius, mu, CONE_EDGES),
+                        perturbed=wrench_space.joggled_wrenches(points, normals, mask, centroid, radius, mu,
+                                                                CONE_EDGES),
+                        n_contacts=int(mask.sum()))
 
 
 def _measure(quantity: str, result: ClosureResult, sdf: SignedDistanceBatch, pairs: np.ndarray,
@@ -67,8 +82,7 @@ def _measure(quantity: str, result: ClosureResult, sdf: SignedDistanceBatch, pai
               "failed_to_qhull": int((status == wrench_space.FAILED).sum()),
               "qhull_positive": 0, "qhull_zero": 0, "qhull_failed": 0}
     for i in np.flatnonzero((status == wrench_space.FAILED) | (status == wrench_space.DEGENERATE)):
-        mask = in_contact[i]
-        q = grasp_quality(points[i][mask], normals[i][mask], centroids[i], radii[i], mu) if mask.sum() >= 2 else None
+        q = qhull_fallback(points[i], normals[i], in_contact[i], centroids[i], radii[i], mu)
         out[i] = getattr(q, quantity) if q is not None else 0.0
         counts["qhull_failed" if q is not None and q.failed else "qhull_positive" if out[i] > 0 else "qhull_zero"] += 1
     if counts["qhull_failed"]:

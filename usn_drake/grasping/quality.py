@@ -98,16 +98,30 @@ def grasp_quality(points: np.ndarray, normals_out: np.ndarray, centroid: np.ndar
                   mu: float = 1.0, torsion_radius: float = 0.0) -> Quality:
     """epsilon and volume of the L1 grasp wrench space of the given contacts (soft fingers with
     ``torsion_radius`` > 0, see ``soft_finger_twists``; the planner ranks with point contacts)."""
-    w = contact_wrenches(points, normals_out, centroid, max_radius, mu, torsion_radius=torsion_radius)
+    return hull_quality(contact_wrenches(points, normals_out, centroid, max_radius, mu, torsion_radius=torsion_radius),
+                        n_contacts=len(points))
+
+
+def hull_quality(wrenches: np.ndarray, perturbed: np.ndarray | None = None, n_contacts: int = 0) -> Quality:
+    """epsilon and volume of the convex hull of ``wrenches`` (0 if they span < 6 dimensions).
+
+    qhull joggles the wrenches itself ("QJ"), and joggles more after a precision error. Given
+    ``perturbed`` (the same wrenches already joggled, as the compiled kernel does), the hull is
+    theirs with no further joggle: the planner's fallback then answers for exactly the wrenches
+    its epsilon bounds were computed from."""
+    w = np.asarray(wrenches, float)
     if len(w) < 7 or np.linalg.matrix_rank(w - w.mean(axis=0), tol=1e-9) < 6:
         return Quality(0.0, 0.0)  # the wrenches span fewer than 6 dimensions: no volume, no closure
     try:
-        # Joggled input: the eight edges of one cone are coplanar, and qhull is
-        # about 40 % faster on that degenerate input when it may perturb it
-        # (by ~1e-11, far below what changes epsilon or v).
-        hull = ConvexHull(w, qhull_options="QJ")
+        if perturbed is None:
+            # Joggled input: the eight edges of one cone are coplanar, and qhull is
+            # about 40 % faster on that degenerate input when it may perturb it
+            # (by ~1e-11, far below what changes epsilon or v).
+            hull = ConvexHull(w, qhull_options="QJ")
+        else:   # already in general position: qhull's exact pre-merge, no joggle of its own
+            hull = ConvexHull(np.asarray(perturbed, float), qhull_options="Qx")
     except QhullError as exc:
-        log.warning("qhull failed on %d wrenches of %d contacts (scored 0): %s", len(w), len(points),
+        log.warning("qhull failed on %d wrenches of %d contacts (scored 0): %s", len(w), n_contacts,
                     str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
         return Quality(0.0, 0.0, failed=True)
     # Facets: normal . x + offset <= 0 inside; the origin's distance to a facet is -offset.

@@ -611,6 +611,15 @@ def _grasp_wrenches(points, normals, in_contact, centroid, radius, mu, edges):
     return _joggle(W, JOGGLE * np.max(np.abs(W)))
 
 
+def joggled_wrenches(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarray, centroid: np.ndarray,
+                     radius: float, mu: float, edges: int) -> np.ndarray:
+    """The cone-edge wrenches of one grasp exactly as the kernels see them, joggled (K*edges x 6;
+    empty with fewer than two contacts): what the planner hands qhull when the kernel cannot answer."""
+    return _grasp_wrenches(np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals, np.float64),
+                           np.ascontiguousarray(in_contact, np.bool_), np.ascontiguousarray(centroid, np.float64),
+                           float(radius), float(mu), int(edges))
+
+
 @numba.njit(parallel=True, cache=True)
 def _batch(points, normals, in_contact, centroids, radii, mu, edges, whole, directions):
     P = in_contact.shape[0]
