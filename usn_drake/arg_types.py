@@ -56,3 +56,15 @@ def positive_int_list(text: str) -> tuple[int, ...]:
     if not all(p.isdecimal() and int(p) >= 1 for p in parts):
         raise argparse.ArgumentTypeError(f"expected comma-separated whole numbers >= 1, e.g. 1000,128; got {text!r}")
     return tuple(int(p) for p in parts)
+
+
+def increasing_positive_floats(text: str) -> tuple[float, ...]:
+    """argparse type: comma-separated finite numbers above 0 in increasing order, e.g. ``1,2,4``."""
+    try:
+        values = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, e.g. 1,2,4; got {text!r}") from None
+    if not all(math.isfinite(v) and v > 0 for v in values) or any(b <= a for a, b in zip(values, values[1:])):
+        raise argparse.ArgumentTypeError(f"expected finite numbers above 0 in increasing order, e.g. 1,2,4; "
+                                         f"got {text!r}")
+    return values

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from usn_drake.arg_types import non_negative_int, positive_float, positive_int, positive_int_list, torsion_radius
+from usn_drake.arg_types import increasing_positive_floats, non_negative_int, positive_float, positive_int, positive_int_list, torsion_radius
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
 from usn_drake.fileio import OutputError, check_output_file, check_output_folder
 from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS, candidate_budget
@@ -428,10 +428,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 check_object_modulus(args.object_modulus)
             except ValueError as exc:
                 raise UserError(f"--object-modulus: {exc}") from None
+        from usn_drake.app.fidelity import HOLD_LOADS
+
+        hold_loads = args.hold_loads or HOLD_LOADS
         progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
         result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
                                 progress=progress, object_motion=args.object_motion,
-                                object_modulus=args.object_modulus)
+                                object_modulus=args.object_modulus, hold_loads=hold_loads)
     elif args.what == "trial":
         result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
                                    out_dir=Path(args.keep) if args.keep else None)
@@ -632,6 +635,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--object-modulus", type=positive_float, metavar="PA",
                        help="fidelity: the objects' hydroelastic modulus in Pa, 1e4-1e10 (default: the "
                             "object models' default, as in scenarios' object.hydroelastic_modulus)")
+    bench.add_argument("--hold-loads", type=increasing_positive_floats, metavar="G,G,...",
+                       help="fidelity: the hold test's loads in multiples of the object's weight, increasing; "
+                            "each grasp goes on to the next while it holds, and the JSON's hold_ladder says how "
+                            "well epsilon predicts the load held (default: 1, the issue's gravity test)")
     bench.set_defaults(func=_cmd_bench)
 
     from usn_drake.experiments.command import add_experiment_parser

@@ -53,6 +53,9 @@ DEFAULT_POSES = 20
 HOLD_DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0),
                    "+z": (0, 0, 1), "-z": (0, 0, -1)}
 GRAVITY = 9.81               # m/s^2: the hold test's load, along each direction in turn
+# Loads (multiples of the object's weight) of the hold test: ``held`` is the first's (the issue's
+# 1 g); larger ones ask how much each grasp holds, which force closure should predict better.
+HOLD_LOADS = (1.0,)
 HOLD_DURATION = 0.5          # s per direction
 TORSION_RADII = (0.003, 0.006, 0.01)   # m: soft-finger patch radii the hold prediction is also tried with
 HOLD_TOLERANCE = 0.01        # m: the object's centre of mass may move this far and count as held
@@ -212,8 +215,15 @@ class DrakeClosure:
     first_touch: np.ndarray | None = None   # 6: each finger's angles when one of its links first touched (NaN: never)
     released_shift: float = 0.0        # m: ``still`` only: how far the freed object settled before the hold test
     touching_settled: dict[str, bool] | None = None   # ``still`` only: HAND_PARTS touching once it settled
+    # load (g) -> held in all six directions; a larger load is tried only once the smaller one held
+    held_by_load: dict[float, bool] = field(default_factory=dict)
     sim_time: float = 0.0
     wall_time: float = 0.0
+
+    @property
+    def max_load_held(self) -> float:
+        """The largest load (g) held in all six directions (0 when the first one was not)."""
+        return max((g for g, ok in self.held_by_load.items() if ok), default=0.0)
 
 
 def _hold_settings():
@@ -229,18 +239,20 @@ class DrakeHandJudge:
     """Closes the simulated BH8-282 on one object at given palm poses."""
 
     def __init__(self, name: str, mesh: trimesh.Trimesh, hold: bool = True, object_motion: str = "free",
-                 object_modulus: float | None = None):
+                 object_modulus: float | None = None, hold_loads: tuple[float, ...] = HOLD_LOADS):
         """``object_motion`` (``OBJECT_MOTIONS``): ``free``, the fingers may push the object while
         they close; ``still``, its floating joint is locked while they close and unlocked for the
         hold test (the planner's static-object assumption, so the closure's geometry is judged
         apart from the object's motion); ``welded``, welded where it is, no hold test.
-        ``object_modulus``: the object's hydroelastic modulus (Pa; default: the station's)."""
+        ``object_modulus``: the object's hydroelastic modulus (Pa; default: the station's).
+        ``hold_loads``: the hold test's loads in g, increasing; each from the closed state."""
         from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, ObjectModelOptions, build_object_model
         from usn_drake.data.ycb_masses import published_mass
 
         if object_motion not in OBJECT_MOTIONS:
             raise ValueError(f"object_motion must be one of {', '.join(OBJECT_MOTIONS)}, not {object_motion!r}")
         self.name, self.mesh, self.object_motion = name, mesh, object_motion
+        self.hold_loads = check_hold_loads(hold_loads)
         self.hold = hold and object_motion != "welded"
         self.object_modulus = float(OBJECT_HYDROELASTIC_MODULUS if object_modulus is None else object_modulus)
         check_object_modulus(self.object_modulus)
@@ -384,27 +396,14 @@ class DrakeHandJudge:
         sim_time = t_closed
         if self.hold and any(out.touching.values()):
             closed = context.Clone()
-            load = body.default_mass() * GRAVITY
-            out.held = True
-            for name, d in HOLD_DIRECTIONS.items():
-                context.SetTimeStateAndParametersFrom(closed)
-                force_port.FixValue(context, object_force(load * np.asarray(d, float)))
-                simulator.Initialize()
-                shift, t = 0.0, t_closed
-                while t < t_closed + HOLD_DURATION - 1e-9:
-                    t = min(t + HOLD_CHECK_EVERY, t_closed + HOLD_DURATION)
-                    simulator.AdvanceTo(t)
-                    shift = max(shift, float(np.linalg.norm(com_W() - held_at)))
-                    if shift > HOLD_TOLERANCE:
-                        break
-                    speed = float(np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(plant_context, body)
-                                                 .translational()))
-                    if t - t_closed >= HOLD_SETTLED_AFTER and shift + speed * HOLD_DURATION < HOLD_TOLERANCE / 2:
-                        break  # at rest under a constant load: it stays (see HOLD_SETTLED_AFTER)
-                sim_time += t - t_closed
-                out.hold_shift[name] = shift
-                if shift > HOLD_TOLERANCE:
-                    out.held, out.failed_direction = False, name
+            for g in self.hold_loads:
+                held, failed, shifts, t_used = self._hold(simulator, context, closed, force_port, object_force, com_W,
+                                                          plant, plant_context, body, t_closed, held_at, g)
+                sim_time += t_used
+                out.held_by_load[g] = held
+                if g == self.hold_loads[0]:
+                    out.held, out.failed_direction, out.hold_shift = held, failed, shifts
+                if not held:
                     break
         elif self.hold:
             out.held = False
@@ -412,6 +411,33 @@ class DrakeHandJudge:
         out.sim_time, out.wall_time = sim_time, time.perf_counter() - t0
         return out
 
+    @staticmethod
+    def _hold(simulator, context, closed, force_port, object_force, com_W, plant, plant_context, body,
+              t_closed: float, held_at: np.ndarray, load_g: float):
+        """One hold test from the closed state: ``load_g`` times the object's weight along each
+        direction in turn. Returns (held, the direction that failed, shift per direction, sim time)."""
+        load = body.default_mass() * GRAVITY * load_g
+        shifts, used = {}, 0.0
+        for name, d in HOLD_DIRECTIONS.items():
+            context.SetTimeStateAndParametersFrom(closed)
+            force_port.FixValue(context, object_force(load * np.asarray(d, float)))
+            simulator.Initialize()
+            shift, t = 0.0, t_closed
+            while t < t_closed + HOLD_DURATION - 1e-9:
+                t = min(t + HOLD_CHECK_EVERY, t_closed + HOLD_DURATION)
+                simulator.AdvanceTo(t)
+                shift = max(shift, float(np.linalg.norm(com_W() - held_at)))
+                if shift > HOLD_TOLERANCE:
+                    break
+                speed = float(np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(plant_context, body)
+                                             .translational()))
+                if t - t_closed >= HOLD_SETTLED_AFTER and shift + speed * HOLD_DURATION < HOLD_TOLERANCE / 2:
+                    break  # at rest under a constant load: it stays (see HOLD_SETTLED_AFTER)
+            used += t - t_closed
+            shifts[name] = shift
+            if shift > HOLD_TOLERANCE:
+                return False, name, shifts, used
+        return True, None, shifts, used
 
 # --------------------------------------------------------------------------- comparison
 
@@ -529,6 +555,15 @@ def _reason_counts(rows: list[PoseComparison]) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
+def check_hold_loads(loads) -> tuple[float, ...]:
+    """The hold test's loads (g): finite, positive and strictly increasing, at least one."""
+    loads = tuple(float(g) for g in loads)
+    if not loads or not all(np.isfinite(g) and g > 0 for g in loads) or any(b <= a for a, b in zip(loads, loads[1:])):
+        raise ValueError(f"hold loads must be one or more finite positive multiples of g in increasing order, got "
+                         f"{', '.join(map(str, loads)) or 'none'}")
+    return loads
+
+
 def check_object_modulus(modulus: float) -> None:
     """The range scenarios accept for ``object.hydroelastic_modulus``."""
     from usn_drake.data.object_model import OBJECT_MODULUS_RANGE
@@ -571,12 +606,14 @@ def planner_closes_with_torsion(planned: PlannerPoses, k: int, sdf, mu: float) -
 
 
 def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0, progress=None,
-                   object_motion: str = "free", object_modulus: float | None = None) -> dict:
+                   object_motion: str = "free", object_modulus: float | None = None,
+                   hold_loads: tuple[float, ...] = HOLD_LOADS) -> dict:
     """Planner vs Drake on ``poses`` palm poses of one object: per-pose comparisons and timings."""
     t = time.perf_counter()
     planned, sdf = planner_poses(mesh, poses, mu)
     t_planner = time.perf_counter() - t
-    judge = DrakeHandJudge(name, mesh, object_motion=object_motion, object_modulus=object_modulus)
+    judge = DrakeHandJudge(name, mesh, object_motion=object_motion, object_modulus=object_modulus,
+                           hold_loads=hold_loads)
     rows = []
     for k in range(len(planned.index)):
         drake = judge.close(planned.X_WP[k], planned.spread[k])
@@ -641,12 +678,39 @@ def _summary(rows: list[PoseComparison]) -> dict:
                               "planner_yes_drake_dropped": int((planner_c & ~held).sum()),
                               "planner_no_drake_held": int((~planner_c & held).sum()),
                               "planner_no_drake_dropped": int((~planner_c & ~held).sum())},
+        **({"hold_ladder": hold_ladder(rows)} if any(len(r.drake.held_by_load) > 1 for r in rows) else {}),
         "pushed_away_fraction": round(float(np.mean([r.drake.pushed > PUSHED_AWAY for r in rows])), 3),
         "median_released_shift_mm": round(1000 * float(np.median([r.drake.released_shift for r in rows])), 2),
         "palm_sinks_fraction": round(float(np.mean([r.sink_open.get("palm", 0) > SINK_REPORTED for r in rows])), 3),
         "knuckle_touch_fraction": round(float(np.mean([r.drake.touching["f1_knuckle"] or r.drake.touching["f2_knuckle"]
                                                        for r in rows])), 3),
     }
+
+
+def hold_ladder(rows: list[PoseComparison]) -> dict:
+    """How the planner's epsilon predicts the load each grasp holds in Drake: per load, the share
+    held, the agreement of force closure (epsilon > 0) with "held", and the AUROC of epsilon
+    itself for it (0.5: no better than chance; undefined when every grasp or none holds); and the
+    Spearman correlation of epsilon with the largest load held."""
+    from scipy.stats import mannwhitneyu, spearmanr
+
+    eps = np.array([r.planner_epsilon for r in rows])
+    best = np.array([r.drake.max_load_held for r in rows])
+    loads = sorted({g for r in rows for g in r.drake.held_by_load})
+    per_load = {}
+    for g in loads:
+        held = best >= g   # a pose stopped below g did not hold g
+        auroc = None
+        if 0 < held.sum() < len(held):
+            u = mannwhitneyu(eps[held], eps[~held], alternative="two-sided").statistic
+            auroc = round(float(u / (held.sum() * (~held).sum())), 3)
+        per_load[f"{g:g}"] = {"held_fraction": round(float(held.mean()), 3),
+                              "closure_agreement": round(float(((eps > 0) == held).mean()), 3),
+                              "epsilon_auroc": auroc}
+    rho = spearmanr(eps, best).statistic if np.ptp(best) > 0 and np.ptp(eps) > 0 else float("nan")
+    return {"per_load_g": per_load, "epsilon_vs_max_load_spearman": None if not np.isfinite(rho) else round(float(rho), 3),
+            "median_max_load_g": {"planner_closes": float(np.median(best[eps > 0])) if (eps > 0).any() else None,
+                                  "planner_open": float(np.median(best[eps <= 0])) if (eps <= 0).any() else None}}
 
 
 def _row_json(r: PoseComparison) -> dict:
@@ -662,6 +726,7 @@ def _row_json(r: PoseComparison) -> dict:
             [p for p in HAND_PARTS if r.drake.touching_settled[p]],
             "drake_initial_contacts": r.drake.initial_touching,
             "planner_epsilon": round(r.planner_epsilon, 5), "drake_held": r.drake.held,
+            "drake_held_by_load_g": {f"{g:g}": v for g, v in r.drake.held_by_load.items()},
             "planner_holds_by_torsion_radius_mm": {f"{1000 * k:g}": v for k, v in r.planner_holds_with_torsion.items()},
             "planner_closes_by_torsion_radius_mm": {f"{1000 * k:g}": v for k, v in r.planner_closes_with_torsion.items()},
             "drake_failed_direction": r.drake.failed_direction,
@@ -672,21 +737,23 @@ def _row_json(r: PoseComparison) -> dict:
             "diagnosis": r.diagnosis}
 
 
-def _compare_named(name: str, poses: int, mu: float, object_motion: str, object_modulus: float | None) -> dict:
+def _compare_named(name: str, poses: int, mu: float, object_motion: str, object_modulus: float | None,
+                   hold_loads: tuple[float, ...]) -> dict:
     from usn_drake.data import catalog
 
     return compare_object(name, catalog.load_object(name), poses, mu, object_motion=object_motion,
-                          object_modulus=object_modulus)
+                          object_modulus=object_modulus, hold_loads=hold_loads)
 
 
 def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFAULT_POSES, mu: float = 1.0,
                    worst: int = 15, workers: int = 1, progress=None, object_motion: str = "free",
-                   object_modulus: float | None = None) -> dict:
+                   object_modulus: float | None = None, hold_loads: tuple[float, ...] = HOLD_LOADS) -> dict:
     """Planner vs Drake closure on ``objects`` x ``poses``: the JSON of ``usn-drake bench fidelity``.
 
     ``workers`` > 1 closes the objects in that many processes (one object each at a time);
     ``object_motion`` is the judge's (``DrakeHandJudge``): ``free`` or ``still`` while closing;
-    ``object_modulus`` the objects' hydroelastic modulus in Pa (default: the station's)."""
+    ``object_modulus`` the objects' hydroelastic modulus in Pa (default: the station's);
+    ``hold_loads`` the hold test's loads in g (``hold_ladder`` in the summary when more than one)."""
     if object_motion not in OBJECT_MOTIONS[:2]:
         raise ValueError(f"object_motion must be free or still, not {object_motion!r}")
     from usn_drake.app.machine import machine_info
@@ -696,6 +763,7 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
 
     object_modulus = float(OBJECT_HYDROELASTIC_MODULUS if object_modulus is None else object_modulus)
     check_object_modulus(object_modulus)
+    hold_loads = check_hold_loads(hold_loads)
 
     t0 = time.perf_counter()
     per_object, rows, timings = {}, [], {}
@@ -710,7 +778,7 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
             build_object_model(name, catalog.load_object(name), ObjectModelOptions(
                 mass=published_mass(name), hydroelastic_modulus=object_modulus))
         with ProcessPoolExecutor(min(workers, len(objects)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_compare_named, name, poses, mu, object_motion, object_modulus) for name in objects]
+            futures = [pool.submit(_compare_named, name, poses, mu, object_motion, object_modulus, hold_loads) for name in objects]
             results = []
             for name, future in zip(objects, futures):
                 results.append(future.result())
@@ -718,8 +786,8 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
                     progress(f"{name}: {len(results[-1]['rows'])} poses closed in Drake "
                              f"({results[-1]['drake_s']:.0f} s), {time.perf_counter() - t0:.0f} s so far")
     else:
-        results = (compare_object(name, catalog.load_object(name), poses, mu, progress, object_motion, object_modulus)
-                   for name in objects)
+        results = (compare_object(name, catalog.load_object(name), poses, mu, progress, object_motion, object_modulus,
+                                  hold_loads) for name in objects)
     for name, result in zip(objects, results):
         p = result["planned"]
         per_object[name] = {**_summary(result["rows"]), "candidates": p.candidates, "reached": p.reached,
@@ -736,6 +804,7 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
     return {"benchmark": "fidelity", "objects": list(objects), "poses_per_object": poses, "mu": mu,
             "workers": workers, "object_motion": object_motion, "object_hydroelastic_modulus_pa": object_modulus,
             "setup": {"hold_directions": list(HOLD_DIRECTIONS), "hold_duration_s": HOLD_DURATION,
+                      "hold_loads_g": list(hold_loads),
                       "hold_tolerance_m": HOLD_TOLERANCE, "contact_force_min_N": CONTACT_FORCE_MIN,
                       "close": "flexion motors ramped to the trial's finger_close_angle over close_duration, "
                                "then settle_duration; gravity off; palm welded at the planner's X_WP; "
