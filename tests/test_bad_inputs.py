@@ -307,6 +307,9 @@ CASES = [
     case("bench-out-in-run", "bench meshing --out {d}/run_result/b.json", "run_result", "`run` result"),
     case("bench-fidelity-modulus", "bench fidelity --object-modulus -1", "--object-modulus", "above 0"),
     case("bench-fidelity-modulus-range", "bench fidelity --object-modulus 1e12", "--object-modulus", "between"),
+    case("bench-fidelity-hold-loads-order", "bench fidelity --hold-loads 4,2", "--hold-loads", "increasing order"),
+    case("bench-fidelity-hold-loads-text", "bench fidelity --hold-loads 1,x", "--hold-loads", "comma-separated numbers"),
+    case("bench-fidelity-hold-loads-nan", "bench fidelity --hold-loads nan", "--hold-loads", "finite numbers"),
     case("bench-repeats-0", "bench meshing --repeats 0", "--repeats"),
     # --- the scenario loader: an overlay's value is reported against the overlay ---------------
     case("loader-overlay-rotation", "load_scenario {d}/ov_rotation.yaml", "ov_rotation.yaml:4",

@@ -103,6 +103,47 @@ def test_still_object_is_locked_while_closing_and_freed_for_the_hold_test(box_cl
     assert d.touching_settled is not None and any(d.touching_settled.values())
 
 
+def test_hold_ladder_goes_on_while_the_grasp_holds(box_closures):
+    """``--hold-loads``: the box held at 1 g is tried at 1000 g (3 kN on a 0.3 kg box), which no
+    grasp holds; ``held`` and the shifts stay the first load's, as with one load."""
+    from usn_drake.app.fidelity import DrakeHandJudge
+
+    d = DrakeHandJudge("fidelity_box_6x8x12", box_closures.mesh, object_motion="still",
+                       hold_loads=(1.0, 1000.0)).close(box_closures.planner.X_WP[0, 0], 0.0)
+    assert d.held_by_load == {1.0: True, 1000.0: False}
+    assert d.max_load_held == 1.0 and d.held is True and d.failed_direction is None
+    assert set(d.hold_shift) == {"+x", "-x", "+y", "-y", "+z", "-z"} and max(d.hold_shift.values()) < 0.01
+
+
+@pytest.mark.parametrize("loads", [(), (1.0, 1.0), (2.0, 1.0), (0.0,), (-1.0,), (float("nan"),), (1.0, float("inf"))])
+def test_bad_hold_loads_are_refused(loads):
+    from usn_drake.app.fidelity import check_hold_loads
+
+    with pytest.raises(ValueError, match="hold loads"):
+        check_hold_loads(loads)
+
+
+def test_hold_ladder_summary_has_known_answers():
+    """Four grasps, epsilon 0 to 0.3, holding at most 1, 2, 4 and 4 g of the ladder 1, 2, 4."""
+    from usn_drake.app.fidelity import DrakeClosure, hold_ladder
+
+    def row(eps, held):
+        drake = DrakeClosure(np.zeros(6), {}, {}, [], 0.0, np.eye(4), held[1.0], held_by_load=held)
+        return SimpleNamespace(planner_epsilon=eps, drake=drake)
+
+    rows = [row(0.0, {1.0: True, 2.0: False}), row(0.1, {1.0: True, 2.0: True, 4.0: False}),
+            row(0.2, {1.0: True, 2.0: True, 4.0: True}), row(0.3, {1.0: True, 2.0: True, 4.0: True})]
+    ladder = hold_ladder(rows)
+    assert ladder["per_load_g"]["1"] == {"held_fraction": 1.0, "closure_agreement": 0.75, "epsilon_auroc": None}
+    assert ladder["per_load_g"]["2"] == {"held_fraction": 0.75, "closure_agreement": 1.0, "epsilon_auroc": 1.0}
+    assert ladder["per_load_g"]["4"] == {"held_fraction": 0.5, "closure_agreement": 0.75, "epsilon_auroc": 1.0}
+    assert ladder["epsilon_vs_max_load_spearman"] == pytest.approx(0.949, abs=1e-3)
+    assert ladder["median_max_load_g"] == {"planner_closes": 4.0, "planner_open": 1.0}
+    dropped = row(0.3, {1.0: False})
+    assert dropped.drake.max_load_held == 0.0
+    assert hold_ladder(rows[:3] + [dropped])["per_load_g"]["4"]["epsilon_auroc"] == 0.667
+
+
 def test_unknown_object_motion_is_refused():
     from usn_drake.app.fidelity import DrakeHandJudge
 
