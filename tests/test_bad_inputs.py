@@ -193,6 +193,12 @@ CASES = [
          "figure", "is a folder"),
     case("grasp-out-unwritable", f"grasp --cloud {CLOUD} --out {{d}}/a_file.txt/g.json", "a_file.txt",
          "is a file"),
+    # /proc takes no new files, whoever runs the tests (root passes any permission-bit check there)
+    case("grasp-out-proc", f"grasp --cloud {CLOUD} --out /proc/g.json", "/proc/g.json", "cannot write in /proc"),
+    case("complete-out-proc", f"complete --cloud {CLOUD} --out /proc/usn_out", "/proc/usn_out",
+         "cannot write in /proc"),
+    case("run-html-proc", f"run {BASE} --out {{d}}/new_run --html /proc/x.html --quiet", "--html /proc/x.html",
+         "cannot write in /proc"),
     case("grasp-mu-negative", f"grasp --cloud {CLOUD} --mu -1 --out {{d}}/g.json", "--mu", "'-1'"),
     case("grasp-mu-nan", f"grasp --cloud {CLOUD} --mu nan --out {{d}}/g.json", "--mu", "'nan'"),
     case("grasp-mu-inf", f"grasp --cloud {CLOUD} --mu inf --out {{d}}/g.json", "--mu", "'inf'"),

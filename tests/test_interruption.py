@@ -105,3 +105,21 @@ def test_a_killed_run_leaves_the_old_result_or_nothing(tmp_path, can_cloud, old_
     assert _tree(out) == before                        # the old result byte for byte, or still nothing
     if over_old:
         assert len([n for n in before if n.startswith("sample_")]) == OLD_SAMPLES
+
+
+def test_a_file_system_error_mid_command_is_one_line_not_a_traceback(monkeypatch, capsys):
+    """The disk filling (or a mount going read-only) after the up-front checks: exit 1 with the
+    file and the system's reason, no traceback."""
+    import usn_drake.cli as cli
+
+    def full_disk(args):
+        raise OSError(28, "No space left on device", "/data/runs/default/grasps.json")
+
+    parser = cli.build_parser()
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    parser.set_defaults(func=full_disk)
+    for action in parser._subparsers._group_actions[0].choices.values():
+        action.set_defaults(func=full_disk)
+    assert main(["objects"]) == 1
+    err = capsys.readouterr().err
+    assert err.strip() == "usn-drake: error: /data/runs/default/grasps.json: No space left on device"

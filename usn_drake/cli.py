@@ -662,6 +662,10 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `usn-drake objects | head`: the reader has gone, nothing to report
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:   # the disk or the file system refused (full, read-only, gone): no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"usn-drake: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -144,7 +144,7 @@ def check_output_folder(out_dir: str | Path, command: str | None = None, inputs:
         parent = parent.parent
     if not parent.is_dir():
         raise OutputError(f"{out_dir}: {parent} is a file, not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK) or out_dir.is_dir() and not os.access(out_dir, os.W_OK | os.X_OK):
+    if not _can_create_in(parent) or out_dir.is_dir() and not os.access(out_dir, os.W_OK | os.X_OK):
         raise OutputError(f"{out_dir}: cannot write in {parent}")
     return out_dir
 
@@ -175,9 +175,23 @@ def check_output_file(path: str | Path, suffix: str | tuple[str, ...], option: s
         parent = parent.parent
     if not parent.is_dir():
         raise OutputError(f"{option} {path}: {parent} is a file, not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK) or path.exists() and not os.access(path, os.W_OK):
-        raise OutputError(f"{option} {path}: cannot write there")
+    if not _can_create_in(parent) or path.exists() and not os.access(path, os.W_OK):
+        raise OutputError(f"{option} {path}: cannot write in {parent}")
     return path
+
+
+def _can_create_in(folder: Path) -> bool:
+    """Whether a file can be created in ``folder``, by creating (and removing) one: permission bits
+    do not tell for root, read-only mounts or pseudo file systems such as /proc."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return False
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".usn-drake-write-check.")
+    except OSError:
+        return False
+    os.close(fd)
+    _discard(probe)
+    return True
 
 
 def _files_under(folder: Path) -> list[str]:
