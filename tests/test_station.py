@@ -93,6 +93,39 @@ def test_cli_run_writes_summary_cloud_and_recording(tmp_path, capsys):
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
+@pytest.mark.slow
+def test_run_keeps_the_scenario_as_run_and_overlay_runs_keep_their_own_folder(tmp_path, monkeypatch, capsys):
+    """A run with an overlay goes to runs/default+across by default (not over runs/default), names
+    every file it came from, and keeps the merged scenario: run again from it, the same picture."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from usn_drake.cli import main
+    from usn_drake.station.scenario import load_scenario
+
+    monkeypatch.chdir(tmp_path)
+    across = DEFAULT_SCENARIO.parent / "overlays" / "across.yaml"
+    assert main(["run", str(DEFAULT_SCENARIO), str(across), "--until", "perception", "--quiet"]) == 0
+    out = tmp_path / "runs" / "default+across"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario_files"] == [str(DEFAULT_SCENARIO), str(across)]
+    assert summary["files"]["scenario"] == "scenario.yaml" and "scenario.yaml" in summary["result_files"]
+    kept = load_scenario(out / "scenario.yaml")
+    assert yaml_dump_typed(kept) == yaml_dump_typed(load_scenario(DEFAULT_SCENARIO, across))
+    assert summary["perception"]["camera"] == "camera_across"
+    # the object's own mesh where the camera saw it: the cloud lies on it (world frame, metres)
+    import trimesh
+
+    truth = trimesh.load(out / summary["files"]["true_mesh"], force="mesh")
+    points = np.load(out / "object_cloud.npz")["points"]
+    _, distance, _ = trimesh.proximity.closest_point(truth, points[::25])
+    assert np.percentile(distance, 95) < 0.003, np.percentile(distance, [50, 95])
+    assert main(["run", str(out / "scenario.yaml"), "--until", "perception", "--out", str(tmp_path / "again"),
+                 "--quiet"]) == 0
+    np.testing.assert_array_equal(np.load(tmp_path / "again" / "object_cloud.npz")["points"],
+                                  np.load(out / "object_cloud.npz")["points"])
+    assert not (tmp_path / "runs" / "default").exists()
+
+
 def test_cli_reports_user_errors_without_traceback(tmp_path, capsys):
     from usn_drake.cli import main
 

@@ -50,7 +50,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     scenario_path = Path(args.scenario)
     scenario = load_scenario(scenario_path, *args.overlays)
-    out_dir = Path(args.out) if args.out else Path("runs") / scenario_path.stem
+    # runs/default, runs/default+across, ...: a run with overlays does not replace the plain one
+    out_dir = Path(args.out) if args.out else Path("runs") / "+".join(Path(f).stem for f in [scenario_path, *args.overlays])
     check_output_folder(out_dir, "run", inputs=[scenario_path, *args.overlays, *(
         f for f in (scenario.object.mesh_file, scenario.completion.checkpoint) if f)])
     if args.until != "perception":
@@ -74,7 +75,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else (lambda message: print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True))
     try:
         result = run_scenario(scenario, scenario_path, out_dir, until=args.until, html=html, meshcat=meshcat,
-                              progress=progress, hardware=args.hardware)
+                              progress=progress, hardware=args.hardware, overlays=tuple(map(Path, args.overlays)))
     except RuntimeError as exc:
         if "object points" in str(exc):
             files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
@@ -463,7 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--until", choices=["perception", "planning"],
                      help="stop after this stage (perception: the picture; planning: completion, grasp "
                           "ranking and the motion plan, without executing it)")
-    run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
+    run.add_argument("--out", help="output folder (default: runs/<scenario name>, +<overlay name> for each "
+                     "overlay, e.g. runs/default+across)")
     run.add_argument("--html", help="save a self-contained Meshcat recording to this .html file")
     run.add_argument("--meshcat", action="store_true", help="serve Meshcat live and print its URL")
     run.add_argument("--quiet", action="store_true", help="no progress lines")

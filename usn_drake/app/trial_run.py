@@ -75,8 +75,12 @@ def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
 
 def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, until: str | None = None,
                  html: Path | None = None, meshcat=None, progress=None, completer=None,
-                 hardware: bool = False, lcm=None) -> RunResult:
+                 hardware: bool = False, lcm=None, overlays: tuple[Path, ...] = ()) -> RunResult:
     """Run ``scenario`` up to the stage ``until`` (default: the whole trial).
+
+    The result folder keeps the scenario as run, every overlay applied (``scenario.yaml``: give it
+    to ``usn-drake run`` to run the same trial again), and ``summary.json`` names the files it
+    came from (``scenario_files``: ``scenario_path``, then ``overlays``).
 
     With ``hardware`` the same trial diagram drives the real robot through the LCM hardware
     interface, in real time; nothing there knows the object's true pose, so the outcome is
@@ -153,12 +157,16 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     with ResultFolder(out_dir, command="run") as work:
         X_WC = station.X_WC[p.camera].GetAsMatrix4()
         files = _cloud_files(work, points_W, X_WC)
+        write_atomically(work / "scenario.yaml", _scenario_as_run(scenario, scenario_path, overlays))
+        files["scenario"] = "scenario.yaml"
         t = time.perf_counter()
         object_name = _object_name(station, scenario)
         save_perception_figure(work / "perception.png", color, depth, points_W, f"{object_name} seen by {p.camera}")
         files["figure"] = "perception.png"
         if full:
             files.update(_trial_files(work, trial, context, scenario, result))
+        if getattr(station, "object_model", None) is not None:   # simulation: the truth, for `quality --mesh`
+            files["true_mesh"] = _write_true_mesh(work / "true_mesh.obj", station)
         timings["figures"] = time.perf_counter() - t
         if meshcat is not None and html is not None:
             meshcat.StopRecording()
@@ -169,6 +177,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         timings["total"] = time.perf_counter() - t_start
         summary = {
             "scenario": str(scenario_path) if scenario_path else None,
+            "scenario_files": [str(f) for f in ([scenario_path] if scenario_path else []) + list(overlays)],
             "stages_run": ["perception"] if not full else list(STAGES[:-1]) if until == "planning" else list(STAGES),
             "hardware": hardware,
             "object": _object_summary(station, scenario, context),
@@ -191,6 +200,26 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
             summary["outcome"] = {k: result[k] for k in ("status", "reason", "stage")}
         write_json(work / "summary.json", summary)
     return RunResult(out_dir=out_dir, object_cloud_W=points_W, summary=summary, timings=timings, result=result)
+
+
+def _write_true_mesh(path: Path, station) -> str:
+    """The object's own mesh where it stood for the picture (world frame, metres): what the
+    completion is judged against, and what ``usn-drake quality --mesh`` scores the grasps on."""
+    mesh = trimesh.load(station.object_model.visual_path, force="mesh", process=False)
+    mesh.apply_transform(station.X_WO.GetAsMatrix4())
+    write_atomically(path, mesh.export(file_type="obj"))
+    return path.name
+
+
+def _scenario_as_run(scenario: Scenario, scenario_path: Path | None, overlays: tuple[Path, ...]) -> str:
+    """The scenario with every overlay applied, as YAML that ``load_scenario`` reads back to the same
+    scenario (paths are absolute, as loading made them)."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    sources = [str(f) for f in ([scenario_path] if scenario_path else []) + list(overlays)]
+    header = "# The scenario as run" + (f", from {' + '.join(sources)}" if sources else "") + \
+        ": `usn-drake run` this file to run the same trial again.\n"
+    return header + yaml_dump_typed(scenario)
 
 
 def _inside(path: Path, folder: Path) -> Path | None:
