@@ -55,6 +55,10 @@ CASES = [
     case("run-overlay-min-points", f"run {BASE} {{d}}/ov_min_points.yaml --quiet", "ov_min_points.yaml",
          "perception.min_points", "got 1"),
     case("run-overlay-seed", f"run {BASE} {{d}}/ov_seed.yaml --quiet", "ov_seed.yaml", "random_seed"),
+    case("run-overlay-checkpoint-not-one", f"run {BASE} {{d}}/ov_ckpt_text.yaml --out {{d}}/new_run --quiet",
+         "ov_ckpt_text.yaml", "completion.checkpoint", "junk.yaml", "not a readable checkpoint"),
+    case("run-overlay-checkpoint-kind", f"run {BASE} {{d}}/ov_ckpt_kind.yaml --out {{d}}/new_run --quiet",
+         "ov_ckpt_kind.yaml", "completion.checkpoint (va)", "small_usn.pt", "'usn' network"),
     case("run-overlay-samples", f"run {BASE} {{d}}/ov_samples.yaml --quiet", "ov_samples.yaml",
          "completion.samples"),
     case("run-overlay-memory", f"run {BASE} {{d}}/ov_memory.yaml --quiet", "ov_memory.yaml",
@@ -491,6 +495,8 @@ def workspace(tmp_path_factory) -> Path:
         "ov_density": "object:\n  density: 0.0\n", "ov_modulus": "object:\n  hydroelastic_modulus: -5.0e5\n",
         "ov_workspace": "perception:\n  workspace_min: [1.0, 1.0, 1.0]\n",
         "ov_camera": "perception:\n  camera: camera_top\n", "ov_fine": "grasping:\n  top: 5\n",
+        "ov_ckpt_text": "completion:\n  checkpoint: junk.yaml\n",
+        "ov_ckpt_kind": "completion:\n  method: va\n  checkpoint: small_usn.pt\n",
     }
     for name, text in overlays.items():
         (d / f"{name}.yaml").write_text(_overlay(text))

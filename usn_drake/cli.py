@@ -65,6 +65,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
                           names=("completion.samples", "random_seed", name))
         except RequestError as exc:
             raise UserError(f"{args.overlays[-1] if args.overlays else scenario_path}: {exc}") from None
+    completer = None
+    if args.until != "perception" and scenario.completion.method != "oracle":
+        from usn_drake.app.trial import load_completer
+
+        try:    # before any work, and named as the scenario's key
+            completer = load_completer(scenario)
+        except CheckpointError as exc:
+            files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
+            raise UserError(f"{files}: completion.checkpoint ({scenario.completion.method}): {exc}") from None
     meshcat = None
     if args.meshcat:
         from pydrake.geometry import Meshcat
@@ -75,7 +84,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else (lambda message: print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True))
     try:
         result = run_scenario(scenario, scenario_path, out_dir, until=args.until, html=html, meshcat=meshcat,
-                              progress=progress, hardware=args.hardware, overlays=tuple(map(Path, args.overlays)))
+                              progress=progress, hardware=args.hardware, overlays=tuple(map(Path, args.overlays)),
+                              completer=completer)
     except RuntimeError as exc:
         if "object points" in str(exc):
             files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
