@@ -307,6 +307,9 @@ CASES = [
     case("evaluate-limit-negative", f"evaluate --data {DATA} --limit -1", "--limit"),
     case("exp-usn-missing", "experiment jaccard --out {d}/new_exp --usn {d}/none.pt", "--usn", "none.pt",
          "not found"),
+    case("exp-dropout-seed-negative", "experiment grasp-sim --out {d}/new_exp --dropout-seed -1", "--dropout-seed",
+         "'-1'"),
+    case("exp-seed-negative", "experiment grasp-sim --out {d}/new_exp --seed -2", "--seed", "'-2'"),
     case("exp-va-wrong-kind", "experiment grasp-sim --out {d}/new_exp --va {d}/small_usn.pt", "--va",
          "small_usn.pt", "'usn' network"),
     # --- bench -------------------------------------------------------------------------------
@@ -631,3 +634,23 @@ def test_options_say_what_they_do_and_their_default(command: str, option: str):
     expected = {"--cloud": ".npz", "--limit": "stored ones included", "--out": "default: ./grasps.json",
                 "--planner": "--candidates / 20"}.get(option, "default")
     assert expected in text, f"{command} {option}: {text!r}"
+
+
+def test_every_option_of_every_command_has_help():
+    """`usn-drake X --help` explains every option (a new option without help fails here)."""
+    import argparse
+
+    from usn_drake.cli import build_parser
+
+    missing = []
+
+    def walk(parser, name):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub, subparser in action.choices.items():
+                    walk(subparser, f"{name} {sub}")
+            elif action.dest != "help" and not (action.help or "").strip():
+                missing.append(f"{name} {'/'.join(action.option_strings) or action.dest}")
+
+    walk(build_parser(), "usn-drake")
+    assert not missing, missing

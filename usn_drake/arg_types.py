@@ -25,6 +25,17 @@ def non_negative_int(text: str) -> int:
     return value
 
 
+MAX_SEED = 2 ** 32 - 1
+
+
+def seed_value(text: str) -> int:
+    """argparse type: a seed in [0, 2^32 - 1], the range numpy's and torch's generators all take."""
+    value = int(text) if text.lstrip("-").isdigit() else None
+    if value is None or not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected a whole number in [0, {MAX_SEED}], got {text!r}")
+    return value
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number above 0."""
     try:

@@ -10,7 +10,8 @@ import sys
 import time
 from pathlib import Path
 
-from usn_drake.arg_types import increasing_positive_floats, non_negative_int, positive_float, positive_int, positive_int_list, torsion_radius
+from usn_drake.arg_types import (increasing_positive_floats, non_negative_int, positive_float, positive_int,
+                                 positive_int_list, seed_value, torsion_radius)
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
 from usn_drake.fileio import OutputError, check_output_file, check_output_folder
 from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS, candidate_budget
@@ -30,17 +31,6 @@ def friction_coefficient(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not math.isfinite(value) or value < 0:
         raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return value
-
-
-MAX_SEED = 2 ** 32 - 1
-
-
-def seed_value(text: str) -> int:
-    """argparse type: a seed in [0, 2^32 - 1], the range numpy's and torch's generators all take."""
-    value = int(text) if text.lstrip("-").isdigit() else None
-    if value is None or not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"expected a whole number in [0, {MAX_SEED}], got {text!r}")
     return value
 
 
@@ -516,12 +506,13 @@ def build_parser() -> argparse.ArgumentParser:
                       help="with --augment: randomise only this share of the training views (0-1; default 1), "
                            "the rest as the station's camera sees them")
     make.add_argument("--splits", help="comma-separated subset of train,holdout_view,holdout_model")
-    make.add_argument("--seed", type=seed_value, default=0)
-    make.add_argument("--shard-size", type=positive_int, default=256)
+    make.add_argument("--seed", type=seed_value, default=0,
+                      help="seeds every example's views and augmentation (default 0)")
+    make.add_argument("--shard-size", type=positive_int, default=256, help="examples per shard file (default 256)")
     make.add_argument("--workers", type=positive_int, default=None, help="processes (default: all cores)")
     make.set_defaults(func=_cmd_data_make)
     show = data.add_parser("show", help="save a PNG of one example: partial input and ground truth")
-    show.add_argument("--data", required=True)
+    show.add_argument("--data", required=True, help="dataset folder (`usn-drake data make --out`)")
     show.add_argument("--split", default="train",
                       help="train, holdout_view or holdout_model (default: %(default)s)")
     show.add_argument("--index", type=non_negative_int, default=0,
@@ -576,8 +567,9 @@ def build_parser() -> argparse.ArgumentParser:
     gr.set_defaults(func=_cmd_grasp)
 
     qu = sub.add_parser("quality", help="score given grasps on a mesh (e.g. the ground truth) with the same closure")
-    qu.add_argument("--mesh", required=True)
-    qu.add_argument("--grasps", required=True)
+    qu.add_argument("--mesh", required=True,
+                    help="the shape to score on, in the grasps' frame: e.g. a run's true_mesh.obj (world frame)")
+    qu.add_argument("--grasps", required=True, help="grasps.json written by `usn-drake grasp` or `usn-drake run`")
     qu.add_argument("--mu", type=friction_coefficient, default=1.0, help="friction coefficient, finite and >= 0")
     qu.add_argument("--torsion-radius", type=torsion_radius, default=0.0, metavar="M",
                     help="also score each grasp with soft-finger contacts that resist a twist of up to "
@@ -588,15 +580,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     tr = sub.add_parser("train", help="train a completion network (resumes when --out holds a run)")
     tr.add_argument("--data", required=True, help="dataset folder from `usn-drake data make`")
-    tr.add_argument("--model", choices=["usn", "va"], default="usn")
+    tr.add_argument("--model", choices=["usn", "va"], default="usn",
+                    help="usn: the paper's 3D CNN with dropout (SN is the same network, dropout off); va: Varley "
+                         "et al.'s (default: usn)")
     tr.add_argument("--out", help="run folder (default: runs/train_<model>)")
-    tr.add_argument("--epochs", type=positive_int, default=5)
-    tr.add_argument("--batch-size", type=positive_int, default=32)
-    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--epochs", type=positive_int, default=5, help="passes over the training split (default 5)")
+    tr.add_argument("--batch-size", type=positive_int, default=32, help="examples per step (default 32)")
+    tr.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
     tr.add_argument("--lr-schedule", choices=["constant", "cosine"], default="constant",
                     help="cosine: decay from --lr to --lr * --lr-final-fraction over all --epochs (resumable)")
     tr.add_argument("--lr-final-fraction", type=float, default=0.05, help="the cosine schedule's last lr over --lr")
-    tr.add_argument("--seed", type=seed_value, default=0)
+    tr.add_argument("--seed", type=seed_value, default=0, help="seeds the weights and the batch order (default 0)")
     tr.add_argument("--width", type=float, help="USN width multiplier (1.0 = the paper's 35.5 M parameters)")
     tr.add_argument("--va-filters", type=positive_int, help="VA convolution filters")
     tr.add_argument("--va-hidden", type=positive_int_list, metavar="N,N",
@@ -614,10 +608,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.set_defaults(func=_cmd_train)
 
     ev = sub.add_parser("evaluate", help="completion Jaccard table (VA, SN, USN) on a dataset's three splits")
-    ev.add_argument("--data", required=True)
+    ev.add_argument("--data", required=True, help="dataset folder (`usn-drake data make --out`)")
     ev.add_argument("--usn", help="USN checkpoint (default: shipped)")
     ev.add_argument("--va", help="VA checkpoint (default: shipped)")
-    ev.add_argument("--no-va", action="store_true")
+    ev.add_argument("--no-va", action="store_true", help="leave VA out of the table")
     ev.add_argument("--samples", type=positive_int, default=10, help="MC-dropout samples for USN's mean")
     ev.add_argument("--limit", type=non_negative_int, default=512, help="examples per split (0: all)")
     ev.add_argument("--compare", help="a second USN checkpoint, scored on the same examples (e.g. the old one)")
@@ -631,8 +625,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
     bench.add_argument("what", nargs="?", choices=["station", "data", "meshing", "completion", "grasping", "trial",
                                                    "fidelity"], help="which benchmark (none: all of them, one JSON)")
-    bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"))
-    bench.add_argument("--repeats", type=positive_int, default=5)
+    bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"),
+                       help="station, trial: the scenario benchmarked (default: scenarios/default.yaml)")
+    bench.add_argument("--repeats", type=positive_int, default=5,
+                       help="station, meshing, completion: timed repeats, the best reported (default 5)")
     bench.add_argument("--out", help="also write the JSON here")
     bench.add_argument("--no-sweep", action="store_true",
                        help="trial: only the default trial (not the 5 yaws x 2 viewpoints x usn/oracle sweep)")

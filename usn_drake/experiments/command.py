@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from usn_drake.arg_types import non_negative_int, positive_int
+from usn_drake.arg_types import non_negative_int, positive_int, seed_value
 from usn_drake.experiments.fanout import LOCAL_RAY, FanOut
 from usn_drake.experiments.store import ExperimentError
 
@@ -90,22 +90,25 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
     gs.add_argument("--objects", type=_names, help="comma-separated (default: the 12 holdout YCB objects)")
     gs.add_argument("--views", type=positive_int, default=5, help="views per object (default 5)")
     gs.add_argument("--split", default="holdout_model", help="dataset split the views come from")
-    gs.add_argument("--candidates", type=positive_int, default=600)
+    gs.add_argument("--candidates", type=positive_int, default=600, help="palm poses per view (default 600)")
     gs.add_argument("--samples", type=_int_list, default=(10, 20), help="USN sample counts (default 10,20)")
-    gs.add_argument("--methods", type=_names, default=("oracle", "usn", "sn", "va"))
-    gs.add_argument("--seed", type=int, default=0, help="dataset seed of the views")
-    gs.add_argument("--dropout-seed", type=int, default=0)
+    gs.add_argument("--methods", type=_names, default=("oracle", "usn", "sn", "va"),
+                    help="comma-separated, of oracle, usn, sn, va (default: all four)")
+    gs.add_argument("--seed", type=seed_value, default=0, help="dataset seed of the views (default 0)")
+    gs.add_argument("--dropout-seed", type=seed_value, default=0,
+                    help="seed of USN's MC-dropout masks: another draw of the samples (default 0)")
     gs.add_argument("--dropout-rate", type=float, help="USN's test-time dropout (default: the trained 0.2)")
     gs.add_argument("--volume-shortlist", type=non_negative_int, default=60,
                     help="candidates (largest volume on the mean shape) scored by volume on every sample; 0: all")
-    gs.add_argument("--mu", type=float, default=1.0)
+    gs.add_argument("--mu", type=float, default=1.0, help="friction coefficient of the grasp quality (default 1.0)")
     _networks(gs)
     gs.set_defaults(experiment_func=_grasp_sim)
 
     tr = which.add_parser("trials", help="E3 (Table III): full Drake trials per object, yaw, viewpoint and method")
     _common(tr)
     tr.add_argument("--objects", type=_names, help="comma-separated (default: the 12 holdout YCB objects)")
-    tr.add_argument("--methods", type=_names, default=("usn", "sn", "va", "oracle"))
+    tr.add_argument("--methods", type=_names, default=("usn", "sn", "va", "oracle"),
+                    help="comma-separated, of usn, sn, va, oracle (default: all four)")
     tr.add_argument("--samples", type=positive_int, default=20, help="USN samples")
     tr.add_argument("--scenario", help="base scenario (default: scenarios/default.yaml)")
     tr.add_argument("--keep-files", action="store_true", help="keep every trial's result folder under --out")
@@ -122,7 +125,8 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
                                       "the shipped checkpoint's training spec, views rendered on the fly")
         p.add_argument("--per-split", type=positive_int, default=100, help="examples per split (default 100)")
         p.add_argument("--samples", type=positive_int, default=10, help="USN samples (default 10)")
-        p.add_argument("--splits", type=_names, default=("train", "holdout_view", "holdout_model"))
+        p.add_argument("--splits", type=_names, default=("train", "holdout_view", "holdout_model"),
+                       help="comma-separated dataset splits (default: train, holdout_view, holdout_model)")
         _networks(p, va=name == "jaccard")     # the uncertainty run has no VA
         p.set_defaults(experiment_func=func)
     ex.set_defaults(func=run_experiment_command)
