@@ -575,7 +575,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also score each grasp with soft-finger contacts that resist a twist of up to "
                          "mu * M times their normal force (metres; 0: point contacts only)")
     qu.add_argument("--out", help="write the scores as JSON")
-    qu.add_argument("--show", type=positive_int, default=10, help="grasps to print, best first (default: %(default)s)")
+    qu.add_argument("--show", type=positive_int, default=10,
+                    help="grasps to print, in the planned order of the file (default: %(default)s)")
     qu.set_defaults(func=_cmd_quality)
 
     tr = sub.add_parser("train", help="train a completion network (resumes when --out holds a run)")
