@@ -77,7 +77,7 @@ def test_drake_fingers_first_touch_where_the_planner_stops(box_closures, pose):
 
 @pytest.mark.xfail(strict=True, reason="the planner closes on a static object (as GraspIt does); Drake's free "
                    "box, gravity off, moves 2 cm as the two fingers squeeze it against the thumb (even with the "
-                   "fingers arriving together: README, fidelity), so the closed angles part ways")
+                   "fingers arriving together: docs/FIDELITY.md), so the closed angles part ways")
 def test_free_box_closes_as_planned(box_closures):
     from usn_drake.app.fidelity import DrakeHandJudge
 
