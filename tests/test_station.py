@@ -126,6 +126,25 @@ def test_run_keeps_the_scenario_as_run_and_overlay_runs_keep_their_own_folder(tm
     assert not (tmp_path / "runs" / "default").exists()
 
 
+@pytest.mark.slow
+def test_run_until_planning_plans_but_plots_no_motion(tmp_path, capsys):
+    """--until planning: the plan and its grasps, scored again on the true mesh, but no trial figure
+    (there is no motion to plot)."""
+    from usn_drake.cli import main
+
+    out = tmp_path / "planned"
+    assert main(["run", str(DEFAULT_SCENARIO), "--until", "planning", "--out", str(out), "--quiet"]) == 0
+    assert capsys.readouterr().out.splitlines()[-2] == "PLANNED (not executed: --until planning)"
+    result = json.loads((out / "result.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    assert result["status"] == "planned" and result["chosen_grasp"] is not None
+    assert not (out / "trial.png").exists() and "trial_figure" not in summary["files"]
+    assert {"grasps", "mean_mesh", "true_mesh", "scenario", "result"} <= set(summary["files"])
+    assert main(["quality", "--mesh", str(out / "true_mesh.obj"), "--grasps", str(out / "grasps.json")]) == 0
+    said = capsys.readouterr().out.splitlines()[-1]
+    assert said.startswith(f"20 grasps scored on {out / 'true_mesh.obj'}: ") and "20 touched the mesh" in said
+
+
 def test_cli_reports_user_errors_without_traceback(tmp_path, capsys):
     from usn_drake.cli import main
 

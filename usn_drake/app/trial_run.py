@@ -147,9 +147,11 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         result = _run_trial(trial, simulator, scenario, timings, meshcat, points_W, say,
                             execute=until != "planning")
     elif scenario.simulation_duration > simulator.get_context().get_time():
+        # No trial: the robot holds still until the scenario's simulation_duration (a live viewer
+        # or the recording shows the scene), timed as such.
         t = time.perf_counter()
         simulator.AdvanceTo(scenario.simulation_duration)
-        timings["hold"] = time.perf_counter() - t
+        timings["held_still_to_simulation_duration"] = time.perf_counter() - t
 
     say("writing results")
     # Everything goes to a sibling folder that replaces out_dir at the end: a killed run leaves
@@ -394,7 +396,8 @@ def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict
         "candidates": selection.candidates, "reached": selection.reached,
         "timings": {k: round(v, 4) for k, v in selection.timings.items()}})
     files["grasps"] = "grasps.json"
-    if trial.palm_logger is None:       # hardware: no ground truth to plot
+    # Hardware: no ground truth to plot; --until planning: no motion, so nothing in the palm to plot.
+    if trial.palm_logger is None or result["status"] == "planned":
         files["result"] = "result.json"
         return files
     log = trial.palm_logger.FindLog(context)
