@@ -48,7 +48,7 @@ CASES = [
     # --- run and the scenario files it reads -----------------------------------------------
     case("run-missing-scenario", "run {d}/nowhere.yaml --quiet", "nowhere.yaml", "not found"),
     case("run-unknown-key", "run {d}/typo.yaml --quiet", "typo.yaml", "simulation_durashun", "unknown key"),
-    case("run-not-yaml", "run {d}/junk.yaml --quiet", "junk.yaml", "not valid YAML"),
+    case("run-not-yaml", "run {d}/junk.yaml --quiet", "junk.yaml:2:1: not valid YAML", "found '<stream end>'"),
     case("run-overlay-mu", f"run {BASE} {{d}}/ov_mu.yaml --quiet", "ov_mu.yaml:3", "grasping.mu"),
     case("run-overlay-settle", f"run {BASE} {{d}}/ov_settle.yaml --quiet", "ov_settle.yaml",
          "perception.settle_time"),

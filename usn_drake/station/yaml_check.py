@@ -152,12 +152,22 @@ class _Checker:
         return "a list" if isinstance(node, yaml.SequenceNode) else "a mapping"
 
 
+def _yaml_syntax_message(exc: "yaml.YAMLError", filename: str | Path) -> str:
+    """``file:line:column: not valid YAML: what the parser met`` (PyYAML's own text names the
+    file "<unicode string>", as it was read from text)."""
+    mark = getattr(exc, "problem_mark", None)
+    if mark is None:
+        return f"{filename}: not valid YAML: {exc}"
+    what = "; ".join(str(part) for part in (getattr(exc, "context", None), getattr(exc, "problem", None)) if part)
+    return f"{filename}:{mark.line + 1}:{mark.column + 1}: not valid YAML: {what}"
+
+
 def check_yaml_against_schema(text: str, schema, filename: str | Path, child_name: str | None = None) -> None:
     """Raise ScenarioError naming file, line and key path for the first mismatch."""
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"{filename}: not valid YAML: {exc}") from None
+        raise ScenarioError(_yaml_syntax_message(exc, filename)) from None
     if root is None or (isinstance(root, yaml.MappingNode) and not root.value) or \
             (isinstance(root, yaml.ScalarNode) and root.tag.endswith(":null")):
         # Empty, only comments, {} or ---: Drake's loader would fail obscurely on it.
