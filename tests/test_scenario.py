@@ -52,13 +52,14 @@ def _write(tmp_path: Path, extra: str) -> Path:
     ("completion:\n  method: gpt\n", "completion.method", "one of usn, sn, va, oracle"),
     ("completion:\n  samples: 0\n", "completion.samples", "must be in [1, 256]"),
     ("completion:\n  checkpoint: nowhere.pt\n", "completion.checkpoint", "not found"),
-    ("grasping:\n  mu: .nan\n", "grasping.mu", "expected a number"),
+    ("grasping:\n  mu: .nan\n", "grasping.mu", "expected a finite number, got '.nan'"),
     ("grasping:\n  mu: -1.0\n", "grasping.mu", "must be in"),
     ("grasping:\n  metric: beauty\n", "grasping.metric", "'epsilon' or 'volume'"),
     ("grasping:\n  candidates: 0\n", "grasping.candidates", "must be in"),
     ("trial:\n  lift_height: -0.2\n", "trial.lift_height", "must be in"),
     ("trial:\n  rotation_deg: 400\n", "trial.rotation_deg", "must be in"),
-    ("trial:\n  slip_tolerance: 0.1\n  drop_distance: 0.05\n", "trial.drop_distance", "must be in"),
+    ("trial:\n  slip_tolerance: 0.1\n  drop_distance: 0.05\n", "trial.drop_distance",
+     "must be larger than trial.slip_tolerance (0.1)"),
     ("trial:\n  close_durashun: 1\n", "trial.close_durashun", "unknown key"),
     ("table_frame: table_top\n", "table_frame", "'model::frame'"),
     ("object:\n  x: 0.5\n  x: 0.6\n", "object.x", "given twice in one mapping (first on line 2)"),
@@ -97,7 +98,7 @@ def test_missing_and_malformed_files(tmp_path):
         load_scenario(tmp_path / "alone.yaml")
     broken = tmp_path / "broken.yaml"
     broken.write_text("cameras: [unclosed\n")
-    with pytest.raises(ScenarioError, match="broken.yaml: not valid YAML"):
+    with pytest.raises(ScenarioError, match=r"broken.yaml:2:1: not valid YAML: while parsing a flow sequence"):
         load_scenario(broken)
 
 

@@ -429,6 +429,9 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
     _in_range(path, "trial.line_speed", t.line_speed, 0.0, 1.0, lo_open=True)
     _in_range(path, "trial.finger_close_angle", t.finger_close_angle, 0.1, 2.44)
     _in_range(path, "trial.slip_tolerance", t.slip_tolerance, 0.0, 0.5, lo_open=True)
+    if np.isfinite(t.slip_tolerance) and np.isfinite(t.drop_distance) and t.drop_distance <= t.slip_tolerance:
+        _bad(path, "trial.drop_distance", f"must be larger than trial.slip_tolerance ({t.slip_tolerance}): an "
+             f"object that left the hand has slipped first; got {t.drop_distance}")
     _in_range(path, "trial.drop_distance", t.drop_distance, t.slip_tolerance, 1.0, lo_open=True)
     _in_range(path, "trial.min_clearance", t.min_clearance, 0.0, 0.1)
     if "::" not in s.table_frame:

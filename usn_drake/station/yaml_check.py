@@ -18,6 +18,8 @@ import numpy as np
 import yaml
 
 
+_YAML_SPECIAL_FLOATS = {".nan": "nan", ".inf": "inf", "+.inf": "inf", "-.inf": "-inf"}
+
 class ScenarioError(ValueError):
     """A user mistake in a scenario file; the message names the file and key."""
 
@@ -129,8 +131,8 @@ class _Checker:
             if text.lower() not in ("true", "false", "yes", "no", "on", "off"):
                 self.fail(node, path, f"expected true or false, got {text!r}")
             return
-        try:
-            value = int(text) if schema is int else float(text)
+        try:   # YAML's own spellings of the special floats, which Python's float() does not read
+            value = int(text) if schema is int else float(_YAML_SPECIAL_FLOATS.get(text.lower(), text))
         except ValueError:
             self.fail(node, path, f"expected {_SCALAR_WORDS[schema]}, got {text!r}")
         if schema is float and not math.isfinite(value) and text.lower() not in (".inf", "-.inf", "inf", "-inf"):
