@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from usn_drake.app.kernel_cache import note_kernel_compile
 from usn_drake.arg_types import (increasing_positive_floats, non_negative_int, positive_float, positive_int,
                                  positive_int_list, seed_value, torsion_radius)
 from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
@@ -72,6 +73,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
     html = Path(args.html) if args.html else None
     progress = None if args.quiet else (lambda message: print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True))
+    if args.until != "perception":
+        note_kernel_compile()
     try:
         result = run_scenario(scenario, scenario_path, out_dir, until=args.until, html=html, meshcat=meshcat,
                               progress=progress, hardware=args.hardware, overlays=tuple(map(Path, args.overlays)),
@@ -240,6 +243,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     if args.planner == "anneal":
         print(f"usn-drake: note: --planner anneal runs {anneal_chains(args.candidates)} chains, one candidate each "
               f"(--candidates {args.candidates} / 20, at least 4)", file=sys.stderr)
+    note_kernel_compile()
     doc = plan_from_cloud(Path(args.cloud), out, samples=args.samples or 20, candidates=args.candidates,
                           metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
                           approach_points=args.approach_points,
@@ -396,6 +400,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from usn_drake.station.scenario import load_scenario
 
         load_scenario(Path(args.scenario))    # a bad scenario fails here, naming its file and key
+    if args.what in (None, "grasping", "trial", "fidelity"):
+        note_kernel_compile()
     if args.what is None:   # every benchmark, one JSON
         result = bench.bench_all(Path(args.scenario), repeats=args.repeats, sweep=not args.no_sweep,
                                  fidelity_objects=tuple(o for o in (args.objects or "").split(",") if o) or None,

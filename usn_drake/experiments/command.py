@@ -139,6 +139,10 @@ def run_experiment_command(args: argparse.Namespace) -> int:
         func = args.experiment_func
         if isinstance(func, str):
             func = globals()[func]
+        if args.experiment in ("grasp-sim", "trials"):
+            from usn_drake.app.kernel_cache import note_kernel_compile
+
+            note_kernel_compile()
         return func(args)
     except ExperimentError as exc:
         print(f"usn-drake: error: {exc}", file=sys.stderr)

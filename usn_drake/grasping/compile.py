@@ -13,6 +13,29 @@ import numpy as np
 import trimesh
 
 
+KERNEL_MODULES = ("closure_kernels", "distance_kernels", "wrench_space")
+
+
+def stale_kernel_modules(here: "Path | None" = None) -> list[str]:
+    """The kernel modules numba will compile on their first call in this process: no cached
+    index beside the source (in ``here``, default this package), or only ones older than it (the
+    source was edited since). Empty when the cache folder cannot be written (numba then caches
+    elsewhere: no telling)."""
+    import os
+    from pathlib import Path
+
+    here = Path(here) if here is not None else Path(__file__).resolve().parent
+    cache = here / "__pycache__"
+    if cache.is_dir() and not os.access(cache, os.W_OK) or not cache.is_dir() and not os.access(here, os.W_OK):
+        return []
+    stale = []
+    for name in KERNEL_MODULES:
+        indices = list(cache.glob(f"{name}.*.nbi")) if cache.is_dir() else []
+        if not indices or max(i.stat().st_mtime for i in indices) < (here / f"{name}.py").stat().st_mtime:
+            stale.append(name)
+    return stale
+
+
 def warm_up() -> float:
     """Plan one grasp on a small sphere (closure, the epsilon bounds, epsilon and volume): that
     compiles every kernel."""
