@@ -321,7 +321,8 @@ CASES = [
     case("bench-fidelity-modulus", "bench fidelity --object-modulus -1", "--object-modulus", "above 0"),
     case("bench-fidelity-modulus-range", "bench fidelity --object-modulus 1e12", "--object-modulus", "between"),
     case("bench-fidelity-hold-loads-order", "bench fidelity --hold-loads 4,2", "--hold-loads", "increasing order"),
-    case("bench-fidelity-hold-loads-text", "bench fidelity --hold-loads 1,x", "--hold-loads", "comma-separated numbers"),
+    case("bench-fidelity-hold-loads-text", "bench fidelity --hold-loads 1,x", "--hold-loads",
+         "comma-separated numbers"),
     case("bench-fidelity-hold-loads-nan", "bench fidelity --hold-loads nan", "--hold-loads", "finite numbers"),
     case("bench-repeats-0", "bench meshing --repeats 0", "--repeats"),
     # --- the scenario loader: an overlay's value is reported against the overlay ---------------
@@ -654,3 +655,18 @@ def test_every_option_of_every_command_has_help():
 
     walk(build_parser(), "usn-drake")
     assert not missing, missing
+
+
+def test_a_broken_shipped_checkpoint_is_named_as_such(workspace: Path, tmp_path, monkeypatch, capsys):
+    """No completion.checkpoint in the scenario: the shipped file is at fault (e.g. a Git LFS
+    pointer never pulled), and the error says so rather than blaming a key nobody set."""
+    from usn_drake.cli import main
+    from usn_drake.completion import sampler
+
+    pointer = tmp_path / "usn.pt"
+    pointer.write_text("version https://git-lfs.github.com/spec/v1\noid sha256:0\nsize 1\n")
+    monkeypatch.setitem(sampler.DEFAULT_CHECKPOINTS, "usn", pointer)
+    assert main(["run", BASE, "--out", str(tmp_path / "run"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "the shipped usn checkpoint" in err and str(pointer) in err and "completion.checkpoint)" in err
+    assert not (tmp_path / "run").exists()

@@ -115,12 +115,14 @@ def test_hold_ladder_goes_on_while_the_grasp_holds(box_closures):
     assert set(d.hold_shift) == {"+x", "-x", "+y", "-y", "+z", "-z"} and max(d.hold_shift.values()) < 0.01
 
 
-@pytest.mark.parametrize("loads", [(), (1.0, 1.0), (2.0, 1.0), (0.0,), (-1.0,), (float("nan"),), (1.0, float("inf"))])
+@pytest.mark.parametrize("loads", [(), (1.0, 1.0), (2.0, 1.0), (0.0,), (-1.0,), (float("nan"),), (1.0, float("inf")),
+                                   (1.0, 1.0000001)])
 def test_bad_hold_loads_are_refused(loads):
     from usn_drake.app.fidelity import check_hold_loads
 
     with pytest.raises(ValueError, match="hold loads"):
         check_hold_loads(loads)
+    assert check_hold_loads([1, 2.5, 64]) == (1.0, 2.5, 64.0)
 
 
 def test_hold_ladder_summary_has_known_answers():
@@ -133,15 +135,17 @@ def test_hold_ladder_summary_has_known_answers():
 
     rows = [row(0.0, {1.0: True, 2.0: False}), row(0.1, {1.0: True, 2.0: True, 4.0: False}),
             row(0.2, {1.0: True, 2.0: True, 4.0: True}), row(0.3, {1.0: True, 2.0: True, 4.0: True})]
-    ladder = hold_ladder(rows)
+    ladder = hold_ladder(rows, (1.0, 2.0, 4.0, 8.0))
     assert ladder["per_load_g"]["1"] == {"held_fraction": 1.0, "closure_agreement": 0.75, "epsilon_auroc": None}
     assert ladder["per_load_g"]["2"] == {"held_fraction": 0.75, "closure_agreement": 1.0, "epsilon_auroc": 1.0}
     assert ladder["per_load_g"]["4"] == {"held_fraction": 0.5, "closure_agreement": 0.75, "epsilon_auroc": 1.0}
+    # a load no grasp reached is in the table too: none held it
+    assert ladder["per_load_g"]["8"] == {"held_fraction": 0.0, "closure_agreement": 0.25, "epsilon_auroc": None}
     assert ladder["epsilon_vs_max_load_spearman"] == pytest.approx(0.949, abs=1e-3)
     assert ladder["median_max_load_g"] == {"planner_closes": 4.0, "planner_open": 1.0}
     dropped = row(0.3, {1.0: False})
     assert dropped.drake.max_load_held == 0.0
-    assert hold_ladder(rows[:3] + [dropped])["per_load_g"]["4"]["epsilon_auroc"] == 0.667
+    assert hold_ladder(rows[:3] + [dropped], (1.0, 2.0, 4.0))["per_load_g"]["4"]["epsilon_auroc"] == 0.667
 
 
 def test_unknown_object_motion_is_refused():

@@ -122,4 +122,24 @@ def test_a_file_system_error_mid_command_is_one_line_not_a_traceback(monkeypatch
         action.set_defaults(func=full_disk)
     assert main(["objects"]) == 1
     err = capsys.readouterr().err
-    assert err.strip() == "usn-drake: error: /data/runs/default/grasps.json: No space left on device"
+    assert err.strip() == ("usn-drake: error: /data/runs/default/grasps.json: No space left on device (OSError; "
+                           "USN_DRAKE_TRACEBACK=1 shows where)")
+    monkeypatch.setenv("USN_DRAKE_TRACEBACK", "1")
+    with pytest.raises(OSError):
+        main(["objects"])
+
+
+def test_a_full_disk_names_the_file_it_was_writing(tmp_path):
+    """The system's own error for a full disk names no file (measured: writing /dev/full)."""
+    from usn_drake.fileio import write_atomically, write_json, write_with
+
+    def full(f):
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError) as info:
+        write_with(tmp_path / "grasps.json", full)
+    assert info.value.errno == 28 and info.value.filename == str(tmp_path / "grasps.json")
+    assert list(tmp_path.iterdir()) == []    # and no temporary file is left
+    write_json(tmp_path / "ok.json", {"a": 1})
+    write_atomically(tmp_path / "ok.txt", "fine")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.json", "ok.txt"]

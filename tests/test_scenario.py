@@ -53,6 +53,7 @@ def _write(tmp_path: Path, extra: str) -> Path:
     ("completion:\n  samples: 0\n", "completion.samples", "must be in [1, 256]"),
     ("completion:\n  checkpoint: nowhere.pt\n", "completion.checkpoint", "not found"),
     ("grasping:\n  mu: .nan\n", "grasping.mu", "expected a finite number, got '.nan'"),
+    ("object:\n  yaw_deg: +.inf\n", "object.yaw_deg", "must be in [-360.0, 360.0], got inf"),   # YAML's spelling
     ("grasping:\n  mu: -1.0\n", "grasping.mu", "must be in"),
     ("grasping:\n  metric: beauty\n", "grasping.metric", "'epsilon' or 'volume'"),
     ("grasping:\n  candidates: 0\n", "grasping.candidates", "must be in"),
@@ -98,7 +99,8 @@ def test_missing_and_malformed_files(tmp_path):
         load_scenario(tmp_path / "alone.yaml")
     broken = tmp_path / "broken.yaml"
     broken.write_text("cameras: [unclosed\n")
-    with pytest.raises(ScenarioError, match=r"broken.yaml:2:1: not valid YAML: while parsing a flow sequence"):
+    with pytest.raises(ScenarioError,
+                       match=r"broken.yaml:2:1: not valid YAML: while parsing a flow sequence.*began at 1:10\)"):
         load_scenario(broken)
 
 

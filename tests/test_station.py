@@ -93,6 +93,21 @@ def test_cli_run_writes_summary_cloud_and_recording(tmp_path, capsys):
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
+def _moved_bounds(out, summary, X_WO):
+    """Bounds of the object's cached visual mesh moved to X_WO (the run's true_mesh.obj must match)."""
+    import trimesh
+
+    from usn_drake.data import catalog
+    from usn_drake.data.object_model import ObjectModelOptions, build_object_model
+    from usn_drake.data.ycb_masses import published_mass
+
+    name = summary["object"]["name"]
+    model = build_object_model(name, catalog.load_object(name), ObjectModelOptions(mass=published_mass(name)))
+    mesh = trimesh.load(model.visual_path, force="mesh", process=False)
+    mesh.apply_transform(X_WO)
+    return mesh.bounds
+
+
 @pytest.mark.slow
 def test_run_keeps_the_scenario_as_run_and_overlay_runs_keep_their_own_folder(tmp_path, monkeypatch, capsys):
     """A run with an overlay goes to runs/default+across by default (not over runs/default), names
@@ -119,6 +134,10 @@ def test_run_keeps_the_scenario_as_run_and_overlay_runs_keep_their_own_folder(tm
     points = np.load(out / "object_cloud.npz")["points"]
     _, distance, _ = trimesh.proximity.closest_point(truth, points[::25])
     assert np.percentile(distance, 95) < 0.003, np.percentile(distance, [50, 95])
+    # ... at the pose of the picture: the object settled from where it was put (1 mm up)
+    X_picture, X_initial = (np.array(summary["object"][k]) for k in ("X_WO_at_picture", "X_WO_initial"))
+    np.testing.assert_allclose(truth.bounds, _moved_bounds(out, summary, X_picture), atol=1e-6)
+    assert 1e-5 < abs(X_picture[2, 3] - X_initial[2, 3]) < 0.005
     assert main(["run", str(out / "scenario.yaml"), "--until", "perception", "--out", str(tmp_path / "again"),
                  "--quiet"]) == 0
     np.testing.assert_array_equal(np.load(tmp_path / "again" / "object_cloud.npz")["points"],

@@ -63,6 +63,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         try:    # before any work, and named as the scenario's key
             completer = load_completer(scenario)
         except CheckpointError as exc:
+            if not scenario.completion.checkpoint:    # the shipped network's file is at fault, not a key
+                raise UserError(f"the shipped {scenario.completion.method} checkpoint: {exc} (reinstall, or set "
+                                "completion.checkpoint)") from None
             files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
             raise UserError(f"{files}: completion.checkpoint ({scenario.completion.method}): {exc}") from None
     meshcat = None
@@ -678,8 +681,11 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except OSError as exc:   # the disk or the file system refused (full, read-only, gone): no traceback
+        if os.environ.get("USN_DRAKE_TRACEBACK"):
+            raise
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"usn-drake: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(f"usn-drake: error: {where}{exc.strerror or exc} ({type(exc).__name__}; USN_DRAKE_TRACEBACK=1 "
+              "shows where)", file=sys.stderr)
         return 1
 
 

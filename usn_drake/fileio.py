@@ -31,10 +31,19 @@ def write_with(path: str | Path, writer: Callable[[Any], Any], mode: str = "wb")
     try:
         with os.fdopen(fd, mode) as f:
             writer(f)
+    except OSError as exc:
+        _discard(tmp)
+        raise _naming(exc, path) from exc
     except BaseException:
         _discard(tmp)
         raise
     return _publish(tmp, path)
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """The same error with the file it was writing, where the system gave none (a full disk does
+    not name the file)."""
+    return exc if exc.filename else type(exc)(exc.errno, exc.strerror or str(exc), str(path))
 
 
 def write_figure(path: str | Path, draw: Callable[[Path], Any]) -> Path:
@@ -46,6 +55,9 @@ def write_figure(path: str | Path, draw: Callable[[Path], Any]) -> Path:
     os.close(fd)
     try:
         draw(Path(tmp))
+    except OSError as exc:
+        _discard(tmp)
+        raise _naming(exc, path) from exc
     except BaseException:
         _discard(tmp)
         raise
@@ -175,7 +187,9 @@ def check_output_file(path: str | Path, suffix: str | tuple[str, ...], option: s
         parent = parent.parent
     if not parent.is_dir():
         raise OutputError(f"{option} {path}: {parent} is a file, not a folder")
-    if not _can_create_in(parent) or path.exists() and not os.access(path, os.W_OK):
+    if path.exists() and not os.access(path, os.W_OK):
+        raise OutputError(f"{option} {path}: exists and is read-only")
+    if not _can_create_in(parent):
         raise OutputError(f"{option} {path}: cannot write in {parent}")
     return path
 

@@ -327,7 +327,8 @@ def bench_trial(scenario: Path, sweep: bool = True, methods: tuple[str, ...] = (
             s = load_scenario(scenario, *extra)
             s = dataclasses.replace(s, completion=dataclasses.replace(s.completion, method=method))
             completer = completers.get(method) or (load_completer(s) if method != "oracle" else None)
-            run = run_scenario(s, Path(scenario), root / method / name.replace("/", "_"), completer=completer)
+            run = run_scenario(s, Path(scenario), root / method / name.replace("/", "_"), completer=completer,
+                               overlays=tuple(extra), changes=f"completion.method {method}")
             rows.append(_trial_row(run.result, {"trial": name, "method": method}))
     default = rows[0]
     summary = {}

@@ -561,6 +561,8 @@ def check_hold_loads(loads) -> tuple[float, ...]:
     if not loads or not all(np.isfinite(g) and g > 0 for g in loads) or any(b <= a for a, b in zip(loads, loads[1:])):
         raise ValueError(f"hold loads must be one or more finite positive multiples of g in increasing order, got "
                          f"{', '.join(map(str, loads)) or 'none'}")
+    if len({f"{g:g}" for g in loads}) < len(loads):    # the JSON's keys would collide
+        raise ValueError(f"hold loads {', '.join(map(str, loads))} are too close to tell apart in the results")
     return loads
 
 
@@ -634,7 +636,7 @@ def compare_object(name: str, mesh: trimesh.Trimesh, poses: int, mu: float = 1.0
             "drake_s": sum(r.drake.wall_time for r in rows), "sim_s": sum(r.drake.sim_time for r in rows)}
 
 
-def _summary(rows: list[PoseComparison]) -> dict:
+def _summary(rows: list[PoseComparison], hold_loads: tuple[float, ...] = HOLD_LOADS) -> dict:
     if not rows:
         return {"poses": 0}
     err = np.concatenate([r.joint_error_deg for r in rows])
@@ -678,7 +680,7 @@ def _summary(rows: list[PoseComparison]) -> dict:
                               "planner_yes_drake_dropped": int((planner_c & ~held).sum()),
                               "planner_no_drake_held": int((~planner_c & held).sum()),
                               "planner_no_drake_dropped": int((~planner_c & ~held).sum())},
-        **({"hold_ladder": hold_ladder(rows)} if any(len(r.drake.held_by_load) > 1 for r in rows) else {}),
+        **({"hold_ladder": hold_ladder(rows, hold_loads)} if len(hold_loads) > 1 else {}),
         "pushed_away_fraction": round(float(np.mean([r.drake.pushed > PUSHED_AWAY for r in rows])), 3),
         "median_released_shift_mm": round(1000 * float(np.median([r.drake.released_shift for r in rows])), 2),
         "palm_sinks_fraction": round(float(np.mean([r.sink_open.get("palm", 0) > SINK_REPORTED for r in rows])), 3),
@@ -687,7 +689,7 @@ def _summary(rows: list[PoseComparison]) -> dict:
     }
 
 
-def hold_ladder(rows: list[PoseComparison]) -> dict:
+def hold_ladder(rows: list[PoseComparison], loads: tuple[float, ...]) -> dict:
     """How the planner's epsilon predicts the load each grasp holds in Drake: per load, the share
     held, the agreement of force closure (epsilon > 0) with "held", and the AUROC of epsilon
     itself for it (0.5: no better than chance; undefined when every grasp or none holds); and the
@@ -696,7 +698,6 @@ def hold_ladder(rows: list[PoseComparison]) -> dict:
 
     eps = np.array([r.planner_epsilon for r in rows])
     best = np.array([r.drake.max_load_held for r in rows])
-    loads = sorted({g for r in rows for g in r.drake.held_by_load})
     per_load = {}
     for g in loads:
         held = best >= g   # a pose stopped below g did not hold g
@@ -708,7 +709,8 @@ def hold_ladder(rows: list[PoseComparison]) -> dict:
                               "closure_agreement": round(float(((eps > 0) == held).mean()), 3),
                               "epsilon_auroc": auroc}
     rho = spearmanr(eps, best).statistic if np.ptp(best) > 0 and np.ptp(eps) > 0 else float("nan")
-    return {"per_load_g": per_load, "epsilon_vs_max_load_spearman": None if not np.isfinite(rho) else round(float(rho), 3),
+    return {"per_load_g": per_load,
+            "epsilon_vs_max_load_spearman": None if not np.isfinite(rho) else round(float(rho), 3),
             "median_max_load_g": {"planner_closes": float(np.median(best[eps > 0])) if (eps > 0).any() else None,
                                   "planner_open": float(np.median(best[eps <= 0])) if (eps <= 0).any() else None}}
 
@@ -790,12 +792,12 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
                                   hold_loads) for name in objects)
     for name, result in zip(objects, results):
         p = result["planned"]
-        per_object[name] = {**_summary(result["rows"]), "candidates": p.candidates, "reached": p.reached,
+        per_object[name] = {**_summary(result["rows"], hold_loads), "candidates": p.candidates, "reached": p.reached,
                             "reached_with_closure_fraction": round(p.closure_fraction, 3)}
         timings[name] = {"planner_s": round(result["planner_s"], 2), "drake_s": round(result["drake_s"], 2),
                          "simulated_s": round(result["sim_s"], 2)}
         rows += result["rows"]
-    overall = _summary(rows)
+    overall = _summary(rows, hold_loads)
     met = {"joint_error": overall.get("median_joint_error_deg", np.inf) <= TARGET_JOINT_ERROR_DEG,
            "link_agreement": overall.get("link_agreement", 0) >= TARGET_LINK_AGREEMENT,
            "closure_agreement": overall.get("closure_agreement", 0) >= TARGET_CLOSURE_AGREEMENT}

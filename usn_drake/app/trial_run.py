@@ -75,12 +75,13 @@ def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
 
 def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, until: str | None = None,
                  html: Path | None = None, meshcat=None, progress=None, completer=None,
-                 hardware: bool = False, lcm=None, overlays: tuple[Path, ...] = ()) -> RunResult:
+                 hardware: bool = False, lcm=None, overlays: tuple[Path, ...] = (), changes: str = "") -> RunResult:
     """Run ``scenario`` up to the stage ``until`` (default: the whole trial).
 
     The result folder keeps the scenario as run, every overlay applied (``scenario.yaml``: give it
     to ``usn-drake run`` to run the same trial again), and ``summary.json`` names the files it
-    came from (``scenario_files``: ``scenario_path``, then ``overlays``).
+    came from (``scenario_files``: ``scenario_path``, then ``overlays``) and ``changes`` made to it
+    in code after loading them (``scenario_changes``, e.g. an experiment's own object and method).
 
     With ``hardware`` the same trial diagram drives the real robot through the LCM hardware
     interface, in real time; nothing there knows the object's true pose, so the outcome is
@@ -138,6 +139,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     color, depth = _perception_images(station.diagram, station.diagram.GetMyContextFromRoot(context)
                                       if full else context, scenario)
     timings["perception"] = time.perf_counter() - t
+    X_WO_picture = _object_pose(station, context)
     _check_points(points_W, scenario)
     if meshcat is not None:
         meshcat.SetObject("perception/object_cloud", cloud, point_size=0.004, rgba=Rgba(0.1, 0.8, 0.2, 1.0))
@@ -159,16 +161,16 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     with ResultFolder(out_dir, command="run") as work:
         X_WC = station.X_WC[p.camera].GetAsMatrix4()
         files = _cloud_files(work, points_W, X_WC)
-        write_atomically(work / "scenario.yaml", _scenario_as_run(scenario, scenario_path, overlays))
+        write_atomically(work / "scenario.yaml", _scenario_as_run(scenario, scenario_path, overlays, changes))
         files["scenario"] = "scenario.yaml"
         t = time.perf_counter()
         object_name = _object_name(station, scenario)
         save_perception_figure(work / "perception.png", color, depth, points_W, f"{object_name} seen by {p.camera}")
         files["figure"] = "perception.png"
         if full:
-            files.update(_trial_files(work, trial, context, scenario, result))
-        if getattr(station, "object_model", None) is not None:   # simulation: the truth, for `quality --mesh`
-            files["true_mesh"] = _write_true_mesh(work / "true_mesh.obj", station)
+            files.update(_trial_files(work, trial, context, scenario, result, executed=until != "planning"))
+        if X_WO_picture is not None:   # simulation: the truth, for `quality --mesh`
+            files["true_mesh"] = _write_true_mesh(work / "true_mesh.obj", station, X_WO_picture)
         timings["figures"] = time.perf_counter() - t
         if meshcat is not None and html is not None:
             meshcat.StopRecording()
@@ -180,9 +182,11 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         summary = {
             "scenario": str(scenario_path) if scenario_path else None,
             "scenario_files": [str(f) for f in ([scenario_path] if scenario_path else []) + list(overlays)],
+            **({"scenario_changes": changes} if changes else {}),
             "stages_run": ["perception"] if not full else list(STAGES[:-1]) if until == "planning" else list(STAGES),
             "hardware": hardware,
-            "object": _object_summary(station, scenario, context),
+            "object": {**_object_summary(station, scenario, context),
+                       **({"X_WO_at_picture": X_WO_picture.tolist()} if X_WO_picture is not None else {})},
             "perception": {
                 "camera": p.camera,
                 "X_WC": X_WC.tolist(),
@@ -204,23 +208,32 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     return RunResult(out_dir=out_dir, object_cloud_W=points_W, summary=summary, timings=timings, result=result)
 
 
-def _write_true_mesh(path: Path, station) -> str:
-    """The object's own mesh where it stood for the picture (world frame, metres): what the
-    completion is judged against, and what ``usn-drake quality --mesh`` scores the grasps on."""
+def _object_pose(station, context) -> np.ndarray | None:
+    """The object's pose in the world now (4 x 4); None on hardware, which has no ground truth."""
+    if getattr(station, "object_model", None) is None:
+        return None
+    plant = station.plant
+    return plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context), plant.GetBodyByName("object")).GetAsMatrix4()
+
+
+def _write_true_mesh(path: Path, station, X_WO: np.ndarray) -> str:
+    """The object's own mesh at ``X_WO``, where it stood for the picture (world frame, metres): what
+    the completion is judged against, and what ``usn-drake quality --mesh`` scores the grasps on."""
     mesh = trimesh.load(station.object_model.visual_path, force="mesh", process=False)
-    mesh.apply_transform(station.X_WO.GetAsMatrix4())
+    mesh.apply_transform(X_WO)
     write_atomically(path, mesh.export(file_type="obj"))
     return path.name
 
 
-def _scenario_as_run(scenario: Scenario, scenario_path: Path | None, overlays: tuple[Path, ...]) -> str:
+def _scenario_as_run(scenario: Scenario, scenario_path: Path | None, overlays: tuple[Path, ...],
+                     changes: str = "") -> str:
     """The scenario with every overlay applied, as YAML that ``load_scenario`` reads back to the same
     scenario (paths are absolute, as loading made them)."""
     from pydrake.common.yaml import yaml_dump_typed
 
     sources = [str(f) for f in ([scenario_path] if scenario_path else []) + list(overlays)]
     header = "# The scenario as run" + (f", from {' + '.join(sources)}" if sources else "") + \
-        ": `usn-drake run` this file to run the same trial again.\n"
+        (f", then {changes}" if changes else "") + ": `usn-drake run` this file to run the same trial again.\n"
     return header + yaml_dump_typed(scenario)
 
 
@@ -382,7 +395,7 @@ def _planning_results(trial, context):
     return estimate, selection
 
 
-def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict) -> dict:
+def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict, executed: bool = True) -> dict:
     from usn_drake.app.trial_plots import save_trial_figure
 
     files = {}
@@ -397,7 +410,7 @@ def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict
         "timings": {k: round(v, 4) for k, v in selection.timings.items()}})
     files["grasps"] = "grasps.json"
     # Hardware: no ground truth to plot; --until planning: no motion, so nothing in the palm to plot.
-    if trial.palm_logger is None or result["status"] == "planned":
+    if trial.palm_logger is None or not executed:
         files["result"] = "result.json"
         return files
     log = trial.palm_logger.FindLog(context)

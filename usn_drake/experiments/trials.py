@@ -149,7 +149,10 @@ def trial_item(params: dict[str, Any]) -> dict[str, Any]:
         if method != "oracle" and method not in _COMPLETERS:
             _COMPLETERS[method] = load_completer(scenario)
         out_dir = Path(params["files_dir"]) if params.get("files_dir") else Path(tmp) / "run"
-        run = run_scenario(scenario, overlay, out_dir, completer=_COMPLETERS.get(method))
+        run = run_scenario(scenario, Path(params["scenario"]), out_dir, completer=_COMPLETERS.get(method),
+                           overlays=(overlays / f"{params['view']}.yaml", overlays / f"{params['yaw']}.yaml"),
+                           changes=f"the trial's own object.name {params['object']}, completion.method {method}, "
+                                   f"completion.samples {params['samples']} and random_seed {params['random_seed']}")
     r = run.result
     t = r["timings"]
     return {"object": params["object"], "view": params["view"], "yaw": params["yaw"], "method": method,

@@ -135,7 +135,7 @@ class _Checker:
             value = int(text) if schema is int else float(_YAML_SPECIAL_FLOATS.get(text.lower(), text))
         except ValueError:
             self.fail(node, path, f"expected {_SCALAR_WORDS[schema]}, got {text!r}")
-        if schema is float and not math.isfinite(value) and text.lower() not in (".inf", "-.inf", "inf", "-inf"):
+        if schema is float and not math.isfinite(value) and text.lower() not in (".inf", "+.inf", "-.inf", "inf", "+inf", "-inf"):
             self.fail(node, path, f"expected a finite number, got {text!r}")
 
     def _check_numbers(self, node: yaml.Node, path: str) -> None:
@@ -161,6 +161,9 @@ def _yaml_syntax_message(exc: "yaml.YAMLError", filename: str | Path) -> str:
     if mark is None:
         return f"{filename}: not valid YAML: {exc}"
     what = "; ".join(str(part) for part in (getattr(exc, "context", None), getattr(exc, "problem", None)) if part)
+    began = getattr(exc, "context_mark", None)
+    if began is not None and (began.line, began.column) != (mark.line, mark.column):
+        what += f" (what it was parsing began at {began.line + 1}:{began.column + 1})"
     return f"{filename}:{mark.line + 1}:{mark.column + 1}: not valid YAML: {what}"
 
 
