@@ -80,7 +80,7 @@ def save_grid_pair_figure(path: Path, inputs: np.ndarray, targets: np.ndarray, t
 
     panels = [("partial input", [(inputs, "crimson", 0.9, 4)]),
               ("ground truth", [(targets, "steelblue", 0.25, 3)]),
-              ("overlay", [(targets, "steelblue", 0.08, 3), (inputs, "crimson", 0.9, 4)])]
+              ("overlay", [(targets, "steelblue", 0.15, 3), (inputs, "crimson", 0.9, 4)])]
     for name, grid in (extra or {}).items():
         panels.append((name, [(grid, "seagreen", 0.25, 3)]))
     fig = plt.figure(figsize=(4.5 * len(panels), 4.5))
@@ -111,7 +111,7 @@ def save_uncertainty_figure(path: Path, input_grid: np.ndarray, mean: np.ndarray
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.4), layout="constrained")   # colour bars clear of the next panel
     panels = [(input_grid.max(axis=2), "observed voxels (max over depth)", "Greys", None),
               (mean.max(axis=2), "mean occupancy (max over depth)", "viridis", (0, 1)),
               (variance.max(axis=2), "variance across samples (max over depth)", "magma", None)]
