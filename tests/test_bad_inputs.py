@@ -603,7 +603,9 @@ def test_grasp_names_its_figure_and_the_anneal_chains(workspace: Path, tmp_path,
     printed = capsys.readouterr()
     assert "--samples" not in printed.err            # not given: nothing to ignore
     assert "--planner anneal runs 5 chains" in printed.err
-    assert json.loads(out.read_text())["candidates"] == 5
+    doc = json.loads(out.read_text())
+    assert doc["candidates"] == 5
+    assert doc["checkpoint"] == f"{workspace}/small_usn.pt"   # which network planned them
     assert f"wrote {out} and {tmp_path / 'g.png'}" in printed.out and (tmp_path / "g.png").is_file()
 
 

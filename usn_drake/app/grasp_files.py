@@ -88,7 +88,8 @@ def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: 
     timings["total"] = time.perf_counter() - t0
     doc = {"command": "grasp", "grasps": [g.to_json() for g in result.grasps],
            "timings": {k: round(v, 4) for k, v in timings.items()},
-           "cloud": str(cloud_path), "frame": cloud.frame, "method": method, "samples": int(len(completion.samples)),
+           "cloud": str(cloud_path), "frame": cloud.frame, "method": method, "checkpoint": str(completer.checkpoint),
+           "samples": int(len(completion.samples)),
            "metric": metric, "mu": mu, "planner": planner, "approach_points": approach_points,
            "candidates": len(cands), "reached": result.reached,
            "seed": seed, "figure": figure.name if figure else None, "machine": machine_info(),

@@ -2,6 +2,7 @@
 
     station.object_cloud, camera_pose ─> ShapeCompletionSystem ─shape_estimate─> GraspSelectorSystem
     GraspSelectorSystem ─grasps─> MotionPlannerSystem <─ station.panda.position_measured
+    ShapeCompletionSystem ─shape_estimate─> MotionPlannerSystem   (the mean shape: an obstacle)
     MotionPlannerSystem ─plan─> ArmTrajectorySource ─> station.panda.position
                               ─> HandScheduleSource ─> station.barrett.command
                               ─> OutcomeMonitor <─ station.body_poses (simulation only)

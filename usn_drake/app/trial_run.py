@@ -353,8 +353,8 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         "grasps_tried_by_the_motion_planner": _grasps_tried(selection.grasps, plan.chosen_rank),
         "rejected": {"count": len(rejected), "by_reason": dict(Counter(r["reason"] for r in rejected)),
                      "grasps": rejected,
-                     "note": "grasps ranked above the executed one (none executed: above the last one offered), "
-                             "and why each was not executed"},
+                     "note": "grasps ranked above the chosen one (executed, or only planned with --until "
+                             "planning; with none chosen, above the last one offered), and why each was passed over"},
         "table_check_rejections_in_whole_ranking": sum(why.endswith("below_table") for _, why in everything),
         "plan_failure": plan.failure,
         "simulation_error": simulation_error,
