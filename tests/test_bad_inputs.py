@@ -324,6 +324,8 @@ CASES = [
     case("bench-fidelity-hold-loads-text", "bench fidelity --hold-loads 1,x", "--hold-loads",
          "comma-separated numbers"),
     case("bench-fidelity-hold-loads-nan", "bench fidelity --hold-loads nan", "--hold-loads", "finite numbers"),
+    case("bench-fidelity-hold-loads-close", "bench fidelity --hold-loads 1,1.0000001", "--hold-loads",
+         "too close to tell apart"),
     case("bench-repeats-0", "bench meshing --repeats 0", "--repeats"),
     # --- the scenario loader: an overlay's value is reported against the overlay ---------------
     case("loader-overlay-rotation", "load_scenario {d}/ov_rotation.yaml", "ov_rotation.yaml:4",

@@ -438,9 +438,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 check_object_modulus(args.object_modulus)
             except ValueError as exc:
                 raise UserError(f"--object-modulus: {exc}") from None
-        from usn_drake.app.fidelity import HOLD_LOADS
+        from usn_drake.app.fidelity import HOLD_LOADS, check_hold_loads
 
-        hold_loads = args.hold_loads or HOLD_LOADS
+        try:   # the option's type checks each load; the set as a whole is checked here, before any work
+            hold_loads = check_hold_loads(args.hold_loads or HOLD_LOADS)
+        except ValueError as exc:
+            raise UserError(f"--hold-loads: {exc}") from None
         progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
         result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
                                 progress=progress, object_motion=args.object_motion,
