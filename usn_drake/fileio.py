@@ -31,19 +31,20 @@ def write_with(path: str | Path, writer: Callable[[Any], Any], mode: str = "wb")
     try:
         with os.fdopen(fd, mode) as f:
             writer(f)
-    except OSError as exc:
+    except BaseException as exc:
         _discard(tmp)
-        raise _naming(exc, path) from exc
-    except BaseException:
-        _discard(tmp)
-        raise
+        raise _naming(exc, path)
     return _publish(tmp, path)
 
 
-def _naming(exc: OSError, path: Path) -> OSError:
-    """The same error with the file it was writing, where the system gave none (a full disk does
-    not name the file)."""
-    return exc if exc.filename else type(exc)(exc.errno, exc.strerror or str(exc), str(path))
+def _naming(exc: BaseException, path: Path) -> BaseException:
+    """What to raise for ``exc`` while writing ``path``: a file-system error the system left
+    unnamed (a full disk names no file) as the same error naming ``path``; anything else as is."""
+    if not isinstance(exc, OSError) or exc.filename:
+        return exc
+    named = type(exc)(exc.errno, exc.strerror or str(exc), str(path))
+    named.__cause__ = exc
+    return named
 
 
 def write_figure(path: str | Path, draw: Callable[[Path], Any]) -> Path:
@@ -55,12 +56,9 @@ def write_figure(path: str | Path, draw: Callable[[Path], Any]) -> Path:
     os.close(fd)
     try:
         draw(Path(tmp))
-    except OSError as exc:
+    except BaseException as exc:
         _discard(tmp)
-        raise _naming(exc, path) from exc
-    except BaseException:
-        _discard(tmp)
-        raise
+        raise _naming(exc, path)
     return _publish(tmp, path)
 
 

@@ -439,6 +439,7 @@ class DrakeHandJudge:
                 return False, name, shifts, used
         return True, None, shifts, used
 
+
 # --------------------------------------------------------------------------- comparison
 
 

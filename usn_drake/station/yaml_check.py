@@ -20,6 +20,7 @@ import yaml
 
 _YAML_SPECIAL_FLOATS = {".nan": "nan", ".inf": "inf", "+.inf": "inf", "-.inf": "-inf"}
 
+
 class ScenarioError(ValueError):
     """A user mistake in a scenario file; the message names the file and key."""
 
@@ -135,7 +136,8 @@ class _Checker:
             value = int(text) if schema is int else float(_YAML_SPECIAL_FLOATS.get(text.lower(), text))
         except ValueError:
             self.fail(node, path, f"expected {_SCALAR_WORDS[schema]}, got {text!r}")
-        if schema is float and not math.isfinite(value) and text.lower() not in (".inf", "+.inf", "-.inf", "inf", "+inf", "-inf"):
+        # An infinity spelled as one goes on to the key's own range check; NaN, 1e999 and the like stop here.
+        if schema is float and not math.isfinite(value) and text.lower().lstrip("+-") not in (".inf", "inf"):
             self.fail(node, path, f"expected a finite number, got {text!r}")
 
     def _check_numbers(self, node: yaml.Node, path: str) -> None:
