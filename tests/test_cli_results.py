@@ -125,10 +125,11 @@ def test_data_show_writes_a_png(tmp_path, dataset, monkeypatch, capsys):
                  "--out", str(out)]) == 0
     png = out.read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
-    # Without --out: <split>-<index>.png in the working folder.
+    # Without --out: under runs/, named after the dataset, not loose in the working folder.
     monkeypatch.chdir(tmp_path)
     assert main(["data", "show", "--data", str(dataset)]) == 0
-    assert (tmp_path / "train-0.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "runs" / "data_show" / f"{dataset.name}-train-0.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (tmp_path / "train-0.png").exists()
     capsys.readouterr()
 
 

@@ -235,8 +235,10 @@ def test_cosine_schedule_decays_to_its_floor_and_resumes_on_the_curve():
     rates = [learning_rate(config, e, s, 10) for e in range(4) for s in range(10)]
     assert rates[0] == pytest.approx(1e-3)
     assert all(b < a for a, b in zip(rates, rates[1:]))             # strictly falling
-    assert rates[-1] == pytest.approx(1e-4, rel=0.02)               # reaches lr * final fraction
-    assert learning_rate(config, 2, 0, 10) == pytest.approx(0.55e-3)  # half way: the mid point
+    assert rates[-1] == pytest.approx(1e-4, rel=1e-9)               # the last step at lr * final fraction
+    assert all(a + b == pytest.approx(1.1e-3) for a, b in zip(rates, rates[::-1]))   # symmetric about the middle
+    two_steps = TrainConfig(data="d", out="o", epochs=2, lr=1e-3, lr_schedule="cosine", lr_final_fraction=0.1)
+    assert [learning_rate(two_steps, e, 0, 1) for e in range(2)] == pytest.approx([1e-3, 1e-4])   # short runs too
     assert learning_rate(TrainConfig(data="d", out="o", lr=3e-4), 3, 7, 10) == 3e-4
     with pytest.raises(ValueError, match="lr_schedule"):
         learning_rate(TrainConfig(data="d", out="o", lr_schedule="step"), 0, 0, 10)

@@ -188,7 +188,8 @@ def _cmd_data_show(args: argparse.Namespace) -> int:
     from usn_drake.data.dataset import load_split
     from usn_drake.app.plots import save_grid_pair_figure
 
-    out = check_output_file(args.out or f"{args.split}-{args.index}.png", ".png")
+    default = Path("runs", "data_show", f"{Path(args.data).resolve().name}-{args.split}-{args.index}.png")
+    out = check_output_file(args.out or default, ".png")
     data = load_split(Path(args.data), args.split)
     if not 0 <= args.index < len(data):
         raise UserError(f"--index {args.index}: split {args.split!r} has {len(data)} examples")
@@ -529,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="train, holdout_view or holdout_model (default: %(default)s)")
     show.add_argument("--index", type=non_negative_int, default=0,
                       help="example number in the split, from 0 (default: %(default)s)")
-    show.add_argument("--out", help="PNG path (default: <split>-<index>.png)")
+    show.add_argument("--out", help="PNG path (default: runs/data_show/<dataset folder name>-<split>-<index>.png)")
     show.set_defaults(func=_cmd_data_show)
 
     co = sub.add_parser("complete", help="complete one partial cloud: sampled shapes, mean, uncertainty, meshes")
