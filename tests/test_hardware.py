@@ -309,3 +309,66 @@ def test_cli_without_a_robot_stops_with_a_message_naming_the_channel(tmp_path, c
     assert "--hardware: Timed out without receiving any message on channel PANDA_STATUS" in err
     assert "LCM driver running" in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_the_arm_is_first_commanded_to_stay_where_it_is(default_scenario, station, rendered, tmp_path):
+    """A real Panda may stand anywhere: until the motion starts, the trial (and a run stopped
+    after the picture) commands the position it reports, never the scenario's initial one."""
+    from usn_drake.app.trial import build_trial
+    from usn_drake.app.trial_run import run_scenario
+    from usn_drake.completion.sampler import ShapeCompleter
+
+    assert not np.allclose(Q_PANDA, default_scenario.model_drivers["panda"].initial_position)
+    lcm = DrakeLcm("memq://arm_stays")
+    trial = build_trial(default_scenario, DEFAULT_SCENARIO, hardware=True, lcm=lcm,
+                        completer=ShapeCompleter.from_checkpoint("usn"))
+    fake = FakeRobot(lcm, trial.station)
+    fake.publish_panda(Q_PANDA, V_PANDA)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    fake.publish_images()
+    simulator = Simulator(trial.diagram)
+    simulator.Initialize()
+    fake.publish_panda(Q_PANDA + 0.1, V_PANDA)   # it moves after the start: the hold does not follow
+    simulator.AdvanceTo(3 * COMMAND_PERIOD)
+    lcm.HandleSubscriptions(0)
+    assert len(fake.panda_commands) >= 3
+    for msg in fake.panda_commands:
+        np.testing.assert_array_equal(msg.joint_position, Q_PANDA)
+
+    depth, color, _ = rendered
+    lcm = DrakeLcm("memq://arm_stays_perception")
+    fake = FakeRobot(lcm, build_hardware_interface(default_scenario, lcm))
+    fake.publish_panda(Q_PANDA, V_PANDA)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    fake.publish_images(depth, color, camera=default_scenario.perception.camera)
+    run_scenario(default_scenario, DEFAULT_SCENARIO, tmp_path / "run", until="perception", hardware=True, lcm=lcm)
+    lcm.HandleSubscriptions(0)
+    assert len(fake.panda_commands) >= 3
+    for msg in fake.panda_commands:
+        np.testing.assert_array_equal(msg.joint_position, Q_PANDA)
+
+
+def test_images_of_another_size_than_the_scenario_camera_are_refused(default_scenario):
+    """Turned into a cloud, they would use the wrong intrinsics without a word."""
+    lcm = DrakeLcm("memq://small_images")
+    hw = build_hardware_interface(default_scenario, lcm, first_message_timeout=kFirstMessageTimeout)
+    fake = FakeRobot(lcm, hw)
+    fake.publish_panda(Q_PANDA, V_PANDA)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    fake.publish_images()
+    cam = default_scenario.perception.camera
+    config = default_scenario.cameras[cam]
+    assert (config.width, config.height) != (320, 240)
+    lcm.Publish(hw.camera_channels[cam], _image_array(320, 240, np.full((240, 320), 0.7, np.float32),
+                                                      np.zeros((240, 320, 4), np.uint8)).encode())
+    simulator = Simulator(hw.diagram)
+    context = simulator.get_mutable_context()
+    hw.diagram.GetInputPort("panda.position").FixValue(context, Q_PANDA)
+    hw.diagram.GetInputPort("barrett.command").FixValue(context, np.zeros(4))
+    simulator.Initialize()
+    expected = (f"cameras.{cam} (depth on LCM channel DRAKE_RGBD_CAMERA_IMAGES_{cam}): the image is 320 x 240 "
+                f"pixels, the scenario's camera {config.width} x {config.height}")
+    with pytest.raises(ValueError, match=expected.replace("(", r"\(").replace(")", r"\)")):
+        hw.diagram.GetOutputPort("object_cloud").Eval(context)
+    with pytest.raises(ValueError, match="color on LCM channel"):
+        hw.diagram.GetOutputPort(f"{cam}.color_image").Eval(context)

@@ -114,6 +114,27 @@ def test_overlay_overrides_only_what_it_names(tmp_path):
     assert set(s.cameras) == {"camera_left", "camera_across"}
 
 
+def test_an_overlay_removes_a_camera_with_null(tmp_path):
+    """A rig with one camera: on hardware every camera of the scenario must publish."""
+    overlay = tmp_path / "one_camera.yaml"
+    overlay.write_text("cameras:\n  camera_across: null\nobject:\n  yaw_deg: 5.0\n")
+    s = load_scenario(DEFAULT_SCENARIO, overlay)
+    assert set(s.cameras) == {"camera_left"} and s.object.yaw_deg == 5.0
+    assert s.model_drivers["panda"].hand_model_name == "barrett"      # tagged entries came through whole
+    flow = tmp_path / "flow.yaml"
+    flow.write_text("cameras: {camera_left: null}\nperception: {camera: camera_across}\n")
+    assert set(load_scenario(DEFAULT_SCENARIO, flow).cameras) == {"camera_across"}
+    nowhere = tmp_path / "nowhere.yaml"
+    nowhere.write_text("cameras:\n  camera_top: null\n")
+    with pytest.raises(ScenarioError, match=r"nowhere.yaml: cameras.camera_top: null removes a camera, but there "
+                                            r"is none named 'camera_top' \(cameras: camera_left, camera_across\)"):
+        load_scenario(DEFAULT_SCENARIO, nowhere)
+    seen = tmp_path / "seen.yaml"
+    seen.write_text("cameras:\n  camera_left: null\n")
+    with pytest.raises(ScenarioError, match="perception.camera: no camera named 'camera_left'"):
+        load_scenario(DEFAULT_SCENARIO, seen)
+
+
 def test_mesh_file_is_relative_to_the_file_naming_it(tmp_path):
     import trimesh
 

@@ -408,3 +408,12 @@ def test_a_low_can_gets_fingertip_grasps_in_force_closure_from_a_higher_stand_of
     assert all(len(g.contacts) > 0 for g in laddered), "a grasp whose fingers close on air"
     monkeypatch.setattr(robust, "STANDOFF_LADDER", robust.STANDOFF_LADDER[:1])   # the first stand-off only
     assert sum(g.mean_epsilon > 0 for g in executable()) < in_closure
+
+
+def test_a_motion_without_a_stage_says_which_it_lacks():
+    """A motion made elsewhere (another planner, a test) may lack one: the monitor's lookup names it."""
+    motion = _motion()
+    motion.stages = [s for s in motion.stages if s.name != "close"]
+    with pytest.raises(KeyError, match=r"no 'close' stage \(its stages: reach, approach, lift, return, rotate\)"):
+        motion.stage("close")
+    assert motion.stage("lift").name == "lift"

@@ -5,6 +5,7 @@
     ShapeCompletionSystem ─shape_estimate─> MotionPlannerSystem   (the mean shape: an obstacle)
     MotionPlannerSystem ─plan─> ArmTrajectorySource ─> station.panda.position
                               ─> HandScheduleSource ─> station.barrett.command
+    station.panda.position_measured ─> ArmTrajectorySource   (held from the start until the motion)
                               ─> OutcomeMonitor <─ station.body_poses (simulation only)
 
 The picture is taken after ``perception.settle_time``; the completion, the
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -47,12 +49,20 @@ def load_completer(scenario: Scenario):
 
 
 def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=None, completer=None,
-                hardware: bool = False, lcm=None) -> TrialDiagram:
+                hardware: bool = False, lcm=None, arm_source: Callable | None = None,
+                hand_source: Callable | None = None) -> TrialDiagram:
     """The station plus the trial's systems, wired by port name.
 
     With ``hardware`` the station is the LCM hardware interface (``station.hardware``): the
     same ports, real drivers behind them; the outcome monitor, which needs ground truth, is
-    left out (``monitor`` is None) and so is the ``oracle`` completion."""
+    left out (``monitor`` is None) and so is the ``oracle`` completion.
+
+    ``arm_source`` / ``hand_source`` replace the systems that turn the plan into the drivers'
+    commands (``trajectory_sources``; e.g. another arm controller): each is called with the
+    scenario's driver (``PandaDriver`` / ``BarrettDriver``) and returns a LeafSystem (or Diagram)
+    with an input ``plan`` and an output named as the station's command input
+    (``panda.position`` / ``barrett.command``, ``ports.driver_port_names``). Its other inputs
+    are wired from the station's outputs of the same names (``panda.state_estimated``, ...)."""
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
@@ -98,9 +108,12 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
         lambda mesh: make_robot_plant(scenario, arm_name, mesh), t, seed=scenario.random_seed))
     arm_driver: PandaDriver = scenario.model_drivers[arm_name]
     hand_driver: BarrettDriver = scenario.model_drivers[hand_name]
-    arm_source = builder.AddNamedSystem("arm_trajectory", ArmTrajectorySource(arm_driver.initial_position))
-    hand_source = builder.AddNamedSystem("hand_schedule", HandScheduleSource(
-        np.array([hand_driver.initial_spread, 0.0, 0.0, 0.0])))
+    # The arm holds where it is measured at the start (on hardware it may stand anywhere).
+    arm_system = (arm_source or (lambda driver: ArmTrajectorySource(model_name=arm_name)))(arm_driver)
+    hand_system = (hand_source or (lambda driver: HandScheduleSource(
+        np.array([driver.initial_spread, 0.0, 0.0, 0.0]), model_name=hand_name)))(hand_driver)
+    arm_source = builder.AddNamedSystem("arm_trajectory", arm_system)
+    hand_source = builder.AddNamedSystem("hand_schedule", hand_system)
 
     monitor = None
     if not hardware:
@@ -117,10 +130,8 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     builder.Connect(completion.GetOutputPort("shape_estimate"), planner.GetInputPort("shape_estimate"))
     builder.Connect(selector.GetOutputPort("grasps"), planner.GetInputPort("grasps"))
     builder.Connect(s.GetOutputPort(arm_ports.position_measured), planner.GetInputPort("panda.position_measured"))
-    for system in (arm_source, hand_source):
-        builder.Connect(planner.GetOutputPort("plan"), system.GetInputPort("plan"))
-    builder.Connect(arm_source.get_output_port(), s.GetInputPort(arm_ports.command))
-    builder.Connect(hand_source.get_output_port(), s.GetInputPort(hand_ports.command))
+    for system, command in ((arm_source, arm_ports.command), (hand_source, hand_ports.command)):
+        _connect_command_source(builder, planner, system, s, command)
     palm_logger = None
     if monitor is not None:
         builder.Connect(planner.GetOutputPort("plan"), monitor.GetInputPort("plan"))
@@ -136,6 +147,66 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     diagram.set_name("usn_drake_trial")
     return TrialDiagram(diagram, station, completion, selector, planner, monitor, arm_source, hand_source,
                         palm_logger)
+
+
+def build_hold_still(station, scenario: Scenario):
+    """The station alone with its drivers holding still (``run --until perception``): the arm where
+    it is measured at the start, the hand at its initial command; the same sources as the trial's,
+    with no plan. Exports the station's ``object_cloud`` and ``camera_pose``."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantValueSource
+
+    from usn_drake.station import ports
+    from usn_drake.systems.trajectory_sources import ArmTrajectorySource, HandScheduleSource
+
+    builder = DiagramBuilder()
+    s = builder.AddNamedSystem("station", station.diagram)
+    no_plan = builder.AddNamedSystem("no_plan", ConstantValueSource(AbstractValue.Make(None)))
+    for name, driver in scenario.model_drivers.items():
+        names = ports.driver_port_names(name, driver)
+        if isinstance(driver, PandaDriver):
+            source = builder.AddNamedSystem(f"{name}_hold", ArmTrajectorySource(model_name=name))
+            builder.Connect(s.GetOutputPort(names.position_measured), source.GetInputPort(names.position_measured))
+        else:
+            source = builder.AddNamedSystem(f"{name}_hold", HandScheduleSource(
+                np.array([driver.initial_spread, 0.0, 0.0, 0.0]), model_name=name))
+        builder.Connect(no_plan.get_output_port(), source.GetInputPort("plan"))
+        builder.Connect(source.GetOutputPort(names.command), s.GetInputPort(names.command))
+    for name in ("object_cloud", "camera_pose"):
+        builder.ExportOutput(s.GetOutputPort(name), name)
+    diagram = builder.Build()
+    diagram.set_name("usn_drake_hold_still")
+    return diagram
+
+
+def _connect_command_source(builder, planner, system, station, command: str) -> None:
+    """Wire a command source: ``plan`` from the planner, its output ``command`` to the station's
+    input of that name, every other input from the station's output of its name."""
+    role = f"the {system.get_name()} system ({type(system).__name__})"
+    inputs = [system.get_input_port(i).get_name() for i in range(system.num_input_ports())]
+    if "plan" not in inputs:
+        raise ValueError(f"{role} has no input port 'plan' (its inputs: {', '.join(inputs) or 'none'})")
+    if not system.HasOutputPort(command):
+        outputs = [system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
+        raise ValueError(f"{role} has no output port {command!r} for the station's command input "
+                         f"(its outputs: {', '.join(outputs) or 'none'})")
+    builder.Connect(planner.GetOutputPort("plan"), system.GetInputPort("plan"))
+    builder.Connect(system.GetOutputPort(command), station.GetInputPort(command))
+    for name in inputs:
+        if name == "plan":
+            continue
+        if not station.HasOutputPort(name):
+            available = [station.get_output_port(i).get_name() for i in range(station.num_output_ports())]
+            raise ValueError(f"{role}: input {name!r} matches no station output (the station's outputs: "
+                             f"{', '.join(available)})")
+        builder.Connect(station.GetOutputPort(name), system.GetInputPort(name))
+
+
+def source_names(trial: TrialDiagram) -> dict[str, str]:
+    """The classes of the trial's command sources (``module.Class``), for the run's records."""
+    return {name: f"{type(system).__module__}.{type(system).__qualname__}"
+            for name, system in (("arm_trajectory", trial.arm_source), ("hand_schedule", trial.hand_source))}
 
 
 def _driver_names(scenario: Scenario) -> tuple[str, str]:

@@ -28,10 +28,11 @@ import trimesh
 
 from usn_drake.app.machine import machine_info
 from usn_drake.app.plots import save_perception_figure
+from usn_drake.app.trial import source_names
 from usn_drake.geometry.cloud_io import ply_with_frame
 from usn_drake.fileio import (OutputError, ResultFolder, check_output_file, check_output_folder, write_atomically,
                               write_json, write_with)
-from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, object_display_name
+from usn_drake.station.scenario import Scenario, object_display_name
 
 STAGES = ("perception", "completion", "grasp_selection", "motion_planning", "execution")
 PLAN_WAIT = 1.0          # s of simulated time allowed for the three planning events to run
@@ -75,7 +76,8 @@ def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
 
 def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, until: str | None = None,
                  html: Path | None = None, meshcat=None, progress=None, completer=None,
-                 hardware: bool = False, lcm=None, overlays: tuple[Path, ...] = (), changes: str = "") -> RunResult:
+                 hardware: bool = False, lcm=None, overlays: tuple[Path, ...] = (), changes: str = "",
+                 arm_source=None, hand_source=None) -> RunResult:
     """Run ``scenario`` up to the stage ``until`` (default: the whole trial).
 
     The result folder keeps the scenario as run, every overlay applied (``scenario.yaml``: give it
@@ -85,7 +87,10 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
 
     With ``hardware`` the same trial diagram drives the real robot through the LCM hardware
     interface, in real time; nothing there knows the object's true pose, so the outcome is
-    left to the operator (``status`` "executed")."""
+    left to the operator (``status`` "executed").
+
+    ``arm_source`` / ``hand_source``: another controller in place of the plan players
+    (``trial.build_trial``); ``summary.json`` names the classes used (``command_sources``)."""
     from pydrake.geometry import Meshcat, Rgba
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
@@ -110,19 +115,19 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
 
         say("building the trial diagram (station, completion, grasp selection, motion planning, monitor)")
         trial = build_trial(scenario, scenario_path, meshcat=meshcat, completer=completer, hardware=hardware,
-                            lcm=lcm)
+                            lcm=lcm, arm_source=arm_source, hand_source=hand_source)
         diagram, station = trial.diagram, trial.station
     else:
         from usn_drake.station.hardware import make_station
 
+        from usn_drake.app.trial import build_hold_still
+
         trial, station = None, make_station(scenario, scenario_path, meshcat=meshcat, hardware=hardware,
                                             **({"lcm": lcm} if hardware else {}))
-        diagram = station.diagram
+        diagram = build_hold_still(station, scenario)
     simulator = Simulator(diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     context = simulator.get_mutable_context()
-    if not full:
-        _hold_initial_commands(diagram, context, scenario)
     simulator.Initialize()
     timings["build"] = time.perf_counter() - t
     if hardware or (meshcat is not None and html is None):
@@ -136,8 +141,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     simulator.AdvanceTo(p.settle_time)
     cloud = diagram.GetOutputPort("object_cloud").Eval(context)
     points_W = np.asarray(cloud.xyzs().T, dtype=float)
-    color, depth = _perception_images(station.diagram, station.diagram.GetMyContextFromRoot(context)
-                                      if full else context, scenario)
+    color, depth = _perception_images(station.diagram, station.diagram.GetMyContextFromRoot(context), scenario)
     timings["perception"] = time.perf_counter() - t
     X_WO_picture = _object_pose(station, context)
     _check_points(points_W, scenario)
@@ -185,6 +189,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
             **({"scenario_changes": changes} if changes else {}),
             "stages_run": ["perception"] if not full else list(STAGES[:-1]) if until == "planning" else list(STAGES),
             "hardware": hardware,
+            **({"command_sources": source_names(trial)} if trial is not None else {}),
             "object": {**_object_summary(station, scenario, context),
                        **({"X_WO_at_picture": X_WO_picture.tolist()} if X_WO_picture is not None else {})},
             "perception": {
@@ -266,15 +271,16 @@ def _object_summary(station, scenario: Scenario, context) -> dict:
             "X_WO_final": X_WO_final.tolist(), "bounds_object_frame": m.bounds.tolist()}
 
 
-def _hold_initial_commands(diagram, context, scenario: Scenario) -> None:
-    from usn_drake.station import ports
+def play_in_real_time(simulator, end: float) -> None:
+    """Advance to ``end``, paced from now if the simulator runs at a target real-time rate.
 
-    for name, driver in scenario.model_drivers.items():
-        port = diagram.GetInputPort(ports.driver_port_names(name, driver).command)
-        if isinstance(driver, PandaDriver):
-            port.FixValue(context, np.asarray(driver.initial_position))
-        elif isinstance(driver, BarrettDriver):
-            port.FixValue(context, np.array([driver.initial_spread, 0.0, 0.0, 0.0]))
+    Drake paces against the wall clock since the last ``ResetStatistics``. The completion,
+    grasp ranking and motion planning events block it for seconds; without a reset the
+    simulator would then race to catch up, and the robot would be sent the motion many
+    times faster than planned."""
+    if simulator.get_target_realtime_rate() > 0:
+        simulator.ResetStatistics()
+    simulator.AdvanceTo(end)
 
 
 def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, points_W: np.ndarray, say,
@@ -309,7 +315,7 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         end = plan.start_time + plan.motion.duration + 2 * MONITOR_PERIOD
         sim_seconds = end - context.get_time()
         try:
-            simulator.AdvanceTo(end)
+            play_in_real_time(simulator, end)
         except (RuntimeError, SystemExit) as exc:
             # The physics went non-finite (seen once, the hammer in E3); pydrake raises a C++
             # failure inside a Python system as SystemExit. A failed trial, not a dead run.

@@ -69,7 +69,12 @@ class GraspMotion:
         return self.stages[-1].end
 
     def stage(self, name: str) -> Stage:
-        return next(s for s in self.stages if s.name == name)
+        """The stage called ``name``; a KeyError naming the stages there are when it has none (a
+        motion built elsewhere, e.g. for a test or another controller, may lack one)."""
+        for s in self.stages:
+            if s.name == name:
+                return s
+        raise KeyError(f"the motion has no {name!r} stage (its stages: {', '.join(s.name for s in self.stages)})")
 
 
 def hand_positions(spread: float, flexion: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:

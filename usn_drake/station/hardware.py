@@ -52,7 +52,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig, LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import Multiplexer
-from pydrake.systems.sensors import LcmImageArrayToImages
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U, LcmImageArrayToImages
 
 from usn_drake.station import ports
 from usn_drake.station.builder import (Station, _add_models, _add_perception, build_station, camera_pose_in_world,
@@ -60,6 +60,7 @@ from usn_drake.station.builder import (Station, _add_models, _add_perception, bu
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
 from usn_drake.systems.barrett_lcm import (BARRETT_COMMAND_CHANNEL, BARRETT_STATUS_CHANNEL, BarrettCommandSender,
                                            BarrettStatusReceiver)
+from usn_drake.systems.perception import ImageSizeCheck
 
 PANDA_COMMAND_CHANNEL = "PANDA_COMMAND"
 PANDA_STATUS_CHANNEL = "PANDA_STATUS"
@@ -219,11 +220,16 @@ def _apply_camera_configs_interface(builder: DiagramBuilder, scenario: Scenario,
             wait_for_message_on_initialization_timeout=timeout))
         decoder = builder.AddNamedSystem(f"{cam_name}.image_decoder", LcmImageArrayToImages())
         builder.Connect(subscriber.get_output_port(), decoder.image_array_t_input_port())
-        if cam.depth:
-            builder.ExportOutput(decoder.depth_image_output_port(), f"{cam_name}.depth_image")
-            depth_ports[cam_name] = decoder.depth_image_output_port()
-        if cam.rgb:
-            builder.ExportOutput(decoder.color_image_output_port(), f"{cam_name}.color_image")
+        for kind, wanted, image_type, port in (("depth", cam.depth, ImageDepth32F, decoder.depth_image_output_port()),
+                                               ("color", cam.rgb, ImageRgba8U, decoder.color_image_output_port())):
+            if not wanted:
+                continue
+            check = builder.AddNamedSystem(f"{cam_name}.{kind}_size_check", ImageSizeCheck(
+                image_type, cam.width, cam.height, f"{key} ({kind} on LCM channel {channel})"))
+            builder.Connect(port, check.get_input_port())
+            builder.ExportOutput(check.get_output_port(), f"{cam_name}.{kind}_image")
+            if kind == "depth":
+                depth_ports[cam_name] = check.get_output_port()
         X_WC[cam_name] = camera_pose_in_world(cam_name, cam)
         channels[cam_name] = channel
     return X_WC, channels, depth_ports

@@ -243,10 +243,16 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
             raise ScenarioError(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
         check_yaml_against_schema(text, Scenario, path, child_name=scenario_name)
         origins.record(text, path, scenario_name)
+        text, removed = _without_removed_cameras(text, scenario_name)
         try:
             scenario = yaml_load_typed(schema=Scenario, data=text, child_name=scenario_name, defaults=scenario)
         except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
             raise ScenarioError(f"{path}: {exc}") from None
+        for name in removed:
+            if name not in scenario.cameras:
+                raise ScenarioError(f"{path}: cameras.{name}: null removes a camera, but there is none named "
+                                    f"{name!r} (cameras: {', '.join(scenario.cameras) or 'none'})")
+            del scenario.cameras[name]
         mesh = scenario.object.mesh_file
         if mesh and not Path(mesh).is_absolute():  # relative to the file that names it
             scenario.object.mesh_file = absolute_path(path.parent / mesh)   # a link keeps its name (and type)
@@ -261,6 +267,26 @@ def load_scenario(*filenames: "str | Path", scenario_name: "str | None" = None) 
             o.name = ""
     validate_scenario(scenario, origins)
     return scenario
+
+
+def _without_removed_cameras(text: str, child_name: "str | None") -> tuple[str, list[str]]:
+    """An overlay's ``cameras: {<name>: null}`` entries, which remove that camera (e.g. for a rig
+    with fewer cameras: on hardware every camera of the scenario must publish), and the text
+    without them for the typed loader (unchanged when there are none)."""
+    import yaml
+
+    def entries(node, key):
+        return next((v for k, v in node.value if k.value == key), None) if isinstance(node, yaml.MappingNode) else None
+
+    document = yaml.compose(text, Loader=yaml.SafeLoader)    # nodes keep the tags (!PandaDriver, ...)
+    cameras = entries(document if child_name is None else entries(document, child_name), "cameras")
+    if not isinstance(cameras, yaml.MappingNode):
+        return text, []
+    removed = [k.value for k, v in cameras.value if isinstance(v, yaml.ScalarNode) and v.tag.endswith(":null")]
+    if not removed:
+        return text, []
+    cameras.value = [(k, v) for k, v in cameras.value if k.value not in removed]
+    return yaml.serialize(document), removed
 
 
 class KeyOrigins:

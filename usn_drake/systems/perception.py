@@ -31,3 +31,23 @@ class ObjectCloudSegmenter(LeafSystem):
         out = PointCloud(len(pts), Fields(BaseField.kXYZs))
         out.mutable_xyzs()[:] = pts.T
         output.set_value(out)
+
+
+class ImageSizeCheck(LeafSystem):
+    """Input ``image`` -> output ``image``, the same, once its size is the camera's.
+
+    On hardware the images come over LCM from whatever camera is there; a size other than the
+    scenario's would be turned into a cloud with the wrong intrinsics, silently."""
+
+    def __init__(self, image_type: type, width: int, height: int, what: str):
+        super().__init__()
+        self._size, self._what = (int(width), int(height)), what
+        self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(image_type()))
+        self.DeclareAbstractOutputPort("image", lambda: AbstractValue.Make(image_type()), self._calc)
+
+    def _calc(self, context, output) -> None:
+        image = self._image.Eval(context)
+        if (image.width(), image.height()) != self._size:
+            raise ValueError(f"{self._what}: the image is {image.width()} x {image.height()} pixels, the scenario's "
+                             f"camera {self._size[0]} x {self._size[1]} (width x height)")
+        output.set_value(image)
