@@ -460,8 +460,12 @@ def test_benchmarks_end_to_end_algorithm1_is_the_planner_from_the_cloud():
     mesh.apply_translation([0.55, 0.0, 0.0])
     X_WC = look_at([0.55, 0.65, 0.40], [0.55, 0.0, 0.05])
     view = render_partial_view(mesh, X_WC)
-    out = _algorithm1_end_to_end(ShapeCompleter.from_checkpoint("usn"), view.points_W, X_WC, 2, 24)
+    out = _algorithm1_end_to_end(ShapeCompleter.from_checkpoint("usn"), view.points_W, X_WC, 2, 24, repeats=3)
     assert out["grasps"] > 0 and 0 < out["pairs_closed"] <= 24 * 2
+    # The median of three runs, and every run's total.
+    assert out["runs"] == 3 and out["run_totals_s"] == sorted(out["run_totals_s"])
+    assert out["total_s"] == out["run_totals_s"][1]
+    assert out["runs_meeting_target"] == sum(t <= 2.0 for t in out["run_totals_s"])
     parts = ("completion_s", "signed_distance_s", "closure_s", "epsilon_bounds_s", "quality_s", "volume_of_kept_s")
     assert all(out[p] > 0 for p in parts) and sum(out[p] for p in parts) <= out["total_s"] + 1e-3
     assert out["meets_target"] == (out["total_s"] <= out["target_s"] == 2.0)

@@ -420,7 +420,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     elif args.what == "completion":
         result = bench.bench_completion(repeats=args.repeats)
     elif args.what == "grasping":
-        result = bench.bench_grasping()
+        result = bench.bench_grasping(repeats=args.repeats)
     elif args.what == "fidelity":
         from usn_drake.app.fidelity import DEFAULT_OBJECTS, DEFAULT_POSES, bench_fidelity
 
@@ -642,7 +642,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"),
                        help="station, trial: the scenario benchmarked (default: scenarios/default.yaml)")
     bench.add_argument("--repeats", type=positive_int, default=5,
-                       help="station, meshing, completion: timed repeats, the best reported (default 5)")
+                       help="station, meshing, completion: timed repeats, the best reported; grasping: runs of "
+                       "Algorithm 1 end to end, the median reported (default 5)")
     bench.add_argument("--out", help="also write the JSON here")
     bench.add_argument("--no-sweep", action="store_true",
                        help="trial: only the default trial (not the 5 yaws x 2 viewpoints x usn/oracle sweep)")

@@ -176,14 +176,15 @@ def bench_completion(samples: int = 20, repeats: int = 3, checkpoint: Path | Non
 
 
 def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | None = None,
-                   reference_pairs: int = 300) -> dict:
+                   reference_pairs: int = 300, repeats: int = 5) -> dict:
     """Closure and epsilon of ``candidates`` x ``samples`` (target 2 s on 2 cores): Algorithm 1
     on USN samples of the station's mustard-bottle view.
 
     Also measured in the same run: the volumes of the 20 kept grasps and of every
     pair (what ranking by volume costs), qhull on a random subset of the pairs
     (the reference for both errors, and the cost of the old all-qhull path), and
-    Algorithm 1 end to end from the cloud (``algorithm1_end_to_end``, target 2 s)."""
+    Algorithm 1 end to end from the cloud (``algorithm1_end_to_end``, target 2 s: the median
+    of ``repeats`` runs)."""
     import numpy as np
 
     from usn_drake.completion.sampler import ShapeCompleter
@@ -236,7 +237,7 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
         errors.append(abs(ref.epsilon - scores.epsilon[c, s]))
         volume_errors.append(abs(ref.volume - all_volumes[c, s]) / max(ref.volume, 1e-12))
     qhull_per_pair = (time.perf_counter() - t) / len(pick)
-    end_to_end = _algorithm1_end_to_end(completer, view.points_W, X_WC, samples, candidates)
+    end_to_end = _algorithm1_end_to_end(completer, view.points_W, X_WC, samples, candidates, repeats)
     pairs = len(cands) * samples
     total = t_close + t_eps
     return {"benchmark": "grasping", "candidates": len(cands), "samples": samples, "pairs": pairs,
@@ -256,11 +257,22 @@ def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | 
             "machine": machine_info()}
 
 
-def _algorithm1_end_to_end(completer, points_W, X_WC, samples: int, candidates: int) -> dict:
-    """Algorithm 1 once more from the cloud, with the kernels and the network already loaded (what
-    every grasp after the first costs in a process): completion, signed distances of the mean and
-    the samples, closure on both, epsilon, volumes of the kept grasps. Target 2 s (issue 10); the
-    first call in a fresh process adds numba's start, about 0.3 s (``usn-drake grasp``)."""
+def _algorithm1_end_to_end(completer, points_W, X_WC, samples: int, candidates: int, repeats: int = 1) -> dict:
+    """Algorithm 1 from the cloud ``repeats`` times, with the kernels and the network already
+    loaded (what every grasp after the first costs in a process): completion, signed distances of
+    the mean and the samples, closure on both, epsilon, volumes of the kept grasps. Target 2 s
+    (issue 10); the first call in a fresh process adds numba's start, about 0.3 s (``usn-drake
+    grasp``). Reports the median run (its parts, and whether it meets the target) and every run's
+    total: on a shared machine one run says little."""
+    runs = sorted((_algorithm1_once(completer, points_W, X_WC, samples, candidates) for _ in range(repeats)),
+                  key=lambda run: run["total_s"])
+    median = runs[(len(runs) - 1) // 2]
+    totals = [run["total_s"] for run in runs]
+    return {**median, "runs": len(runs), "run_totals_s": totals,
+            "runs_meeting_target": sum(t <= median["target_s"] for t in totals)}
+
+
+def _algorithm1_once(completer, points_W, X_WC, samples: int, candidates: int) -> dict:
     from usn_drake.grasping.planner import DEFAULT_TOP, default_candidates, plan_grasps
     from usn_drake.grasping.robust import sdfs_from_samples
     from usn_drake.grasping.sdf import occupied_bounds
@@ -379,7 +391,7 @@ def bench_all(scenario: Path, repeats: int = 5, sweep: bool = True, fidelity_obj
         "data": bench_data,
         "meshing": lambda: bench_meshing(repeats=repeats),
         "completion": lambda: bench_completion(repeats=repeats),
-        "grasping": bench_grasping,
+        "grasping": lambda: bench_grasping(repeats=repeats),
         "trial": lambda: bench_trial(scenario, sweep=sweep, progress=progress is not None),
     }
 
