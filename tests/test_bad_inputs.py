@@ -74,6 +74,10 @@ CASES = [
     case("run-out-holds-scenario", "run {d}/scen_in/s.yaml --out {d}/scen_in --quiet", "scen_in",
          "holds the input"),
     case("run-html-png", f"run {BASE} --out {{d}}/new_run --html {{d}}/x.png --quiet", "x.png", ".html"),
+    case("run-timeout-without-hardware", f"run {BASE} --out {{d}}/new_run --first-message-timeout 2 --quiet",
+         "--first-message-timeout", "only with --hardware"),
+    case("run-timeout-zero", f"run {BASE} --out {{d}}/new_run --hardware --first-message-timeout 0 --quiet",
+         "--first-message-timeout", "above 0"),
     case("objects-extra-argument", "objects extra", "unrecognized arguments: extra"),
     # --- data make ---------------------------------------------------------------------------
     case("make-out-is-a-file", "data make --out {d}/a_file.txt", "a_file.txt", "not a folder"),

@@ -16,7 +16,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, TrajectorySource, ZeroOrderHold
 from pydrake.trajectories import PiecewisePolynomial
 
-from usn_drake.app.trial import build_trial, source_names
+from usn_drake.app.trial import build_trial
 from usn_drake.app.trial_run import play_in_real_time
 from usn_drake.systems.trajectory_sources import ArmTrajectorySource, PlanPlayer
 
@@ -45,6 +45,17 @@ def test_arm_source_holds_where_the_arm_was_measured_at_the_start():
         PlanPlayer(7, "x")
 
 
+def test_arm_source_refuses_to_command_before_it_has_latched_a_measurement():
+    """Without Simulator.Initialize the latch has not run: the output says so instead of
+    commanding the arm to all-zero joint angles."""
+    arm = ArmTrajectorySource()
+    context = arm.CreateDefaultContext()
+    arm.GetInputPort("plan").FixValue(context, None)
+    arm.GetInputPort("panda.position_measured").FixValue(context, Q0)
+    with pytest.raises(RuntimeError, match=r"no measured position latched yet; run Simulator.Initialize\(\)"):
+        arm.GetOutputPort("panda.position").Eval(context)
+
+
 def test_play_in_real_time_paces_the_motion_from_its_start():
     """Planning blocks the wall clock for 0.4 s; the next 0.3 s of simulated motion must still
     take 0.3 s of wall time, not be raced through to catch up."""
@@ -68,13 +79,12 @@ def test_play_in_real_time_paces_the_motion_from_its_start():
 
 
 class FilteredArm(PlanPlayer):
-    """Another arm controller: the plan through a first-order filter, with the arm's state as a
-    second input (wired by its name from the station)."""
+    """Another arm controller as a user would start one: the plan player's rule with the arm's
+    state as a second input (wired by its name from the station), which a feedback law would read."""
 
-    def __init__(self, tau: float = 0.03):
+    def __init__(self):
         super().__init__(7, "panda.position", measured_port="panda.position_measured")
         self.DeclareVectorInputPort("panda.state_estimated", 14)
-        self.tau = tau
 
     def trajectory(self, motion):
         return motion.arm
@@ -118,8 +128,10 @@ def test_build_trial_takes_another_arm_source_and_wires_it_by_port_name(default_
     arm_context = trial.arm_source.GetMyContextFromRoot(context)
     np.testing.assert_array_equal(trial.arm_source.GetInputPort("panda.state_estimated").Eval(arm_context),
                                   trial.station.diagram.GetOutputPort("panda.state_estimated").Eval(station_context))
-    assert source_names(trial) == {"arm_trajectory": "test_command_sources.FilteredArm",
-                                   "hand_schedule": "usn_drake.systems.trajectory_sources.HandScheduleSource"}
+    assert trial.command_sources == {
+        "arm_trajectory": "test_command_sources.FilteredArm (made by test_command_sources."
+                          "test_build_trial_takes_another_arm_source_and_wires_it_by_port_name.<locals>.factory)",
+        "hand_schedule": "usn_drake.systems.trajectory_sources.HandScheduleSource"}
 
 
 @pytest.mark.parametrize("source,message", [
@@ -150,5 +162,9 @@ def test_a_run_with_another_arm_source_says_so(tmp_path):
     result = run_scenario(scenario, DEFAULT_SCENARIO, tmp_path / "run", until="planning",
                           arm_source=lambda driver: FilteredArm())
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["command_sources"]["arm_trajectory"] == "test_command_sources.FilteredArm"
+    assert summary["command_sources"]["arm_trajectory"].startswith("test_command_sources.FilteredArm (made by ")
     assert result.summary["command_sources"] == summary["command_sources"]
+    # Stopped after the picture, the run holds still through the same sources, and says so.
+    held = run_scenario(scenario, DEFAULT_SCENARIO, tmp_path / "held", until="perception",
+                        arm_source=lambda driver: FilteredArm())
+    assert held.summary["command_sources"] == summary["command_sources"]

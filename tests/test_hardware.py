@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from drake import (lcmt_allegro_command, lcmt_allegro_status, lcmt_header, lcmt_image, lcmt_image_array,
                    lcmt_panda_command, lcmt_panda_status)
+from pydrake.common.value import AbstractValue
 from pydrake.lcm import DrakeLcm, DrakeLcmParams
 from pydrake.manipulation import PandaControlMode
 from pydrake.systems.analysis import Simulator
@@ -23,6 +24,7 @@ from usn_drake.station.hardware import (COMMAND_PERIOD, DriverChannels, Hardware
                                         make_station)
 from usn_drake.station.scenario import ScenarioError, validate_scenario
 from usn_drake.systems.barrett_lcm import BarrettStatusReceiver
+from usn_drake.systems.perception import ImageSizeCheck, ImageSizeMismatch
 
 from conftest import DEFAULT_SCENARIO, fixed_context
 
@@ -91,10 +93,12 @@ class FakeRobot:
     with known values (the layout written out here, independently of the interface's code) and
     records every command it receives."""
 
-    def __init__(self, lcm: DrakeLcm, hw: HardwareInterface):
+    def __init__(self, lcm: DrakeLcm, hw: HardwareInterface, record_commands: bool = True):
         self.lcm, self.hw = lcm, hw
         self.panda_commands: list[lcmt_panda_command] = []
         self.barrett_commands: list[lcmt_allegro_command] = []
+        if not record_commands:     # see test_on_hardware_the_commands_keep_flowing_while_the_trial_plans
+            return
         lcm.Subscribe(hw.channels["panda"].command, lambda data: self.panda_commands.append(
             lcmt_panda_command.decode(data)))
         lcm.Subscribe(hw.channels["barrett"].command, lambda data: self.barrett_commands.append(
@@ -296,19 +300,65 @@ def test_channels_buses_and_one_entry_for_both_twins(default_scenario, station):
 
 
 def test_cli_without_a_robot_stops_with_a_message_naming_the_channel(tmp_path, capsys):
-    """`run --hardware` with nothing on the bus: after Drake's first-message wait (10 s), a user
-    error naming the silent channel and what to check, exit 2, no traceback, no result folder."""
+    """`run --hardware` with nothing on the bus: after the first-message wait (10 s by default,
+    0.5 s asked here), a user error naming the silent channel and what to check, exit 2, no
+    traceback, no result folder."""
     from usn_drake.cli import main
 
     silent = tmp_path / "silent_bus.yaml"
     silent.write_text("lcm_buses:\n  default:\n    lcm_url: memq://nobody_here\n")
     out = tmp_path / "o"
+    start = time.monotonic()
     assert main(["run", str(DEFAULT_SCENARIO), str(silent), "--hardware", "--until", "perception",
-                 "--out", str(out), "--quiet"]) == 2
+                 "--first-message-timeout", str(kFirstMessageTimeout), "--out", str(out), "--quiet"]) == 2
+    assert time.monotonic() - start < 8.0    # the default 10 s would not be done yet
     err = capsys.readouterr().err
     assert "--hardware: Timed out without receiving any message on channel PANDA_STATUS" in err
     assert "LCM driver running" in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_first_message_timeout_is_refused_without_hardware(default_scenario, tmp_path):
+    """A simulation waits for no message: the option would be ignored without a word."""
+    from usn_drake.app.trial_run import run_scenario
+
+    with pytest.raises(ValueError, match="first_message_timeout applies to the hardware interface only"):
+        run_scenario(default_scenario, DEFAULT_SCENARIO, tmp_path / "run", until="perception",
+                     first_message_timeout=1.0)
+    assert not (tmp_path / "run").exists()
+
+
+def test_cli_reports_an_image_of_the_wrong_size_as_a_user_error(tmp_path, capsys, monkeypatch):
+    """The size check runs deep in the diagram; at the command line it is a message naming the
+    camera and both sizes, exit 2, no traceback (the check itself is tested below)."""
+    import usn_drake.app.trial_run as trial_run
+    from usn_drake.cli import main
+
+    def camera_of_another_size(*args, **kwargs):
+        raise ImageSizeMismatch("cameras.cam (depth on LCM channel X): the image is 320 x 240 pixels, the "
+                                "scenario's camera 640 x 480 (width x height)")
+
+    monkeypatch.setattr(trial_run, "run_scenario", camera_of_another_size)
+    out = tmp_path / "o"
+    assert main(["run", str(DEFAULT_SCENARIO), "--hardware", "--until", "perception", "--out", str(out),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--hardware: cameras.cam (depth on LCM channel X): the image is 320 x 240 pixels" in err
+    assert "Traceback" not in err
+
+
+def test_a_message_without_an_image_of_a_kind_says_so():
+    """An LCM image array without a depth (or colour) image decodes to 0 x 0 pixels: the error says
+    the image is missing rather than that it is 0 x 0."""
+    from pydrake.systems.sensors import ImageDepth32F
+
+    check = ImageSizeCheck(ImageDepth32F, 640, 480, "cameras.cam (depth)")
+    context = check.CreateDefaultContext()
+    check.get_input_port().FixValue(context, ImageDepth32F())
+    with pytest.raises(ImageSizeMismatch, match=r"cameras.cam \(depth\): the message holds no image of this kind"):
+        check.get_output_port().Eval(context)
+    check.get_input_port().FixValue(context, ImageDepth32F(640, 480))
+    assert check.get_output_port().Eval(context).width() == 640
 
 
 def test_the_arm_is_first_commanded_to_stay_where_it_is(default_scenario, station, rendered, tmp_path):
@@ -368,7 +418,45 @@ def test_images_of_another_size_than_the_scenario_camera_are_refused(default_sce
     simulator.Initialize()
     expected = (f"cameras.{cam} (depth on LCM channel DRAKE_RGBD_CAMERA_IMAGES_{cam}): the image is 320 x 240 "
                 f"pixels, the scenario's camera {config.width} x {config.height}")
-    with pytest.raises(ValueError, match=expected.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ImageSizeMismatch, match=expected.replace("(", r"\(").replace(")", r"\)")):
         hw.diagram.GetOutputPort("object_cloud").Eval(context)
-    with pytest.raises(ValueError, match="color on LCM channel"):
+    with pytest.raises(ImageSizeMismatch, match="color on LCM channel"):
         hw.diagram.GetOutputPort(f"{cam}.color_image").Eval(context)
+
+
+def test_on_hardware_the_commands_keep_flowing_while_the_trial_plans(default_scenario, rendered, tmp_path):
+    """Completion, ranking and motion planning take seconds: on hardware they run beside the
+    diagram, which keeps stepping (and commanding the arm to hold) in real time meanwhile; the
+    motion starts once its plan is ready. (In the events themselves, as in simulation, simulated
+    time would not move and no command would go out until the plan was made.)
+
+    The commands are counted by Drake's LcmSubscriberSystem, not by a Python handler on the bus:
+    Drake calls those from inside AdvanceTo with Python's lock released, and with the planning
+    threads running that corrupted memory (4 of 10 runs crashed; 0 of 12 without such a handler)."""
+    from pydrake.systems.lcm import LcmSubscriberSystem
+
+    from usn_drake.app.trial_run import run_scenario
+
+    depth, color, _ = rendered
+    lcm = DrakeLcm("memq://keeps_flowing")
+    hw = build_hardware_interface(default_scenario, lcm)
+    fake = FakeRobot(lcm, hw, record_commands=False)
+    commands = LcmSubscriberSystem.Make(hw.channels["panda"].command, lcmt_panda_command, lcm)
+    fake.publish_panda(Q_PANDA, V_PANDA)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    fake.publish_images(depth, color, camera=default_scenario.perception.camera)
+    start = time.monotonic()
+    run = run_scenario(default_scenario, DEFAULT_SCENARIO, tmp_path / "run", until="planning", hardware=True, lcm=lcm)
+    wall = time.monotonic() - start
+    lcm.HandleSubscriptions(0)
+    result = run.result
+    assert result["status"] == "planned", result
+    settle, motion_start = default_scenario.perception.settle_time, result["stages"][0]["start"]
+    planning_wall = run.timings["completion"] + run.timings["grasp_evaluation"] + run.timings["motion_planning"]
+    assert planning_wall > 1.0 and motion_start - settle > 0.5 * planning_wall    # time moved on meanwhile
+    assert motion_start < settle + wall + 1.0
+    last = AbstractValue.Make(lcmt_panda_command())
+    count = commands.WaitForMessage(0, last, timeout=1.0)
+    assert count >= 0.9 * motion_start / COMMAND_PERIOD     # 200 a second all along, planning included
+    assert last.get_value().utime >= int((motion_start - 0.1) * 1e6)    # the run stops as the plan is ready
+    np.testing.assert_array_equal(last.get_value().joint_position, Q_PANDA)    # holding still

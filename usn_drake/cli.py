@@ -38,7 +38,10 @@ def friction_coefficient(text: str) -> float:
 def _cmd_run(args: argparse.Namespace) -> int:
     from usn_drake.app.trial_run import run_scenario
     from usn_drake.station.scenario import load_scenario
+    from usn_drake.systems.perception import ImageSizeMismatch
 
+    if args.first_message_timeout is not None and not args.hardware:
+        raise UserError("--first-message-timeout: only with --hardware (a simulation waits for no message)")
     scenario_path = Path(args.scenario)
     scenario = load_scenario(scenario_path, *args.overlays)
     # runs/default, runs/default+across, ...: a run with overlays does not replace the plain one
@@ -81,11 +84,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         result = run_scenario(scenario, scenario_path, out_dir, until=args.until, html=html, meshcat=meshcat,
                               progress=progress, hardware=args.hardware, overlays=tuple(map(Path, args.overlays)),
-                              completer=completer)
+                              completer=completer, first_message_timeout=args.first_message_timeout)
     except RuntimeError as exc:
         if "object points" in str(exc):
             files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
             raise UserError(f"{files}: {exc.args[0].splitlines()[-1] if exc.args else exc}") from None
+        if isinstance(exc, ImageSizeMismatch):
+            raise UserError(f"--hardware: {exc}") from None
         if args.hardware and "Timed out without receiving any message" in str(exc):
             raise UserError(f"--hardware: {str(exc).strip().splitlines()[0]}; is the robot's LCM driver running and "
                             "publishing on that bus (the scenario's lcm_buses and each driver's lcm_bus)?") from None
@@ -485,6 +490,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--hardware", action="store_true",
                      help="drive the real robot: the same trial diagram over the LCM hardware interface "
                           "(lcm_buses and each driver's lcm_bus), in real time; the operator judges the outcome")
+    run.add_argument("--first-message-timeout", type=positive_float, metavar="S",
+                     help="--hardware: seconds (wall clock) each LCM subscriber waits for its first message "
+                          "at the start before stopping with the channel named (default 10)")
     run.set_defaults(func=_cmd_run)
 
     objects = sub.add_parser("objects", help="list the YCB objects a scenario can name")

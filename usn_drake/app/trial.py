@@ -5,24 +5,26 @@
     ShapeCompletionSystem ─shape_estimate─> MotionPlannerSystem   (the mean shape: an obstacle)
     MotionPlannerSystem ─plan─> ArmTrajectorySource ─> station.panda.position
                               ─> HandScheduleSource ─> station.barrett.command
-    station.panda.position_measured ─> ArmTrajectorySource   (held from the start until the motion)
                               ─> OutcomeMonitor <─ station.body_poses (simulation only)
+    station.panda.position_measured ─> ArmTrajectorySource   (held from the start until the motion)
 
 The picture is taken after ``perception.settle_time``; the completion, the
 grasp ranking and the motion plan each run once, in their own events, at the
 next checks (0.01 s apart in simulated time); the motion then plays and the
-monitor judges it.
+monitor judges it. On hardware those three jobs run on worker threads instead
+(``systems.background``): the diagram steps on meanwhile, so the drivers'
+commands keep flowing, and the motion starts when its plan is ready.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
+from usn_drake.station.scenario import PandaDriver, Scenario, ScenarioError
 
 
 @dataclass
@@ -36,6 +38,16 @@ class TrialDiagram:
     arm_source: object
     hand_source: object
     palm_logger: object             # VectorLogSink of the monitor's object_in_palm
+    background: bool = False        # completion, ranking and planning on worker threads (hardware)
+    command_sources: dict = field(default_factory=dict)   # summary.json's record (``command_sources``)
+
+
+@dataclass
+class HoldStill:
+    """The station with its drivers holding still (``run --until perception``)."""
+
+    diagram: object
+    command_sources: dict
 
 
 def load_completer(scenario: Scenario):
@@ -50,12 +62,13 @@ def load_completer(scenario: Scenario):
 
 def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=None, completer=None,
                 hardware: bool = False, lcm=None, arm_source: Callable | None = None,
-                hand_source: Callable | None = None) -> TrialDiagram:
+                hand_source: Callable | None = None, first_message_timeout: float | None = None) -> TrialDiagram:
     """The station plus the trial's systems, wired by port name.
 
     With ``hardware`` the station is the LCM hardware interface (``station.hardware``): the
     same ports, real drivers behind them; the outcome monitor, which needs ground truth, is
-    left out (``monitor`` is None) and so is the ``oracle`` completion.
+    left out (``monitor`` is None) and so is the ``oracle`` completion; ``first_message_timeout``
+    is its subscribers' wait at initialisation (``hardware.build_hardware_interface``).
 
     ``arm_source`` / ``hand_source`` replace the systems that turn the plan into the drivers'
     commands (``trajectory_sources``; e.g. another arm controller): each is called with the
@@ -74,15 +87,17 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     from usn_drake.systems.grasp_selector import GraspSelectorSystem
     from usn_drake.systems.motion_planner import MotionPlannerSystem
     from usn_drake.systems.outcome_monitor import OutcomeMonitor
-    from usn_drake.systems.trajectory_sources import ArmTrajectorySource, HandScheduleSource
 
     if hardware:
-        from usn_drake.station.hardware import build_hardware_interface
+        from usn_drake.station.hardware import FIRST_MESSAGE_TIMEOUT, build_hardware_interface
 
         if scenario.completion.method == "oracle":
             raise ScenarioError("completion.method: 'oracle' needs the true mesh, which only a simulation has")
-        station = build_hardware_interface(scenario, lcm, meshcat=meshcat)
+        station = build_hardware_interface(scenario, lcm, meshcat=meshcat,
+                                           first_message_timeout=first_message_timeout or FIRST_MESSAGE_TIMEOUT)
     else:
+        if first_message_timeout is not None:
+            raise ValueError("first_message_timeout applies to the hardware interface only (hardware=True)")
         station = build_station(scenario, scenario_path, meshcat=meshcat)
     arm_name, hand_name = _driver_names(scenario)
     arm_ports = ports.driver_port_names(arm_name, scenario.model_drivers[arm_name])
@@ -96,24 +111,20 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
                                            request_time=scenario.perception.settle_time,
                                            min_points=scenario.perception.min_points)
     else:
+        # On hardware the heavy work runs beside the diagram, which keeps the drivers' commands
+        # flowing (``systems.background``); in simulation it runs in the events, as it always did.
         completion = ShapeCompletionSystem(completer or load_completer(scenario), samples=c.samples,
                                            seed=scenario.random_seed, request_time=scenario.perception.settle_time,
-                                           min_points=scenario.perception.min_points)
+                                           min_points=scenario.perception.min_points, background=hardware)
     builder.AddNamedSystem("shape_completion", completion)
     settings = RobustGraspSettings(candidates=g.candidates, metric=g.metric, mu=g.mu, top=g.top,
                                    table_clearance=g.table_clearance, pregrasp_distance=t.pregrasp_distance,
                                    approach_points=g.approach_points)
-    selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(settings, station.table_z))
+    selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(settings, station.table_z,
+                                                                            background=hardware))
     planner = builder.AddNamedSystem("motion_planner", MotionPlannerSystem(
-        lambda mesh: make_robot_plant(scenario, arm_name, mesh), t, seed=scenario.random_seed))
-    arm_driver: PandaDriver = scenario.model_drivers[arm_name]
-    hand_driver: BarrettDriver = scenario.model_drivers[hand_name]
-    # The arm holds where it is measured at the start (on hardware it may stand anywhere).
-    arm_system = (arm_source or (lambda driver: ArmTrajectorySource(model_name=arm_name)))(arm_driver)
-    hand_system = (hand_source or (lambda driver: HandScheduleSource(
-        np.array([driver.initial_spread, 0.0, 0.0, 0.0]), model_name=hand_name)))(hand_driver)
-    arm_source = builder.AddNamedSystem("arm_trajectory", arm_system)
-    hand_source = builder.AddNamedSystem("hand_schedule", hand_system)
+        lambda mesh: make_robot_plant(scenario, arm_name, mesh), t, seed=scenario.random_seed, background=hardware))
+    arm_source, hand_source, records = _add_command_sources(builder, scenario, arm_source, hand_source)
 
     monitor = None
     if not hardware:
@@ -131,7 +142,7 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     builder.Connect(selector.GetOutputPort("grasps"), planner.GetInputPort("grasps"))
     builder.Connect(s.GetOutputPort(arm_ports.position_measured), planner.GetInputPort("panda.position_measured"))
     for system, command in ((arm_source, arm_ports.command), (hand_source, hand_ports.command)):
-        _connect_command_source(builder, planner, system, s, command)
+        _connect_command_source(builder, planner.GetOutputPort("plan"), system, s, command)
     palm_logger = None
     if monitor is not None:
         builder.Connect(planner.GetOutputPort("plan"), monitor.GetInputPort("plan"))
@@ -146,42 +157,64 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     diagram = builder.Build()
     diagram.set_name("usn_drake_trial")
     return TrialDiagram(diagram, station, completion, selector, planner, monitor, arm_source, hand_source,
-                        palm_logger)
+                        palm_logger, background=hardware, command_sources=records)
 
 
-def build_hold_still(station, scenario: Scenario):
-    """The station alone with its drivers holding still (``run --until perception``): the arm where
-    it is measured at the start, the hand at its initial command; the same sources as the trial's,
-    with no plan. Exports the station's ``object_cloud`` and ``camera_pose``."""
+def build_hold_still(station, scenario: Scenario, arm_source: Callable | None = None,
+                     hand_source: Callable | None = None) -> HoldStill:
+    """The station alone with its drivers holding still (``run --until perception``): the trial's
+    command sources (``arm_source`` / ``hand_source`` as in ``build_trial``) with no plan, so the
+    arm stays where it is measured at the start and the hand at its initial command. Exports
+    the station's ``object_cloud`` and ``camera_pose``."""
     from pydrake.common.value import AbstractValue
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantValueSource
 
     from usn_drake.station import ports
-    from usn_drake.systems.trajectory_sources import ArmTrajectorySource, HandScheduleSource
 
     builder = DiagramBuilder()
     s = builder.AddNamedSystem("station", station.diagram)
     no_plan = builder.AddNamedSystem("no_plan", ConstantValueSource(AbstractValue.Make(None)))
-    for name, driver in scenario.model_drivers.items():
-        names = ports.driver_port_names(name, driver)
-        if isinstance(driver, PandaDriver):
-            source = builder.AddNamedSystem(f"{name}_hold", ArmTrajectorySource(model_name=name))
-            builder.Connect(s.GetOutputPort(names.position_measured), source.GetInputPort(names.position_measured))
-        else:
-            source = builder.AddNamedSystem(f"{name}_hold", HandScheduleSource(
-                np.array([driver.initial_spread, 0.0, 0.0, 0.0]), model_name=name))
-        builder.Connect(no_plan.get_output_port(), source.GetInputPort("plan"))
-        builder.Connect(source.GetOutputPort(names.command), s.GetInputPort(names.command))
+    arm, hand, records = _add_command_sources(builder, scenario, arm_source, hand_source)
+    for system, name in zip((arm, hand), _driver_names(scenario)):
+        command = ports.driver_port_names(name, scenario.model_drivers[name]).command
+        _connect_command_source(builder, no_plan.get_output_port(), system, s, command)
     for name in ("object_cloud", "camera_pose"):
         builder.ExportOutput(s.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("usn_drake_hold_still")
-    return diagram
+    return HoldStill(diagram, records)
 
 
-def _connect_command_source(builder, planner, system, station, command: str) -> None:
-    """Wire a command source: ``plan`` from the planner, its output ``command`` to the station's
+def _add_command_sources(builder, scenario: Scenario, arm_factory: Callable | None,
+                         hand_factory: Callable | None) -> tuple[object, object, dict[str, str]]:
+    """The arm's and the hand's command sources (the plan players unless a factory is given),
+    added as ``arm_trajectory`` / ``hand_schedule``, and their record for summary.json."""
+    from usn_drake.systems.trajectory_sources import ArmTrajectorySource, HandScheduleSource
+
+    arm_name, hand_name = _driver_names(scenario)
+    defaults = {
+        # The arm holds where it is measured at the start (on hardware it may stand anywhere).
+        "arm_trajectory": (arm_name, lambda driver: ArmTrajectorySource(model_name=arm_name)),
+        "hand_schedule": (hand_name, lambda driver: HandScheduleSource(
+            np.array([driver.initial_spread, 0.0, 0.0, 0.0]), model_name=hand_name)),
+    }
+    systems, records = [], {}
+    for (role, (driver_name, default)), factory in zip(defaults.items(), (arm_factory, hand_factory)):
+        system = builder.AddNamedSystem(role, (factory or default)(scenario.model_drivers[driver_name]))
+        records[role] = _qualified_name(type(system))
+        if factory is not None:     # a Diagram's class alone says nothing of what it holds
+            records[role] += f" (made by {_qualified_name(factory)})"
+        systems.append(system)
+    return systems[0], systems[1], records
+
+
+def _qualified_name(thing) -> str:
+    return f"{getattr(thing, '__module__', '?')}.{getattr(thing, '__qualname__', type(thing).__qualname__)}"
+
+
+def _connect_command_source(builder, plan_port, system, station, command: str) -> None:
+    """Wire a command source: ``plan`` from ``plan_port``, its output ``command`` to the station's
     input of that name, every other input from the station's output of its name."""
     role = f"the {system.get_name()} system ({type(system).__name__})"
     inputs = [system.get_input_port(i).get_name() for i in range(system.num_input_ports())]
@@ -191,7 +224,7 @@ def _connect_command_source(builder, planner, system, station, command: str) -> 
         outputs = [system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
         raise ValueError(f"{role} has no output port {command!r} for the station's command input "
                          f"(its outputs: {', '.join(outputs) or 'none'})")
-    builder.Connect(planner.GetOutputPort("plan"), system.GetInputPort("plan"))
+    builder.Connect(plan_port, system.GetInputPort("plan"))
     builder.Connect(system.GetOutputPort(command), station.GetInputPort(command))
     for name in inputs:
         if name == "plan":
@@ -201,12 +234,6 @@ def _connect_command_source(builder, planner, system, station, command: str) -> 
             raise ValueError(f"{role}: input {name!r} matches no station output (the station's outputs: "
                              f"{', '.join(available)})")
         builder.Connect(station.GetOutputPort(name), system.GetInputPort(name))
-
-
-def source_names(trial: TrialDiagram) -> dict[str, str]:
-    """The classes of the trial's command sources (``module.Class``), for the run's records."""
-    return {name: f"{type(system).__module__}.{type(system).__qualname__}"
-            for name, system in (("arm_trajectory", trial.arm_source), ("hand_schedule", trial.hand_source))}
 
 
 def _driver_names(scenario: Scenario) -> tuple[str, str]:

@@ -28,7 +28,6 @@ import trimesh
 
 from usn_drake.app.machine import machine_info
 from usn_drake.app.plots import save_perception_figure
-from usn_drake.app.trial import source_names
 from usn_drake.geometry.cloud_io import ply_with_frame
 from usn_drake.fileio import (OutputError, ResultFolder, check_output_file, check_output_folder, write_atomically,
                               write_json, write_with)
@@ -36,6 +35,7 @@ from usn_drake.station.scenario import Scenario, object_display_name
 
 STAGES = ("perception", "completion", "grasp_selection", "motion_planning", "execution")
 PLAN_WAIT = 1.0          # s of simulated time allowed for the three planning events to run
+PLAN_WAIT_BACKGROUND = 600.0   # ... on hardware, where they run beside the diagram (real time)
 
 
 @dataclass
@@ -77,7 +77,7 @@ def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
 def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, until: str | None = None,
                  html: Path | None = None, meshcat=None, progress=None, completer=None,
                  hardware: bool = False, lcm=None, overlays: tuple[Path, ...] = (), changes: str = "",
-                 arm_source=None, hand_source=None) -> RunResult:
+                 arm_source=None, hand_source=None, first_message_timeout: float | None = None) -> RunResult:
     """Run ``scenario`` up to the stage ``until`` (default: the whole trial).
 
     The result folder keeps the scenario as run, every overlay applied (``scenario.yaml``: give it
@@ -87,7 +87,8 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
 
     With ``hardware`` the same trial diagram drives the real robot through the LCM hardware
     interface, in real time; nothing there knows the object's true pose, so the outcome is
-    left to the operator (``status`` "executed").
+    left to the operator (``status`` "executed"). ``first_message_timeout``: how long (wall
+    clock) each of its subscribers waits for a first message (default 10 s).
 
     ``arm_source`` / ``hand_source``: another controller in place of the plan players
     (``trial.build_trial``); ``summary.json`` names the classes used (``command_sources``)."""
@@ -95,6 +96,8 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
     say = progress or (lambda message: None)
+    if first_message_timeout is not None and not hardware:
+        raise ValueError("first_message_timeout applies to the hardware interface only (hardware=True)")
     out_dir = check_output_folder(out_dir, "run")
     if html is not None:
         html = Path(html)
@@ -115,7 +118,8 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
 
         say("building the trial diagram (station, completion, grasp selection, motion planning, monitor)")
         trial = build_trial(scenario, scenario_path, meshcat=meshcat, completer=completer, hardware=hardware,
-                            lcm=lcm, arm_source=arm_source, hand_source=hand_source)
+                            lcm=lcm, arm_source=arm_source, hand_source=hand_source,
+                            first_message_timeout=first_message_timeout)
         diagram, station = trial.diagram, trial.station
     else:
         from usn_drake.station.hardware import make_station
@@ -123,8 +127,10 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         from usn_drake.app.trial import build_hold_still
 
         trial, station = None, make_station(scenario, scenario_path, meshcat=meshcat, hardware=hardware,
-                                            **({"lcm": lcm} if hardware else {}))
-        diagram = build_hold_still(station, scenario)
+                                            **({"lcm": lcm, "first_message_timeout": first_message_timeout}
+                                               if hardware else {}))
+        hold = build_hold_still(station, scenario, arm_source, hand_source)
+        diagram, command_sources = hold.diagram, hold.command_sources
     simulator = Simulator(diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     context = simulator.get_mutable_context()
@@ -132,6 +138,9 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     timings["build"] = time.perf_counter() - t
     if hardware or (meshcat is not None and html is None):
         simulator.set_target_realtime_rate(1.0)  # the real robot, or live viewing: wall-clock speed
+        # Pace from now: Initialize may have waited seconds for the first LCM messages, and Drake
+        # would otherwise catch up on that time by racing through the settle and the hold.
+        simulator.ResetStatistics()
     if meshcat is not None and html is not None:
         meshcat.StartRecording(set_visualizations_while_recording=True)
 
@@ -189,7 +198,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
             **({"scenario_changes": changes} if changes else {}),
             "stages_run": ["perception"] if not full else list(STAGES[:-1]) if until == "planning" else list(STAGES),
             "hardware": hardware,
-            **({"command_sources": source_names(trial)} if trial is not None else {}),
+            "command_sources": trial.command_sources if trial is not None else command_sources,
             "object": {**_object_summary(station, scenario, context),
                        **({"X_WO_at_picture": X_WO_picture.tolist()} if X_WO_picture is not None else {})},
             "perception": {
@@ -274,10 +283,10 @@ def _object_summary(station, scenario: Scenario, context) -> dict:
 def play_in_real_time(simulator, end: float) -> None:
     """Advance to ``end``, paced from now if the simulator runs at a target real-time rate.
 
-    Drake paces against the wall clock since the last ``ResetStatistics``. The completion,
-    grasp ranking and motion planning events block it for seconds; without a reset the
-    simulator would then race to catch up, and the robot would be sent the motion many
-    times faster than planned."""
+    Drake paces against the wall clock since the last ``ResetStatistics``. In simulation the
+    completion, grasp ranking and motion planning events block it for seconds (on hardware,
+    reading and drawing the results still takes a moment); without a reset the simulator
+    would then race to catch up, and the robot would be sent the motion faster than planned."""
     if simulator.get_target_realtime_rate() > 0:
         simulator.ResetStatistics()
     simulator.AdvanceTo(end)
@@ -293,7 +302,7 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     diagram = trial.diagram
     say(f"completing the shape ({scenario.completion.method}), ranking grasps, planning the motion")
     t = time.perf_counter()
-    deadline = context.get_time() + PLAN_WAIT
+    deadline = context.get_time() + (PLAN_WAIT_BACKGROUND if trial.background else PLAN_WAIT)
     plan = None
     while plan is None and context.get_time() < deadline:
         simulator.AdvanceTo(context.get_time() + 0.01)
@@ -305,7 +314,10 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     timings["completion"] = estimate.timings["completion"]
     timings["grasp_evaluation"] = selection.timings["grasp_evaluation"]
     timings["motion_planning"] = plan.timings["motion_planning"]
-    if meshcat is not None:
+    # On hardware the drawing waits until after the motion: meanwhile no command would go out,
+    # and the driver takes a command older than ~50 ms as expired.
+    draw_after = trial.background
+    if meshcat is not None and not draw_after:
         _draw_planning(meshcat, points_W, estimate, selection, plan)
     sim_seconds = 0.0
     simulation_error = None
@@ -322,6 +334,8 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
             simulation_error = str(exc)
         timings["simulation"] = time.perf_counter() - t
         timings["real_time_factor"] = sim_seconds / max(timings["simulation"], 1e-9)
+    if meshcat is not None and draw_after:
+        _draw_planning(meshcat, points_W, estimate, selection, plan)
     from usn_drake.systems.outcome_monitor import TrialOutcome
 
     if trial.monitor is not None:

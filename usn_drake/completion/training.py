@@ -67,7 +67,8 @@ def learning_rate(config: TrainConfig, epoch: int, step: int, steps_per_epoch: i
         return config.lr
     if config.lr_schedule != "cosine":
         raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {config.lr_schedule!r}")
-    # The last step runs at the floor: position over (steps - 1), so a short run still gets there.
+    # The last step runs at the floor: position over (steps - 1), so a short run still gets there
+    # (a one-step run has no curve and stays at lr).
     progress = min(1.0, (epoch * steps_per_epoch + step) / max(1, config.epochs * steps_per_epoch - 1))
     floor = config.lr * config.lr_final_fraction
     return floor + 0.5 * (config.lr - floor) * (1.0 + math.cos(math.pi * progress))

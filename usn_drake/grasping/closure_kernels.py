@@ -77,7 +77,7 @@ def _point_distance(grid, floor, origin, R, h, X, px, py, pz):
     return grid_distance(grid, floor, origin, R, h, x, y, z)
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def approach(points, radius, starts, offset, centres, reach, X_start, t_start, volume, floors, origin, R, h, margin, tol, max_travel,
              iterations):
     """Travel along each pose's +z until the first touch, for every (candidate, shape) pair.
@@ -205,7 +205,7 @@ def _flex(grid, floor, origin, R, h, X, J, u, z, n, prox_len, s1, w1, r1, s2, w2
     return theta, phi, False, False
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def close_fingers(X_WP, touched, joints, radials, ups, normals, prox_len, prox_s, prox_w, prox_r, dist_s, dist_w,
                   dist_r, coarse_prox_s, coarse_prox_r, coarse_prox_of, coarse_prox_off, coarse_dist_s, coarse_dist_r,
                   coarse_dist_of, coarse_dist_off, prox_max, dist_max, ratio, offset, volume, floors, origin, R, h,
@@ -350,7 +350,7 @@ def _patch(dist, a, b, tol, slots):
     return True
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def link_contacts(X_WP, touched, theta, phi, palm, palm_r, palm_starts, palm_centres, palm_reach, joints, radials, ups,
                   normals, prox_len, prox_s, prox_w, dist_s, dist_w, prox_r, dist_r, coarse_prox_s, coarse_prox_r,
                   coarse_prox_of, coarse_dist_s, coarse_dist_r, coarse_dist_of, volume, floors, origin, R, h, tol, patch):

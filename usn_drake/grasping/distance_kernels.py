@@ -70,7 +70,7 @@ def _envelope_columns(plane):
             plane[i, c] = o[i]
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def squared_distances(feature):
     """Squared distance (in voxels) from every voxel centre to the nearest feature voxel's centre,
     for a batch of grids (S x A x B x C bool). A grid with no feature gives FAR everywhere."""
@@ -103,7 +103,7 @@ def squared_distances(feature):
     return d
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def combine_signed(occupied, outside_sq, inside_sq, voxel_size, out):
     """Signed distance at voxel centres from the two squared transforms, less half a voxel:
     sqrt(outside) - 1/2 outside the solid, 1/2 - sqrt(inside) in it (metres)."""

@@ -620,7 +620,7 @@ def joggled_wrenches(points: np.ndarray, normals: np.ndarray, in_contact: np.nda
                            float(radius), float(mu), int(edges))
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _batch(points, normals, in_contact, centroids, radii, mu, edges, whole, directions):
     P = in_contact.shape[0]
     out = np.zeros(P)
@@ -665,7 +665,7 @@ def volume_batch(points: np.ndarray, normals: np.ndarray, in_contact: np.ndarray
 BOUND_MARGIN = 1e-5   # of the wrench scale: covers the joggle, and qhull on the pairs the kernel hands back
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, nogil=True)
 def _support_bounds(points, normals, in_contact, centroids, radii, mu, edges, directions):
     P = in_contact.shape[0]
     out = np.full(P, np.inf)

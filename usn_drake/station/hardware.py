@@ -276,15 +276,18 @@ def build_hardware_interface(scenario: Scenario, lcm: DrakeLcmInterface | None =
 
 
 def make_station(scenario: Scenario, scenario_path: Path | None = None, meshcat: Meshcat | None = None,
-                 hardware: bool = False, *, lcm: DrakeLcmInterface | None = None) -> Station | HardwareInterface:
+                 hardware: bool = False, *, lcm: DrakeLcmInterface | None = None,
+                 first_message_timeout: float | None = None) -> Station | HardwareInterface:
     """One entry, two twins: the simulated station, or (``hardware=True``) its LCM hardware interface.
 
     Both diagrams export the same ports (``usn_drake.station.ports``), except the
     simulation's ground truth. ``scenario_path`` only matters to the simulation
-    (its object); ``lcm`` only to the hardware interface.
+    (its object); ``lcm`` and ``first_message_timeout`` (None: ``FIRST_MESSAGE_TIMEOUT``)
+    only to the hardware interface.
     """
     if hardware:
-        return build_hardware_interface(scenario, lcm, meshcat=meshcat)
-    if lcm is not None:
-        raise ValueError("lcm applies to the hardware interface only (hardware=True)")
+        return build_hardware_interface(scenario, lcm, meshcat=meshcat,
+                                        first_message_timeout=first_message_timeout or FIRST_MESSAGE_TIMEOUT)
+    if lcm is not None or first_message_timeout is not None:
+        raise ValueError("lcm and first_message_timeout apply to the hardware interface only (hardware=True)")
     return build_station(scenario, scenario_path, meshcat)

@@ -18,6 +18,7 @@ from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import EventStatus, LeafSystem
 
+from usn_drake.systems.background import BackgroundJob
 from usn_drake.systems.records import ShapeEstimate
 
 CHECK_PERIOD = 0.01   # s between checks for a new request (the event does nothing in between)
@@ -36,8 +37,10 @@ class ShapeCompletionSystem(LeafSystem):
     ``oracle`` method pass ``true_mesh_W`` instead and the true shape is returned."""
 
     def __init__(self, completer=None, samples: int = 20, seed: int = 0, request_time: float = 0.05,
-                 true_mesh_W: trimesh.Trimesh | None = None, min_points: int = 50):
+                 true_mesh_W: trimesh.Trimesh | None = None, min_points: int = 50, background: bool = False):
         super().__init__()
+        self._background = background   # on hardware: complete on a worker thread (``background``)
+        self._job = BackgroundJob("completion")
         if (completer is None) == (true_mesh_W is None):
             raise ValueError("give exactly one of completer (a network) or true_mesh_W (oracle)")
         self._completer = completer
@@ -64,16 +67,26 @@ class ShapeCompletionSystem(LeafSystem):
         asked, served = context.get_discrete_state(self._requests).get_value()
         if served >= asked:
             return EventStatus.DidNothing()
-        cloud = self._cloud.Eval(context)
-        points_W = np.asarray(cloud.xyzs().T, float)
-        points_W = points_W[np.all(np.isfinite(points_W), axis=1)]
-        if len(points_W) < self._min_points:
-            # Raised, not returned as EventStatus.Failed (which crashes pydrake 1.51.1 from Python):
-            # the simulator hands it back to the caller of AdvanceTo.
-            raise PerceptionError(f"the camera sees only {len(points_W)} object points "
-                                  f"(need {self._min_points}); check where the object is (object.x, object.y), "
-                                  "the camera pose and the workspace")
-        estimate = self.complete(points_W, self._pose.Eval(context), int(asked))
+
+        def start():
+            cloud = self._cloud.Eval(context)
+            points_W = np.asarray(cloud.xyzs().T, float)
+            points_W = points_W[np.all(np.isfinite(points_W), axis=1)]
+            if len(points_W) < self._min_points:
+                # Raised, not returned as EventStatus.Failed (which crashes pydrake 1.51.1 from Python):
+                # the simulator hands it back to the caller of AdvanceTo.
+                raise PerceptionError(f"the camera sees only {len(points_W)} object points "
+                                      f"(need {self._min_points}); check where the object is (object.x, "
+                                      "object.y), the camera pose and the workspace")
+            X_WC = RigidTransform(self._pose.Eval(context))   # a copy: Eval returns Drake's cache entry
+            return lambda: self.complete(points_W, X_WC, int(asked))
+
+        if self._background:
+            done, estimate = self._job.poll(int(asked), start)
+            if not done:
+                return EventStatus.DidNothing()
+        else:
+            estimate = start()()
         state.get_mutable_abstract_state(self._estimate).set_value(estimate)
         state.get_mutable_discrete_state(self._requests).set_value(np.array([asked, asked]))
         return EventStatus.Succeeded()

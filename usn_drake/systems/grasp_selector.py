@@ -6,12 +6,12 @@ unrestricted-update event, and its outputs only read the stored result.
 
 from __future__ import annotations
 
-import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from usn_drake.grasping.robust import RobustGraspSettings, rank_executable_grasps, sdfs_from_mesh, sdfs_from_samples
+from usn_drake.systems.background import BackgroundJob
 from usn_drake.systems.records import GraspSelection
 
 CHECK_PERIOD = 0.01
@@ -22,8 +22,10 @@ class GraspSelectorSystem(LeafSystem):
     ``X_WP`` (the best grasp's palm pose at contact, RigidTransform; identity before there is one)
     and ``spread`` (1, rad)."""
 
-    def __init__(self, settings: RobustGraspSettings, table_z: float):
+    def __init__(self, settings: RobustGraspSettings, table_z: float, background: bool = False):
         super().__init__()
+        self._background = background   # on hardware: rank on a worker thread (``background``)
+        self._job = BackgroundJob("grasp_selection")
         self._settings = settings
         self._table_z = float(table_z)
         self._shapes = self.DeclareAbstractInputPort("shape_estimate", AbstractValue.Make(None))
@@ -38,7 +40,13 @@ class GraspSelectorSystem(LeafSystem):
         current = context.get_abstract_state(self._selection).get_value()
         if estimate is None or (current is not None and current.request == estimate.request):
             return EventStatus.DidNothing()
-        state.get_mutable_abstract_state(self._selection).set_value(self.select(estimate))
+        if self._background:
+            done, selection = self._job.poll(estimate.request, lambda: lambda: self.select(estimate))
+            if not done:
+                return EventStatus.DidNothing()
+        else:
+            selection = self.select(estimate)
+        state.get_mutable_abstract_state(self._selection).set_value(selection)
         return EventStatus.Succeeded()
 
     def select(self, estimate) -> GraspSelection:

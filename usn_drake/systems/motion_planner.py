@@ -9,6 +9,7 @@ waypoint is dropped with its reason and the next one is tried. The result, a
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -16,6 +17,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from usn_drake.planning.grasp_motion import GraspMotionPlanner, MotionPlanningError
+from usn_drake.systems.background import BackgroundJob
 from usn_drake.systems.records import TrialPlan
 
 CHECK_PERIOD = 0.01
@@ -30,8 +32,10 @@ class MotionPlannerSystem(LeafSystem):
     ``make_robot`` builds the robot-only plant from an obstacle mesh (world frame);
     ``trial`` is the scenario's ``TrialConfig``."""
 
-    def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0):
+    def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0, background: bool = False):
         super().__init__()
+        self._background = background   # on hardware: plan on a worker thread (``background``)
+        self._job = BackgroundJob("motion_planning")
         self._make_robot = make_robot
         self._trial = trial
         self._max_attempts = max_attempts
@@ -48,7 +52,18 @@ class MotionPlannerSystem(LeafSystem):
         current = context.get_abstract_state(self._plan).get_value()
         if selection is None or (current is not None and current.request == selection.request):
             return EventStatus.DidNothing()
-        plan = self.plan(selection, self._shapes.Eval(context), self._q.Eval(context), context.get_time())
+        if self._background:
+            def start():
+                estimate, q = self._shapes.Eval(context), self._q.Eval(context).copy()
+                return lambda: self.plan(selection, estimate, q, 0.0)
+
+            done, plan = self._job.poll(selection.request, start)
+            if not done:
+                return EventStatus.DidNothing()
+            # Planned while the diagram ran on: the motion starts from now (the arm held still).
+            plan = dataclasses.replace(plan, start_time=context.get_time() + START_DELAY)
+        else:
+            plan = self.plan(selection, self._shapes.Eval(context), self._q.Eval(context), context.get_time())
         state.get_mutable_abstract_state(self._plan).set_value(plan)
         return EventStatus.Succeeded()
 

@@ -33,6 +33,10 @@ class ObjectCloudSegmenter(LeafSystem):
         output.set_value(out)
 
 
+class ImageSizeMismatch(RuntimeError):
+    """An image that came in is not the size of the scenario's camera (a user's setup error)."""
+
+
 class ImageSizeCheck(LeafSystem):
     """Input ``image`` -> output ``image``, the same, once its size is the camera's.
 
@@ -47,7 +51,11 @@ class ImageSizeCheck(LeafSystem):
 
     def _calc(self, context, output) -> None:
         image = self._image.Eval(context)
-        if (image.width(), image.height()) != self._size:
-            raise ValueError(f"{self._what}: the image is {image.width()} x {image.height()} pixels, the scenario's "
-                             f"camera {self._size[0]} x {self._size[1]} (width x height)")
+        size = (image.width(), image.height())
+        if size == (0, 0):
+            raise ImageSizeMismatch(f"{self._what}: the message holds no image of this kind (0 x 0 pixels); the "
+                                    f"scenario's camera is {self._size[0]} x {self._size[1]} (width x height)")
+        if size != self._size:
+            raise ImageSizeMismatch(f"{self._what}: the image is {size[0]} x {size[1]} pixels, the scenario's "
+                                    f"camera {self._size[0]} x {self._size[1]} (width x height)")
         output.set_value(image)

@@ -25,7 +25,9 @@ class PlanPlayer(LeafSystem):
     ``trajectory(plan.motion)`` at ``now - start_time``, then its last value.
 
     The command held is ``initial`` or, with ``initial=None``, the input ``measured_port`` as it
-    was when the simulator initialised (the discrete state ``held``)."""
+    was when the simulator initialised (the discrete state ``held``, latched by an initialization
+    event: ``Simulator.Initialize`` must run before the output is evaluated; until then ``held``
+    is NaN and the output refuses, rather than command the arm to all zeros)."""
 
     def __init__(self, size: int, port_name: str, initial: np.ndarray | None = None,
                  measured_port: str | None = None):
@@ -36,7 +38,7 @@ class PlanPlayer(LeafSystem):
             if measured_port is None:
                 raise ValueError("a PlanPlayer holds either an initial command or a measured_port's first value")
             self._measured = self.DeclareVectorInputPort(measured_port, size)
-            self._held = self.DeclareDiscreteState(size)
+            self._held = self.DeclareDiscreteState(np.full(size, np.nan))
             self.DeclareInitializationDiscreteUpdateEvent(self._latch)
         else:
             initial = np.asarray(initial, float)
@@ -54,7 +56,11 @@ class PlanPlayer(LeafSystem):
         """What the source commands while there is no motion to play."""
         if self._held is None:
             return self._initial
-        return context.get_discrete_state(self._held).get_value()
+        held = context.get_discrete_state(self._held).get_value()
+        if np.isnan(held).any():
+            raise RuntimeError(f"{self.get_name()}: no measured position latched yet; run Simulator.Initialize() "
+                               "(its initialization event latches the input) before evaluating the command")
+        return held
 
     def _latch(self, context, discrete_state) -> None:
         discrete_state.set_value(self._held, self._measured.Eval(context))
@@ -82,7 +88,11 @@ class ArmTrajectorySource(PlanPlayer):
 
 
 class HandScheduleSource(PlanPlayer):
-    """Input ``plan`` (``TrialPlan``); output ``<model>.command`` (4: spread, three flexion motors)."""
+    """Input ``plan`` (``TrialPlan``); output ``<model>.command`` (4: spread, three flexion motors).
+
+    Until the motion it commands ``initial_command`` from the first step (the trial's: the
+    scenario's ``initial_spread``, fingers open), not the hand's measured state: a real hand is
+    driven there at once, so start it open."""
 
     def __init__(self, initial_command: np.ndarray, model_name: str = "barrett"):
         super().__init__(4, f"{model_name}.command", initial_command)
