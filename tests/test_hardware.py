@@ -143,13 +143,20 @@ def test_interface_ports_equal_station_ports_minus_sim_only(station, default_sce
         np.testing.assert_array_equal(hw.X_WC[name].GetAsMatrix4(), X.GetAsMatrix4())
 
 
-def test_loopback_fake_robot_gets_commands_and_interface_reports_status(default_scenario):
-    lcm = DrakeLcm("memq://loopback")
-    hw = build_hardware_interface(default_scenario, lcm, first_message_timeout=kFirstMessageTimeout)
+def _loopback(scenario, bus: str) -> tuple[DrakeLcm, HardwareInterface, FakeRobot]:
+    """The hardware interface on an in-process bus with the fake robot's status and a flat
+    wall in every camera already published."""
+    lcm = DrakeLcm(f"memq://{bus}")
+    hw = build_hardware_interface(scenario, lcm, first_message_timeout=kFirstMessageTimeout)
     fake = FakeRobot(lcm, hw)
     fake.publish_panda(Q_PANDA, V_PANDA)
     fake.publish_barrett(Q_HAND, V_HAND)
     fake.publish_images()
+    return lcm, hw, fake
+
+
+def test_loopback_fake_robot_gets_commands_and_interface_reports_status(default_scenario):
+    lcm, hw, fake = _loopback(default_scenario, "loopback")
     simulator = Simulator(hw.diagram)
     context = simulator.get_mutable_context()
     d = hw.diagram
@@ -400,12 +407,7 @@ def test_the_arm_is_first_commanded_to_stay_where_it_is(default_scenario, statio
 
 def test_images_of_another_size_than_the_scenario_camera_are_refused(default_scenario):
     """Turned into a cloud, they would use the wrong intrinsics without a word."""
-    lcm = DrakeLcm("memq://small_images")
-    hw = build_hardware_interface(default_scenario, lcm, first_message_timeout=kFirstMessageTimeout)
-    fake = FakeRobot(lcm, hw)
-    fake.publish_panda(Q_PANDA, V_PANDA)
-    fake.publish_barrett(Q_HAND, V_HAND)
-    fake.publish_images()
+    lcm, hw, fake = _loopback(default_scenario, "small_images")
     cam = default_scenario.perception.camera
     config = default_scenario.cameras[cam]
     assert (config.width, config.height) != (320, 240)
