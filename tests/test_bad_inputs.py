@@ -79,6 +79,12 @@ CASES = [
     case("run-timeout-zero", f"run {BASE} --out {{d}}/new_run --hardware --first-message-timeout 0 --quiet",
          "--first-message-timeout", "above 0"),
     case("objects-extra-argument", "objects extra", "unrecognized arguments: extra"),
+    # --- loopback-robot ----------------------------------------------------------------------
+    case("loopback-unknown-key", "loopback-robot {d}/typo.yaml --quiet", "typo.yaml", "simulation_durashun",
+         "unknown key"),
+    case("loopback-report-not-json", f"loopback-robot {BASE} --report {{d}}/report.txt --quiet", "report.txt",
+         ".json"),
+    case("loopback-duration-zero", f"loopback-robot {BASE} --duration 0 --quiet", "--duration", "above 0"),
     # --- data make ---------------------------------------------------------------------------
     case("make-out-is-a-file", "data make --out {d}/a_file.txt", "a_file.txt", "not a folder"),
     case("make-out-foreign-folder", "data make --out {d}/mine", "mine", "not a usn-drake result"),
@@ -563,7 +569,7 @@ def test_the_table_is_large_and_covers_every_subcommand():
     commands = {c.argv[0] if c.argv[0] != "data" else " ".join(c.argv[:2]) for c in CASES}
     commands = {"load_scenario" if c.startswith("load_scenario") else c for c in commands}
     assert commands == {"run", "objects", "data make", "data show", "complete", "grasp", "quality", "train",
-                        "evaluate", "bench", "experiment", "load_scenario"}
+                        "evaluate", "bench", "experiment", "loopback-robot", "load_scenario"}
     assert len(CASES) >= 80 and len({c.id for c in CASES}) == len(CASES)
 
 

@@ -233,7 +233,7 @@ def test_bench_with_no_name_runs_every_benchmark(monkeypatch):
     from usn_drake.app import bench
 
     called = []
-    for name in ("station", "data", "meshing", "completion", "grasping", "trial"):
+    for name in ("station", "data", "meshing", "completion", "grasping", "trial", "hardware"):
         def fake(*a, _n=name, **k):
             called.append(_n)
             if _n == "data":

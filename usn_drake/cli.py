@@ -145,6 +145,28 @@ def trial_report_lines(r: dict) -> list[str]:
     return lines + [verdict]
 
 
+def _cmd_loopback_robot(args: argparse.Namespace) -> int:
+    from usn_drake.station.loopback_robot import LoopbackRobot, rendered_images, write_report
+    from usn_drake.station.scenario import load_scenario
+
+    scenario_path = Path(args.scenario)
+    scenario = load_scenario(scenario_path, *args.overlays)
+    if args.report:
+        check_output_file(args.report, ".json", "--report", inputs=[scenario_path, *args.overlays])
+    say = (lambda message: None) if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
+    say("rendering the cameras' images from the simulated station ...")
+    robot = LoopbackRobot(scenario, rendered_images(scenario, scenario_path), lcm_url=args.bus)
+    # stdout's one line tells a parent process (``bench hardware``) that the robot is on the bus
+    robot.run(args.duration or float("inf"), ready=lambda: print("ready", flush=True))
+    report = robot.report()
+    if args.report:
+        write_report(Path(args.report), report)
+    arm = report["arm"]
+    say(f"arm commands: {arm['commands']}, longest gap {arm['max_gap_s']} s, over {arm['expiry_s']} s: "
+        f"{arm['gaps_over_expiry']}; hand commands: {report['hand_commands']}")
+    return 0
+
+
 def _cmd_objects(args: argparse.Namespace) -> int:
     from usn_drake.data.ycb import ycb_names
 
@@ -405,11 +427,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.out:
         check_output_file(args.out, ".json", inputs=[args.scenario])
-    if args.what in ("station", "trial", None):
+    if args.what in ("station", "trial", "hardware", None):
         from usn_drake.station.scenario import load_scenario
 
         load_scenario(Path(args.scenario))    # a bad scenario fails here, naming its file and key
-    if args.what in (None, "grasping", "trial", "fidelity"):
+    if args.what in (None, "grasping", "trial", "fidelity", "hardware"):
         note_kernel_compile()
     if args.what is None:   # every benchmark, one JSON
         result = bench.bench_all(Path(args.scenario), repeats=args.repeats, sweep=not args.no_sweep,
@@ -454,6 +476,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
                                 progress=progress, object_motion=args.object_motion,
                                 object_modulus=args.object_modulus, hold_loads=hold_loads)
+    elif args.what == "hardware":
+        result = bench.bench_hardware(Path(args.scenario))
     elif args.what == "trial":
         result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
                                    out_dir=Path(args.keep) if args.keep else None)
@@ -494,6 +518,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="--hardware: seconds (wall clock) each LCM subscriber waits for its first message "
                           "at the start before stopping with the channel named (default 10)")
     run.set_defaults(func=_cmd_run)
+
+    loop = sub.add_parser("loopback-robot", help="a stand-in robot on the LCM bus for rehearsing `run --hardware`: "
+                          "an ideal arm and hand that follow their commands, cameras showing the simulated scene")
+    loop.add_argument("scenario", help="the scenario `run --hardware` will use (its drivers, cameras and buses)")
+    loop.add_argument("overlays", nargs="*", default=[], help="overlay YAMLs, as for run")
+    loop.add_argument("--bus", metavar="URL", help="one LCM URL for everything, instead of the scenario's lcm_buses")
+    loop.add_argument("--duration", type=positive_float, metavar="S",
+                      help="stop after S seconds (default: at Ctrl+C or SIGTERM)")
+    loop.add_argument("--report", help="write the arm commands' arrival gaps (wall clock) as JSON here at the end")
+    loop.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    loop.set_defaults(func=_cmd_loopback_robot)
 
     objects = sub.add_parser("objects", help="list the YCB objects a scenario can name")
     objects.set_defaults(func=_cmd_objects)
@@ -646,9 +681,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
     bench.add_argument("what", nargs="?", choices=["station", "data", "meshing", "completion", "grasping", "trial",
-                                                   "fidelity"], help="which benchmark (none: all of them, one JSON)")
+                                                   "fidelity", "hardware"],
+                       help="which benchmark (none: all of them, one JSON); hardware: `run --hardware` against "
+                            "the loopback robot in another process, the arm commands' wall-clock gaps")
     bench.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"),
-                       help="station, trial: the scenario benchmarked (default: scenarios/default.yaml)")
+                       help="station, trial, hardware: the scenario benchmarked (default: scenarios/default.yaml)")
     bench.add_argument("--repeats", type=positive_int, default=5,
                        help="station, meshing, completion: timed repeats, the best reported; grasping: runs of "
                        "Algorithm 1 end to end, the median reported (default 5)")

@@ -7,6 +7,7 @@ noisy, so compare numbers from one run.
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -356,7 +357,53 @@ def bench_trial(scenario: Path, sweep: bool = True, methods: tuple[str, ...] = (
             "machine": machine_info()}
 
 
-BENCHMARKS = ("station", "data", "meshing", "completion", "grasping", "trial", "fidelity")
+def bench_hardware(scenario: Path, until: str | None = None, timeout: float = 180.0) -> dict:
+    """``run --hardware`` against the stand-in robot (``station.loopback_robot``) in a process of
+    its own, over a UDP multicast bus on this machine: the real-time side of a hardware run, which
+    simulation cannot show. The figure is the robot's view of the arm commands: their wall-clock
+    gaps against the 50 ms after which Drake's Franka driver takes a command as expired."""
+    import random
+    import tempfile
+
+    from pydrake.lcm import DrakeLcm
+
+    from usn_drake.app.trial_run import run_scenario
+    from usn_drake.station.scenario import load_scenario
+
+    url = f"udpm://239.241.129.92:{random.randint(20000, 29999)}?ttl=0"   # this machine only, a port of its own
+    loaded = load_scenario(scenario)
+    with tempfile.TemporaryDirectory(prefix="usn_drake_bench_hardware_") as tmp:
+        report = Path(tmp) / "robot.json"
+        robot = subprocess.Popen([sys.executable, "-m", "usn_drake.cli", "loopback-robot", str(scenario), "--bus", url,
+                                  "--report", str(report), "--duration", str(timeout), "--quiet"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            if robot.stdout.readline().strip() != "ready":
+                raise RuntimeError(f"the loopback robot did not start:\n{robot.stderr.read()[-2000:]}")
+            t = time.perf_counter()
+            run = run_scenario(loaded, Path(scenario), Path(tmp) / "run", until=until, hardware=True, lcm=DrakeLcm(url))
+            wall = time.perf_counter() - t
+        finally:
+            robot.send_signal(signal.SIGINT)
+            try:
+                robot.wait(30)
+            except subprocess.TimeoutExpired:
+                robot.kill()
+        if not report.exists():
+            raise RuntimeError(f"the loopback robot wrote no report:\n{robot.stderr.read()[-2000:]}")
+        commands = json.loads(report.read_text())
+    arm = commands["arm"]
+    timings = {k: round(v, 3) for k, v in run.timings.items()}
+    return {"benchmark": "hardware", "scenario": str(scenario), "bus": url, "until": until or "whole trial",
+            "status": run.result["status"] if run.result else "perception only", "run_wall_s": round(wall, 2),
+            "perception_points": run.summary["perception"]["point_count"],
+            "timings": timings, "arm_commands": arm, "hand_commands": commands["hand_commands"],
+            "last_arm_position": commands["last_arm_position"], "last_hand_command": commands["last_hand_command"],
+            "target": f"no gap between arm commands over {arm['expiry_s']} s",
+            "meets_target": arm["gaps_over_expiry"] == 0, "machine": machine_info()}
+
+
+BENCHMARKS = ("station", "data", "meshing", "completion", "grasping", "trial", "fidelity", "hardware")
 
 
 def versions() -> dict:
@@ -393,6 +440,7 @@ def bench_all(scenario: Path, repeats: int = 5, sweep: bool = True, fidelity_obj
         "completion": lambda: bench_completion(repeats=repeats),
         "grasping": lambda: bench_grasping(repeats=repeats),
         "trial": lambda: bench_trial(scenario, sweep=sweep, progress=progress is not None),
+        "hardware": lambda: bench_hardware(scenario),
     }
 
     def fidelity():

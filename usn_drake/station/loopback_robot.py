@@ -1,0 +1,222 @@
+"""A stand-in robot on the LCM bus, in a process of its own: rehearse ``run --hardware`` without one.
+
+It answers the hardware interface (``station.hardware``) as the robot's drivers
+and cameras would:
+
+- the Panda reports the joint angles it was last commanded (an ideal
+  position-controlled arm; the scenario's ``initial_position`` before the first
+  command), with zero velocity;
+- the Barrett reports its joints following the last motor command (spread on
+  both spread joints, each distal joint coupled to its proximal one as a free
+  finger's is);
+- every camera publishes the images the simulated station renders at the start
+  (the scenario's object where the scenario puts it), as Drake's camera
+  publisher sends them: RGBA8 colour and 16-bit millimetre depth, zlib.
+
+It also notes when each arm command arrives (wall clock): the gaps between them
+are what a real driver's command expiry sees (Drake's Franka driver takes a
+command older than its ``expire_sec``, 50 ms in its example, as expired).
+
+A separate process, as real drivers are, and for a reason of its own: Python
+handlers on the hardware interface's own ``DrakeLcm`` are not safe beside the
+planning threads (``systems.background``).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from drake import (lcmt_allegro_command, lcmt_allegro_status, lcmt_header, lcmt_image, lcmt_image_array,
+                   lcmt_panda_command, lcmt_panda_status)
+from pydrake.lcm import DrakeLcm, DrakeLcmParams
+from pydrake.manipulation import PandaControlMode
+
+from usn_drake.robots.barrett import coupled_distal
+from usn_drake.station.hardware import CAMERA_CHANNEL_PREFIX, default_channels
+from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
+
+STATUS_PERIOD = 0.005     # s between status messages (the interface commands at the same rate)
+IMAGE_PERIOD = 0.1        # s between camera messages (the interface keeps the latest)
+EXPIRY = 0.05             # s: Drake's Franka driver example's expire_sec
+
+
+def command_gaps(arrivals: list[float], expiry: float = EXPIRY) -> dict:
+    """Statistics of the wall-clock gaps between commands that arrived at ``arrivals`` (s)."""
+    gaps = np.diff(np.asarray(arrivals, float))
+    if len(gaps) == 0:
+        return {"commands": len(arrivals), "max_gap_s": None, "gaps_over_expiry": 0, "expiry_s": expiry}
+    return {"commands": len(arrivals), "span_s": round(float(arrivals[-1] - arrivals[0]), 3),
+            "median_gap_s": round(float(np.median(gaps)), 5), "p99_gap_s": round(float(np.quantile(gaps, 0.99)), 5),
+            "max_gap_s": round(float(gaps.max()), 4), "expiry_s": expiry,
+            "gaps_over_expiry": int((gaps > expiry).sum()),
+            # each as [gap, when it ended, s after the first command], to find it in the run's log
+            "longest_gaps_s": [[round(float(gaps[i]), 4), round(float(arrivals[i + 1] - arrivals[0]), 3)]
+                               for i in np.argsort(gaps)[::-1][:5]]}
+
+
+def image_array_message(depth_m: np.ndarray, rgba: np.ndarray) -> lcmt_image_array:
+    """A camera's images as Drake's camera publisher sends them: RGBA8 and uint16 millimetres
+    (65535 where nothing was seen), each zlib-compressed."""
+    depth_mm = np.clip(np.where(np.isfinite(depth_m), np.round(depth_m * 1000.0), 65535.0), 0, 65535)
+    images = []
+    for pixels, pixel_format, channel_type in (
+            (np.ascontiguousarray(rgba, np.uint8), lcmt_image.PIXEL_FORMAT_RGBA, lcmt_image.CHANNEL_TYPE_UINT8),
+            (np.ascontiguousarray(depth_mm, np.uint16), lcmt_image.PIXEL_FORMAT_DEPTH,
+             lcmt_image.CHANNEL_TYPE_UINT16)):
+        raw = pixels.tobytes()
+        image = lcmt_image()
+        image.header = lcmt_header()
+        image.height, image.width = pixels.shape[:2]
+        image.row_stride = len(raw) // image.height
+        image.data = zlib.compress(raw)
+        image.size = len(image.data)
+        image.bigendian = False
+        image.pixel_format, image.channel_type = pixel_format, channel_type
+        image.compression_method = lcmt_image.COMPRESSION_METHOD_ZLIB
+        images.append(image)
+    msg = lcmt_image_array()
+    msg.header = lcmt_header()
+    msg.num_images = len(images)
+    msg.images = images
+    return msg
+
+
+def rendered_images(scenario: Scenario, scenario_path: Path | None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{camera: (depth in metres, RGBA)} of every camera of the simulated station, the drivers at
+    their initial commands."""
+    from usn_drake.station.builder import build_station
+
+    station = build_station(scenario, scenario_path)
+    context = station.diagram.CreateDefaultContext()
+    for name, driver in scenario.model_drivers.items():
+        if isinstance(driver, PandaDriver):
+            station.diagram.GetInputPort(f"{name}.position").FixValue(context, np.asarray(driver.initial_position))
+        else:
+            station.diagram.GetInputPort(f"{name}.command").FixValue(
+                context, np.array([driver.initial_spread, 0.0, 0.0, 0.0]))
+    images = {}
+    for cam in scenario.cameras:
+        depth = station.diagram.GetOutputPort(f"{cam}.depth_image").Eval(context).data[:, :, 0].copy()
+        color = station.diagram.GetOutputPort(f"{cam}.color_image").Eval(context).data.copy()
+        images[cam] = (depth, color)
+    return images
+
+
+@dataclass
+class _Bus:
+    lcm: DrakeLcm
+    publish: list = field(default_factory=list)     # (channel, callable -> bytes, period)
+
+
+class LoopbackRobot:
+    """The stand-in robot of ``scenario`` on its LCM buses (``lcm_url`` replaces them all)."""
+
+    def __init__(self, scenario: Scenario, images: dict[str, tuple[np.ndarray, np.ndarray]],
+                 lcm_url: str | None = None):
+        self._buses: dict[str, _Bus] = {}
+        self._lcm_url = lcm_url
+        self._scenario = scenario
+        self.arm_arrivals: list[float] = []
+        self.hand_commands = 0
+        self._arm_q: dict[str, np.ndarray] = {}
+        self._hand_motors: dict[str, np.ndarray] = {}
+        for name, driver in scenario.model_drivers.items():
+            channels = default_channels(driver)
+            bus = self._bus(driver.lcm_bus)
+            if isinstance(driver, PandaDriver):
+                self._arm_q[name] = np.asarray(driver.initial_position, float)
+                bus.lcm.Subscribe(channels.command, lambda data, name=name: self._on_arm(name, data))
+                bus.publish.append((channels.status, lambda name=name: self._arm_status(name), STATUS_PERIOD))
+            elif isinstance(driver, BarrettDriver):
+                self._hand_motors[name] = np.array([driver.initial_spread, 0.0, 0.0, 0.0])
+                bus.lcm.Subscribe(channels.command, lambda data, name=name: self._on_hand(name, data))
+                bus.publish.append((channels.status, lambda name=name: self._hand_status(name), STATUS_PERIOD))
+        for cam_name, (depth, color) in images.items():
+            encoded = image_array_message(depth, color).encode()    # the same picture every time
+            self._bus(scenario.cameras[cam_name].lcm_bus).publish.append(
+                (CAMERA_CHANNEL_PREFIX + cam_name, lambda encoded=encoded: encoded, IMAGE_PERIOD))
+
+    def _bus(self, name: str) -> _Bus:
+        key = "<lcm_url>" if self._lcm_url else name
+        if key not in self._buses:
+            if self._lcm_url:
+                lcm = DrakeLcm(self._lcm_url)
+            else:
+                lcm = DrakeLcm(self._scenario.lcm_buses.get(name, DrakeLcmParams()))
+            self._buses[key] = _Bus(lcm)
+        return self._buses[key]
+
+    def _on_arm(self, name: str, data: bytes) -> None:
+        self.arm_arrivals.append(time.monotonic())
+        msg = lcmt_panda_command.decode(data)
+        self._arm_q[name] = np.asarray(msg.joint_position, float)
+
+    def _on_hand(self, name: str, data: bytes) -> None:
+        self.hand_commands += 1
+        self._hand_motors[name] = np.asarray(lcmt_allegro_command.decode(data).joint_position, float)
+
+    def _arm_status(self, name: str) -> bytes:
+        msg = lcmt_panda_status()
+        msg.utime = int(time.monotonic() * 1e6)
+        msg.num_joints = len(self._arm_q[name])
+        zeros = [0.0] * msg.num_joints
+        msg.joint_position = [float(x) for x in self._arm_q[name]]
+        msg.joint_position_desired = list(msg.joint_position)
+        msg.joint_velocity = msg.joint_velocity_desired = msg.joint_acceleration_desired = zeros
+        msg.joint_torque = msg.joint_torque_desired = msg.joint_torque_external = zeros
+        msg.control_mode = PandaControlMode.kPosition
+        return msg.encode()
+
+    def _hand_status(self, name: str) -> bytes:
+        spread, *proximal = self._hand_motors[name]
+        distal = [float(coupled_distal(p)) for p in proximal]
+        q = [spread, proximal[0], distal[0], spread, proximal[1], distal[1], proximal[2], distal[2]]
+        msg = lcmt_allegro_status()
+        msg.utime = int(time.monotonic() * 1e6)
+        msg.num_joints = len(q)
+        msg.joint_position_measured = msg.joint_position_commanded = [float(x) for x in q]
+        msg.joint_velocity_estimated = msg.joint_torque_commanded = [0.0] * len(q)
+        return msg.encode()
+
+    def run(self, duration: float = float("inf"), ready=None) -> None:
+        """Publish and listen until ``duration`` (s) has passed or SIGINT / SIGTERM comes;
+        ``ready()`` is called once everything has been published a first time."""
+        stop = []
+        previous = {sig: signal.signal(sig, lambda *_: stop.append(True)) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            start = time.monotonic()
+            due = {(key, i): start for key, bus in self._buses.items() for i in range(len(bus.publish))}
+            announced = False
+            while not stop and time.monotonic() - start < duration:
+                now = time.monotonic()
+                for (key, i), when in due.items():
+                    if now >= when:
+                        channel, message, period = self._buses[key].publish[i]
+                        self._buses[key].lcm.Publish(channel, message())
+                        due[(key, i)] = max(when + period, now)
+                if not announced and ready is not None:
+                    ready()
+                    announced = True
+                wait_ms = max(0, int(1000 * (min(due.values()) - time.monotonic())))
+                for bus in self._buses.values():
+                    bus.lcm.HandleSubscriptions(min(wait_ms, 1) if len(self._buses) > 1 else wait_ms)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    def report(self) -> dict:
+        return {"arm": command_gaps(self.arm_arrivals), "hand_commands": self.hand_commands,
+                "last_arm_position": {name: [float(x) for x in q] for name, q in self._arm_q.items()},
+                "last_hand_command": {name: [float(x) for x in m] for name, m in self._hand_motors.items()}}
+
+
+def write_report(path: Path, report: dict) -> None:
+    from usn_drake.fileio import write_atomically
+
+    write_atomically(path, json.dumps(report, indent=2) + "\n")
