@@ -6,13 +6,11 @@ cloud out) and against a loopback fake robot on an in-process LCM bus.
 
 import dataclasses
 import time
-import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
-from drake import (lcmt_allegro_command, lcmt_allegro_status, lcmt_header, lcmt_image, lcmt_image_array,
-                   lcmt_panda_command, lcmt_panda_status)
+from drake import lcmt_allegro_command, lcmt_allegro_status, lcmt_panda_command, lcmt_panda_status
 from pydrake.common.value import AbstractValue
 from pydrake.lcm import DrakeLcm, DrakeLcmParams
 from pydrake.manipulation import PandaControlMode
@@ -23,6 +21,7 @@ from usn_drake.station.builder import Station, build_station
 from usn_drake.station.hardware import (COMMAND_PERIOD, DriverChannels, HardwareInterface, build_hardware_interface,
                                         make_station)
 from usn_drake.station.scenario import ScenarioError, validate_scenario
+from usn_drake.station.loopback_robot import depth_in_millimetres, image_array_message
 from usn_drake.systems.barrett_lcm import BarrettStatusReceiver
 from usn_drake.systems.perception import ImageSizeCheck, ImageSizeMismatch
 
@@ -57,41 +56,11 @@ def _port_signature(diagram) -> dict:
     return sig
 
 
-def _depth_16u(depth: np.ndarray) -> np.ndarray:
-    """float32 metres -> uint16 millimetres as Drake's RgbdSensor makes them (too far: 65535)."""
-    mm = np.where(np.isfinite(depth), np.round(depth * 1000.0), 65535.0)
-    return np.clip(mm, 0, 65535).astype(np.uint16)
-
-
-def _image_array(width: int, height: int, depth: np.ndarray, color: np.ndarray) -> lcmt_image_array:
-    """depth : (h, w) float32 metres or uint16 millimetres; color : (h, w, 4) uint8 RGBA ->
-    Drake's lcmt_image_array, zlib-compressed (as Drake's camera publisher sends it)."""
-    depth_channel = {np.dtype(np.float32): lcmt_image.CHANNEL_TYPE_FLOAT32,
-                     np.dtype(np.uint16): lcmt_image.CHANNEL_TYPE_UINT16}[depth.dtype]
-    images = []
-    for pixels, fmt, channel in ((color, lcmt_image.PIXEL_FORMAT_RGBA, lcmt_image.CHANNEL_TYPE_UINT8),
-                                 (depth, lcmt_image.PIXEL_FORMAT_DEPTH, depth_channel)):
-        image = lcmt_image()
-        image.header = lcmt_header()
-        raw = np.ascontiguousarray(pixels).tobytes()
-        image.width, image.height, image.row_stride = width, height, len(raw) // height
-        image.data = zlib.compress(raw)
-        image.size = len(image.data)
-        image.bigendian = False
-        image.pixel_format, image.channel_type = fmt, channel
-        image.compression_method = lcmt_image.COMPRESSION_METHOD_ZLIB
-        images.append(image)
-    msg = lcmt_image_array()
-    msg.header = lcmt_header()
-    msg.num_images = len(images)
-    msg.images = images
-    return msg
-
-
 class FakeRobot:
     """A Panda, a Barrett and the cameras on the other end of the bus: publishes status messages
-    with known values (the layout written out here, independently of the interface's code) and
-    records every command it receives."""
+    with known values (their layout written out here, independently of the interface's code),
+    images as Drake's camera publisher sends them (the loopback robot's encoder; Drake's own
+    decoder is the judge), and records every command it receives."""
 
     def __init__(self, lcm: DrakeLcm, hw: HardwareInterface, record_commands: bool = True):
         self.lcm, self.hw = lcm, hw
@@ -131,7 +100,7 @@ class FakeRobot:
             mine = camera in (None, name)
             d = np.full((cam.height, cam.width), 0.7, np.float32) if depth is None or not mine else depth
             c = np.zeros((cam.height, cam.width, 4), np.uint8) if color is None or not mine else color
-            self.lcm.Publish(channel, _image_array(cam.width, cam.height, d, c).encode())
+            self.lcm.Publish(channel, image_array_message(d, c).encode())
 
 
 def test_interface_ports_equal_station_ports_minus_sim_only(station, default_scenario):
@@ -220,7 +189,7 @@ def test_same_images_give_the_same_cloud_as_the_simulated_station(station, defau
     fake.publish_panda(Q_PANDA, V_PANDA)
     fake.publish_barrett(Q_HAND, V_HAND)
     cam = default_scenario.perception.camera
-    fake.publish_images(depth if encoding == "float32_metres" else _depth_16u(depth), color, camera=cam)
+    fake.publish_images(depth if encoding == "float32_metres" else depth_in_millimetres(depth), color, camera=cam)
     simulator = Simulator(hw.diagram)
     context = simulator.get_mutable_context()
     hw.diagram.GetInputPort("panda.position").FixValue(context, Q_PANDA)
@@ -411,8 +380,8 @@ def test_images_of_another_size_than_the_scenario_camera_are_refused(default_sce
     cam = default_scenario.perception.camera
     config = default_scenario.cameras[cam]
     assert (config.width, config.height) != (320, 240)
-    lcm.Publish(hw.camera_channels[cam], _image_array(320, 240, np.full((240, 320), 0.7, np.float32),
-                                                      np.zeros((240, 320, 4), np.uint8)).encode())
+    lcm.Publish(hw.camera_channels[cam], image_array_message(np.full((240, 320), 0.7, np.float32),
+                                                             np.zeros((240, 320, 4), np.uint8)).encode())
     simulator = Simulator(hw.diagram)
     context = simulator.get_mutable_context()
     hw.diagram.GetInputPort("panda.position").FixValue(context, Q_PANDA)

@@ -60,15 +60,22 @@ def command_gaps(arrivals: list[float], expiry: float = EXPIRY) -> dict:
                                for i in np.argsort(gaps)[::-1][:5]]}
 
 
-def image_array_message(depth_m: np.ndarray, rgba: np.ndarray) -> lcmt_image_array:
-    """A camera's images as Drake's camera publisher sends them: RGBA8 and uint16 millimetres
-    (65535 where nothing was seen), each zlib-compressed."""
-    depth_mm = np.clip(np.where(np.isfinite(depth_m), np.round(depth_m * 1000.0), 65535.0), 0, 65535)
+def depth_in_millimetres(depth_m: np.ndarray) -> np.ndarray:
+    """float32 metres -> uint16 millimetres, as Drake's RgbdSensor makes them (nothing seen: 65535)."""
+    mm = np.where(np.isfinite(depth_m), np.round(depth_m * 1000.0), 65535.0)
+    return np.clip(mm, 0, 65535).astype(np.uint16)
+
+
+def image_array_message(depth: np.ndarray, rgba: np.ndarray) -> lcmt_image_array:
+    """A camera's images in Drake's ``lcmt_image_array``, each zlib-compressed as Drake's camera
+    publisher sends them: RGBA8 colour, and depth as given, uint16 millimetres (what Drake
+    sends) or float32 metres."""
+    depth_channel = {np.dtype(np.uint16): lcmt_image.CHANNEL_TYPE_UINT16,
+                     np.dtype(np.float32): lcmt_image.CHANNEL_TYPE_FLOAT32}[np.asarray(depth).dtype]
     images = []
     for pixels, pixel_format, channel_type in (
             (np.ascontiguousarray(rgba, np.uint8), lcmt_image.PIXEL_FORMAT_RGBA, lcmt_image.CHANNEL_TYPE_UINT8),
-            (np.ascontiguousarray(depth_mm, np.uint16), lcmt_image.PIXEL_FORMAT_DEPTH,
-             lcmt_image.CHANNEL_TYPE_UINT16)):
+            (np.ascontiguousarray(depth), lcmt_image.PIXEL_FORMAT_DEPTH, depth_channel)):
         raw = pixels.tobytes()
         image = lcmt_image()
         image.header = lcmt_header()
@@ -138,7 +145,7 @@ class LoopbackRobot:
                 bus.lcm.Subscribe(channels.command, lambda data, name=name: self._on_hand(name, data))
                 bus.publish.append((channels.status, lambda name=name: self._hand_status(name), STATUS_PERIOD))
         for cam_name, (depth, color) in images.items():
-            encoded = image_array_message(depth, color).encode()    # the same picture every time
+            encoded = image_array_message(depth_in_millimetres(depth), color).encode()   # the same picture each time
             self._bus(scenario.cameras[cam_name].lcm_bus).publish.append(
                 (CAMERA_CHANNEL_PREFIX + cam_name, lambda encoded=encoded: encoded, IMAGE_PERIOD))
 
