@@ -195,6 +195,8 @@ CASES = [
     case("complete-out-is-cloud", f"complete --cloud {CLOUD} --out {CLOUD}", "can.npz", "not a folder"),
     # --- grasp -------------------------------------------------------------------------------
     case("grasp-out-png", f"grasp --cloud {CLOUD} --out {{d}}/g.png", "g.png", "must end in .json"),
+    case("grasp-top-and-keep-all", f"grasp --cloud {CLOUD} --top 5 --keep-all --out {{d}}/g.json", "--top 5",
+         "--keep-all", "give one"),
     case("grasp-out-is-cloud", f"grasp --cloud {CLOUD} --out {CLOUD}", "can.npz", "must end in .json"),
     case("grasp-out-is-checkpoint", f"grasp --cloud {CLOUD} --checkpoint {{d}}/ck.json --out {{d}}/ck.json",
          "ck.json", "also an input"),
@@ -619,6 +621,16 @@ def test_grasp_names_its_figure_and_the_anneal_chains(workspace: Path, tmp_path,
     assert doc["candidates"] == 5
     assert doc["checkpoint"] == f"{workspace}/small_usn.pt"   # which network planned them
     assert f"wrote {out} and {tmp_path / 'g.png'}" in printed.out and (tmp_path / "g.png").is_file()
+
+
+def test_grasp_says_when_the_grid_rounds_the_candidates(workspace: Path, tmp_path, capsys):
+    """The uniform grid is whole: 100 asked makes 96, and the user is told, not left to notice."""
+    out = tmp_path / "g.json"
+    assert main(["grasp", "--cloud", f"{workspace}/can.npz", "--checkpoint", f"{workspace}/small_usn.pt",
+                 "--method", "sn", "--candidates", "100", "--no-plot", "--out", str(out)]) == 0
+    made = json.loads(out.read_text())["candidates"]
+    assert made != 100
+    assert f"--candidates 100 made {made} candidates" in capsys.readouterr().err
 
 
 def test_quality_summary_shows_grasps_that_missed_the_mesh(workspace: Path, tmp_path, capsys):

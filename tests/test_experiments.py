@@ -282,7 +282,7 @@ def test_workers_are_replaced_after_their_items():
     recycled = [row["pid"] for row in fan_out(_pid, items, FanOut(items_per_worker=2))]
     assert len(recycled) == 5 and os.getpid() not in recycled
     assert len(set(recycled)) == 3            # 2 + 2 + 1 items
-    assert FanOut(items_per_worker=2).describe() == "1 local process(es)"
+    assert FanOut(items_per_worker=2).describe() == "1 local process"
 
 
 def _abort_on_two(params: dict) -> dict:

@@ -143,3 +143,26 @@ def test_a_full_disk_names_the_file_it_was_writing(tmp_path):
     write_json(tmp_path / "ok.json", {"a": 1})
     write_atomically(tmp_path / "ok.txt", "fine")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.json", "ok.txt"]
+
+
+def test_ctrl_c_inside_a_compiled_kernel_is_still_an_interrupt(monkeypatch, capsys):
+    """numba hands a KeyboardInterrupt raised in its kernels back as a SystemError; the command
+    line still says `interrupted` and exits 130, and any other SystemError is not swallowed."""
+    import usn_drake.cli as cli
+
+    def ranking_interrupted(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError("CPUDispatcher(<function approach>) returned a result with an exception set")
+
+    monkeypatch.setattr(cli, "_cmd_objects", ranking_interrupted)
+    assert cli.main(["objects"]) == 130
+    assert capsys.readouterr().err.strip() == "usn-drake: interrupted"
+
+    def broken(args):
+        raise SystemError("a real one")
+
+    monkeypatch.setattr(cli, "_cmd_objects", broken)
+    with pytest.raises(SystemError, match="a real one"):
+        cli.main(["objects"])

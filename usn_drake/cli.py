@@ -271,6 +271,9 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     if args.planner == "anneal" and args.approach_points == "both":
         raise UserError("--approach-points both offers both grids to the uniform planner; --planner anneal needs "
                         "one placement (ellipsoid or radial)")
+    if args.keep_all and args.top is not None:
+        raise UserError(f"--top {args.top} and --keep-all: give one (--keep-all keeps every grasp that reaches the "
+                        "mean shape)")
     if args.planner == "anneal":
         print(f"usn-drake: note: --planner anneal runs {anneal_chains(args.candidates)} chains, one candidate each "
               f"(--candidates {args.candidates} / 20, at least 4)", file=sys.stderr)
@@ -279,9 +282,13 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
                           metric=args.metric, method=args.method, planner=args.planner, seed=args.seed, mu=args.mu,
                           approach_points=args.approach_points,
                           checkpoint=Path(args.checkpoint) if args.checkpoint else None,
-                          top=None if args.keep_all else args.top, plot=not args.no_plot)
+                          top=None if args.keep_all else (args.top or 20), plot=not args.no_plot)
     _note_assumed_camera_frame(args.cloud, doc["frame"])
     t = doc["timings"]
+    if args.planner == "uniform" and doc["candidates"] != candidate_budget(args.candidates, args.approach_points,
+                                                                           "")[0]:
+        print(f"usn-drake: note: --candidates {args.candidates} made {doc['candidates']} candidates (the nearest "
+              "whole grid of approach directions, rolls and spreads)", file=sys.stderr)
     print(f"kept the best {len(doc['grasps'])} of {doc['reached']} grasps reaching the mean shape "
           f"({doc['candidates']} candidates, {doc['samples']} samples); wrote {out}"
           + (f" and {out.with_name(doc['figure'])}" if doc["figure"] else ""))
@@ -289,7 +296,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
         print(f"  #{g['rank']}: mean epsilon {g['mean_epsilon']:.4f}, mean volume {g['mean_volume']:.4f}, "
               f"spread {g['spread']:.2f}, {len(g['contacts'])} contacts")
     print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()) +
-          f"; {doc['pairs_per_s']} grasp-shape pairs ranked per second ({doc['pairs_closed']} closed, "
+          f"; {doc['pairs_per_s']:,.0f} grasp-shape pairs ranked per second ({doc['pairs_closed']} closed, "
           + ("all scored)" if doc['pairs_scored'] == doc['pairs_closed'] else
              f"epsilon computed for the {doc['pairs_scored']} that could be kept)"))
     return 0
@@ -612,8 +619,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="friction coefficient, finite and >= 0 (GraspIt's rubber: 1.0)")
     gr.add_argument("--seed", type=seed_value, default=0,
                     help="seeds the MC-dropout samples and the annealing (default: %(default)s)")
-    gr.add_argument("--top", type=positive_int, default=20,
-                    help="keep the best N grasps, with their wrench-space volumes (default 20)")
+    gr.add_argument("--top", type=positive_int,
+                    help="keep the best N grasps, with their wrench-space volumes (default 20; not with --keep-all)")
     gr.add_argument("--keep-all", action="store_true",
                     help="keep every grasp that reaches the mean shape (a whole-hull volume per pair: slower)")
     gr.add_argument("--no-plot", action="store_true", help="skip the figure written beside --out (.png)")
@@ -715,6 +722,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is somewhere in ``exc``'s chain of causes and contexts."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -725,6 +743,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"usn-drake: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        print("usn-drake: interrupted", file=sys.stderr)
+        return 130
+    except SystemError as exc:   # Ctrl+C inside a compiled (numba) kernel arrives wrapped in a SystemError
+        if not _caused_by_interrupt(exc):
+            raise
         print("usn-drake: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # e.g. `usn-drake objects | head`: the reader has gone, nothing to report

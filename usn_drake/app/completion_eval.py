@@ -250,7 +250,7 @@ def table_markdown(result: dict) -> str:
             rows.append(f"| {label} | " + " | ".join(f"{stats[c][key]:.3f}" for c in cols) + " |")
         rows.append("")
         for name, v in holdout.get("at_or_above_hull", {}).items():
-            rows.append(f"- {name}: at or above the visible hull on {v['fraction']:.1%} of {v['objects']} objects")
+            rows.append(f"- {name}: at or above the visible hull on {v['fraction']:.1%} of {v['objects']} object{'s' if v['objects'] != 1 else ''}")
     if holdout:
         for name in result["table"]:
             if f"{name}_auroc" in holdout["all"]:

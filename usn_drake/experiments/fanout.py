@@ -50,7 +50,7 @@ class FanOut:
             return f"ray ({self.ray_address})"
         if self.workers <= 1 and self.items_per_worker is None:
             return "this process"
-        return f"{max(self.workers, 1)} local process(es)"
+        return f"{max(self.workers, 1)} local processes" if self.workers > 1 else "1 local process"
 
 
 _THREADS_SET: int | None = None

@@ -306,7 +306,7 @@ def write_outputs(out: Path, rows: list[dict[str, Any]], summary: dict[str, Any]
         return files
     t = summary["table"]
     md = ["## E2: chosen grasps scored on the true shape (Table II)", "",
-          f"{summary['items']} items ({summary['objects']} objects × views); ε of each method's best-ε pick and "
+          f"{summary['items']} items ({summary['objects']} object{'s' if summary['objects'] != 1 else ''} × views); ε of each method's best-ε pick and "
           "v of its best-v pick, closed on the true mesh.", "",
           markdown_table(["method", "mean ε", "± s.e.", "mean v", "± s.e.", "ε > 0 (force closure)",
                           "grasp evaluation (s)"],
