@@ -84,6 +84,7 @@ CASES = [
          "unknown key"),
     case("loopback-report-not-json", f"loopback-robot {BASE} --report {{d}}/report.txt --quiet", "report.txt",
          ".json"),
+    case("loopback-memq-bus", f"loopback-robot {BASE} --bus memq://x --quiet", "--bus memq://x", "udpm://"),
     case("loopback-duration-zero", f"loopback-robot {BASE} --duration 0 --quiet", "--duration", "above 0"),
     # --- data make ---------------------------------------------------------------------------
     case("make-out-is-a-file", "data make --out {d}/a_file.txt", "a_file.txt", "not a folder"),

@@ -38,6 +38,32 @@ def box_planner(default_scenario):
     return robot, GraspMotionPlanner(robot, default_scenario.trial, q0)
 
 
+def test_the_robot_diagram_is_built_once_and_each_plan_brings_its_obstacle(default_scenario):
+    """The factory builds the robot diagram up front (on hardware that build would pause the
+    command stream); each obstacle lives in its plan's contexts. Resting on the table, it never
+    pairs with the table (nor with anything else welded to the world), as when it was part of the
+    model; and it does pair with the arm."""
+    from usn_drake.planning.robot_plant import RobotPlantFactory
+
+    factory = RobotPlantFactory(default_scenario)
+    box = trimesh.creation.box(BOX_SIZE).apply_translation([0.55, 0.0, BOX_SIZE[2] / 2])
+    with_box, without = factory(box), factory(None)
+    assert with_box.diagram is without.diagram is factory(box).diagram
+    q0 = np.asarray(default_scenario.model_drivers["panda"].initial_position)
+    open_hand = np.zeros(8)
+    far = with_box.min_distance(with_box.new_context(), q0, open_hand)
+    assert 0.01 < far <= without.min_distance(without.new_context(), q0, open_hand)
+    # The palm 1 cm into the box's top: the hand-box pair counts.
+    from usn_drake.planning.grasp_motion import GraspMotionPlanner
+
+    planner = GraspMotionPlanner(with_box, default_scenario.trial, q0)
+    q = planner.solve_ik(_palm_down([0.55, 0.0, BOX_SIZE[2] - 0.01]), q0, open_hand, touching=True,
+                         collisions=False)
+    assert q is not None
+    assert with_box.min_distance(with_box.new_context(), q, open_hand) < 0.0
+    assert without.min_distance(without.new_context(), q, open_hand) > 0.0
+
+
 def _palm_at(robot, q) -> np.ndarray:
     context = robot.new_context()
     plant_context = robot.plant.GetMyMutableContextFromRoot(context)

@@ -149,6 +149,9 @@ def _cmd_loopback_robot(args: argparse.Namespace) -> int:
     from usn_drake.station.loopback_robot import LoopbackRobot, rendered_images, write_report
     from usn_drake.station.scenario import load_scenario
 
+    if args.bus and args.bus.startswith("memq:"):
+        raise UserError(f"--bus {args.bus}: a memq:// bus lives inside one process and cannot reach the "
+                        "interface in another; give a udpm:// URL")
     scenario_path = Path(args.scenario)
     scenario = load_scenario(scenario_path, *args.overlays)
     if args.report:
@@ -484,7 +487,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                 progress=progress, object_motion=args.object_motion,
                                 object_modulus=args.object_modulus, hold_loads=hold_loads)
     elif args.what == "hardware":
-        result = bench.bench_hardware(Path(args.scenario))
+        try:
+            result = bench.bench_hardware(Path(args.scenario))
+        except RuntimeError as exc:
+            if "Timed out without receiving any message" not in str(exc):
+                raise
+            raise UserError(f"bench hardware: {str(exc).strip().splitlines()[0]}; the loopback robot publishes "
+                            "over UDP multicast (LCM udpm, ttl=0): does this machine allow it?") from None
     elif args.what == "trial":
         result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
                                    out_dir=Path(args.keep) if args.keep else None)

@@ -357,6 +357,20 @@ def bench_trial(scenario: Path, sweep: bool = True, methods: tuple[str, ...] = (
             "machine": machine_info()}
 
 
+READY_TIMEOUT = 120.0   # s for the loopback robot to render its images and get on the bus
+
+
+def _first_line(stream, timeout: float) -> str | None:
+    """The first line of a child's stdout, or None if none comes within ``timeout`` seconds."""
+    import selectors
+
+    with selectors.DefaultSelector() as selector:
+        selector.register(stream, selectors.EVENT_READ)
+        if not selector.select(timeout):
+            return None
+    return stream.readline().strip()
+
+
 def bench_hardware(scenario: Path, until: str | None = None, timeout: float = 180.0) -> dict:
     """``run --hardware`` against the stand-in robot (``station.loopback_robot``) in a process of
     its own, over a UDP multicast bus on this machine: the real-time side of a hardware run, which
@@ -373,24 +387,40 @@ def bench_hardware(scenario: Path, until: str | None = None, timeout: float = 18
     url = f"udpm://239.241.129.92:{random.randint(20000, 29999)}?ttl=0"   # this machine only, a port of its own
     loaded = load_scenario(scenario)
     with tempfile.TemporaryDirectory(prefix="usn_drake_bench_hardware_") as tmp:
-        report = Path(tmp) / "robot.json"
-        robot = subprocess.Popen([sys.executable, "-m", "usn_drake.cli", "loopback-robot", str(scenario), "--bus", url,
-                                  "--report", str(report), "--duration", str(timeout), "--quiet"],
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            if robot.stdout.readline().strip() != "ready":
-                raise RuntimeError(f"the loopback robot did not start:\n{robot.stderr.read()[-2000:]}")
-            t = time.perf_counter()
-            run = run_scenario(loaded, Path(scenario), Path(tmp) / "run", until=until, hardware=True, lcm=DrakeLcm(url))
-            wall = time.perf_counter() - t
-        finally:
-            robot.send_signal(signal.SIGINT)
+        report, errors = Path(tmp) / "robot.json", Path(tmp) / "robot.err"
+        with open(errors, "w") as err, subprocess.Popen(
+                [sys.executable, "-m", "usn_drake.cli", "loopback-robot", str(scenario), "--bus", url,
+                 "--report", str(report), "--duration", str(timeout), "--quiet"],
+                stdout=subprocess.PIPE, stderr=err, text=True) as robot:
             try:
-                robot.wait(30)
-            except subprocess.TimeoutExpired:
+                ready = _first_line(robot.stdout, READY_TIMEOUT)
+                if ready != "ready":
+                    raise RuntimeError("the loopback robot did not start: " + (
+                        f"no word in {READY_TIMEOUT:.0f} s" if ready is None else
+                        f"it exited (status {robot.wait()})" if ready == "" else f"it said {ready!r}"))
+                t = time.perf_counter()
+                run = run_scenario(loaded, Path(scenario), Path(tmp) / "run", until=until, hardware=True,
+                                   lcm=DrakeLcm(url))
+                wall = time.perf_counter() - t
+                if robot.poll() is not None:   # the interface would have gone on with its last status
+                    raise RuntimeError(f"the loopback robot stopped during the run (exit {robot.returncode})")
+            except BaseException as exc:
                 robot.kill()
+                robot.wait()
+                output = errors.read_text().strip()
+                if output:
+                    exc.add_note(f"the loopback robot's output:\n{output[-2000:]}")
+                raise
+            finally:
+                if robot.poll() is None:
+                    robot.send_signal(signal.SIGINT)
+                    try:
+                        robot.wait(30)
+                    except subprocess.TimeoutExpired:
+                        robot.kill()
+                        robot.wait()
         if not report.exists():
-            raise RuntimeError(f"the loopback robot wrote no report:\n{robot.stderr.read()[-2000:]}")
+            raise RuntimeError(f"the loopback robot wrote no report:\n{errors.read_text()[-2000:]}")
         commands = json.loads(report.read_text())
     arm = commands["arm"]
     timings = {k: round(v, 3) for k, v in run.timings.items()}

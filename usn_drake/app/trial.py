@@ -80,7 +80,7 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     from pydrake.systems.primitives import LogVectorOutput
 
     from usn_drake.grasping.robust import RobustGraspSettings
-    from usn_drake.planning.robot_plant import PALM_FRAME, make_robot_plant
+    from usn_drake.planning.robot_plant import PALM_FRAME, RobotPlantFactory
     from usn_drake.station import ports
     from usn_drake.station.builder import build_station
     from usn_drake.systems.completion_system import ShapeCompletionSystem
@@ -122,8 +122,10 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
                                    approach_points=g.approach_points)
     selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(settings, station.table_z,
                                                                             background=hardware))
+    # The robot diagram is built now, not during the planning (where, on hardware, pydrake would hold
+    # Python's lock for its 0.2 s and pause the command stream); each plan adds its obstacle.
     planner = builder.AddNamedSystem("motion_planner", MotionPlannerSystem(
-        lambda mesh: make_robot_plant(scenario, arm_name, mesh), t, seed=scenario.random_seed, background=hardware))
+        RobotPlantFactory(scenario, arm_name), t, seed=scenario.random_seed, background=hardware))
     arm_source, hand_source, records = _add_command_sources(builder, scenario, arm_source, hand_source)
 
     monitor = None

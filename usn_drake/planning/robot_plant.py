@@ -8,6 +8,7 @@ The simulated station's object model is deliberately absent.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,10 @@ PALM_FRAME = "bh_palm"
 
 @dataclass
 class RobotPlant:
-    """A diagram (plant + scene graph) for IK and collision queries, with its handles."""
+    """A diagram (plant + scene graph) for IK and collision queries, with its handles.
+
+    The estimated object is not in the diagram's model: each new context gets it
+    (``obstacle_vertices``, its convex hull), so one robot diagram serves every plan."""
 
     diagram: Diagram
     plant: MultibodyPlant
@@ -35,18 +39,40 @@ class RobotPlant:
     hand: object                     # ModelInstanceIndex of the Barrett hand
     palm_frame: object               # the hand's bh_palm frame
     hand_geometries: GeometrySet
-    object_geometries: GeometrySet   # empty without an obstacle
     table_z: float
+    world_geometries: GeometrySet = dataclasses.field(default_factory=GeometrySet)   # on bodies welded to the world
+    obstacle_vertices: np.ndarray | None = None    # (3, V) world frame; None: no obstacle
 
     def new_context(self, hand_may_touch_object: bool = False) -> Context:
-        """A fresh diagram context; with ``hand_may_touch_object`` the hand-object pairs are
-        filtered out of collision queries (at and near the grasp the hand is meant to touch it)."""
+        """A fresh diagram context holding the obstacle; with ``hand_may_touch_object`` the
+        hand-object pairs are filtered out of collision queries (at and near the grasp the hand
+        is meant to touch it)."""
         context = self.diagram.CreateDefaultContext()
+        if self.obstacle_vertices is None:
+            return context
+        sg_context = self.scene_graph.GetMyMutableContextFromRoot(context)
+        geometry = GeometryInstance(RigidTransform(), Convex(self.obstacle_vertices, "estimated_object"),
+                                    "estimated_object")
+        geometry.set_proximity_properties(ProximityProperties())
+        geometry.set_illustration_properties(MakePhongIllustrationProperties([0.9, 0.5, 0.1, 0.4]))
+        obstacle = self.scene_graph.RegisterGeometry(sg_context, self.plant.get_source_id(),
+                                                     self.scene_graph.world_frame_id(), geometry)
+        # Fixed in the world like the table: never a pair with it (as the plant filters the
+        # geometry of everything welded to the world when it finalises).
+        self.scene_graph.collision_filter_manager(sg_context).Apply(
+            CollisionFilterDeclaration().ExcludeBetween(self.world_geometries, GeometrySet([obstacle])))
         if hand_may_touch_object:
-            sg_context = self.scene_graph.GetMyMutableContextFromRoot(context)
             self.scene_graph.collision_filter_manager(sg_context).Apply(
-                CollisionFilterDeclaration().ExcludeBetween(self.hand_geometries, self.object_geometries))
+                CollisionFilterDeclaration().ExcludeBetween(self.hand_geometries, GeometrySet([obstacle])))
         return context
+
+    def with_obstacle(self, obstacle_W: trimesh.Trimesh | None) -> "RobotPlant":
+        """The same robot diagram with ``obstacle_W`` (world-frame mesh, used as its convex hull)
+        as the obstacle of its new contexts."""
+        vertices = None
+        if obstacle_W is not None:
+            vertices = np.asarray(trimesh.convex.convex_hull(obstacle_W).vertices, float).T.copy()
+        return dataclasses.replace(self, obstacle_vertices=vertices)
 
     def arm_positions(self, context: Context) -> np.ndarray:
         return self.plant.GetPositions(self.plant.GetMyContextFromRoot(context), self.arm)
@@ -65,28 +91,36 @@ def make_robot_plant(scenario: Scenario, arm_name: str = "panda", obstacle_W: tr
                      ) -> RobotPlant:
     """The directives' models (robot, hand, table) welded as the station welds them, plus
     ``obstacle_W`` (world-frame mesh, used as its convex hull) fixed in the world."""
-    from usn_drake.station.builder import make_parser, table_top_z
+    return RobotPlantFactory(scenario, arm_name)(obstacle_W)
 
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    try:
-        ProcessModelDirectives(ModelDirectives(directives=scenario.directives), make_parser(plant))
-    except Exception as exc:
-        raise ScenarioError(f"directives: {exc}") from None
-    arm = plant.GetModelInstanceByName(arm_name)
-    hand_name = scenario.model_drivers[arm_name].hand_model_name
-    hand = plant.GetModelInstanceByName(hand_name)
-    object_ids = []
-    if obstacle_W is not None:
-        source = plant.get_source_id()
-        hull = trimesh.convex.convex_hull(obstacle_W)
-        shape = Convex(np.asarray(hull.vertices, float).T.copy(), "estimated_object")
-        geometry = GeometryInstance(RigidTransform(), shape, "estimated_object")
-        geometry.set_proximity_properties(ProximityProperties())
-        geometry.set_illustration_properties(MakePhongIllustrationProperties([0.9, 0.5, 0.1, 0.4]))
-        object_ids.append(scene_graph.RegisterAnchoredGeometry(source, geometry))
-    plant.Finalize()
-    diagram = builder.Build()
-    hand_ids = [g for b in plant.GetBodyIndices(hand) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
-    return RobotPlant(diagram, plant, scene_graph, arm, hand, plant.GetFrameByName(PALM_FRAME, hand),
-                      GeometrySet(hand_ids), GeometrySet(object_ids), table_top_z(plant, scenario))
+
+class RobotPlantFactory:
+    """``factory(obstacle_W)`` -> the robot plant with that obstacle; the robot diagram itself is
+    built once, here.
+
+    Building it (parsing the models, finalising) takes about 0.2 s in pydrake, which holds
+    Python's lock meanwhile: on hardware, done during the planning it would pause the
+    drivers' command stream (``systems.background``), so the trial builds it beforehand."""
+
+    def __init__(self, scenario: Scenario, arm_name: str = "panda"):
+        from usn_drake.station.builder import make_parser, table_top_z
+
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+        try:
+            ProcessModelDirectives(ModelDirectives(directives=scenario.directives), make_parser(plant))
+        except Exception as exc:
+            raise ScenarioError(f"directives: {exc}") from None
+        arm = plant.GetModelInstanceByName(arm_name)
+        hand = plant.GetModelInstanceByName(scenario.model_drivers[arm_name].hand_model_name)
+        plant.Finalize()
+        diagram = builder.Build()
+        hand_ids = [g for b in plant.GetBodyIndices(hand)
+                    for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
+        world_ids = [g for body in plant.GetBodiesWeldedTo(plant.world_body())
+                     for g in plant.GetCollisionGeometriesForBody(body)]
+        self.robot = RobotPlant(diagram, plant, scene_graph, arm, hand, plant.GetFrameByName(PALM_FRAME, hand),
+                                GeometrySet(hand_ids), table_top_z(plant, scenario), GeometrySet(world_ids))
+
+    def __call__(self, obstacle_W: trimesh.Trimesh | None = None) -> RobotPlant:
+        return self.robot.with_obstacle(obstacle_W)

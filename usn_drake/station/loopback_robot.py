@@ -25,6 +25,7 @@ planning threads (``systems.background``).
 from __future__ import annotations
 
 import json
+import math
 import signal
 import time
 import zlib
@@ -129,7 +130,7 @@ class LoopbackRobot:
         self._buses: dict[str, _Bus] = {}
         self._lcm_url = lcm_url
         self._scenario = scenario
-        self.arm_arrivals: list[float] = []
+        self.arm_arrivals: dict[str, list[float]] = {}
         self.hand_commands = 0
         self._arm_q: dict[str, np.ndarray] = {}
         self._hand_motors: dict[str, np.ndarray] = {}
@@ -138,6 +139,7 @@ class LoopbackRobot:
             bus = self._bus(driver.lcm_bus)
             if isinstance(driver, PandaDriver):
                 self._arm_q[name] = np.asarray(driver.initial_position, float)
+                self.arm_arrivals[name] = []
                 bus.lcm.Subscribe(channels.command, lambda data, name=name: self._on_arm(name, data))
                 bus.publish.append((channels.status, lambda name=name: self._arm_status(name), STATUS_PERIOD))
             elif isinstance(driver, BarrettDriver):
@@ -160,13 +162,16 @@ class LoopbackRobot:
         return self._buses[key]
 
     def _on_arm(self, name: str, data: bytes) -> None:
-        self.arm_arrivals.append(time.monotonic())
-        msg = lcmt_panda_command.decode(data)
-        self._arm_q[name] = np.asarray(msg.joint_position, float)
+        self.arm_arrivals[name].append(time.monotonic())
+        q = np.asarray(lcmt_panda_command.decode(data).joint_position, float)
+        if q.shape == self._arm_q[name].shape:     # anything else is ignored, as a driver would refuse it
+            self._arm_q[name] = q
 
     def _on_hand(self, name: str, data: bytes) -> None:
         self.hand_commands += 1
-        self._hand_motors[name] = np.asarray(lcmt_allegro_command.decode(data).joint_position, float)
+        motors = np.asarray(lcmt_allegro_command.decode(data).joint_position, float)
+        if motors.shape == (4,):
+            self._hand_motors[name] = motors
 
     def _arm_status(self, name: str) -> bytes:
         msg = lcmt_panda_status()
@@ -210,7 +215,7 @@ class LoopbackRobot:
                 if not announced and ready is not None:
                     ready()
                     announced = True
-                wait_ms = max(0, int(1000 * (min(due.values()) - time.monotonic())))
+                wait_ms = max(0, math.ceil(1000 * (min(due.values()) - time.monotonic())))
                 for bus in self._buses.values():
                     bus.lcm.HandleSubscriptions(min(wait_ms, 1) if len(self._buses) > 1 else wait_ms)
         finally:
@@ -218,7 +223,10 @@ class LoopbackRobot:
                 signal.signal(sig, handler)
 
     def report(self) -> dict:
-        return {"arm": command_gaps(self.arm_arrivals), "hand_commands": self.hand_commands,
+        """The arm commands' gaps (``arm``: the first arm's; ``arms``: each arm's), and the last
+        commands received."""
+        arms = {name: command_gaps(arrivals) for name, arrivals in self.arm_arrivals.items()}
+        return {"arm": next(iter(arms.values()), command_gaps([])), "arms": arms, "hand_commands": self.hand_commands,
                 "last_arm_position": {name: [float(x) for x in q] for name, q in self._arm_q.items()},
                 "last_hand_command": {name: [float(x) for x in m] for name, m in self._hand_motors.items()}}
 
