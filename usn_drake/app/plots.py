@@ -159,8 +159,9 @@ def save_grasp_figure(path: Path, grasps: list[Grasp], points_W: np.ndarray, met
         p, a = g.X_WP[:3, 3], g.X_WP[:3, 2]
         ax.quiver(*(p - 0.08 * a), *(0.08 * a), color=colour, linewidth=2)
         ax.scatter(*p, color=colour, s=20, label=f"#{g.rank}: mean {metric} {getattr(g, 'mean_' + metric):.3f}")
-    everything = np.vstack([points_W] + [g.X_WP[None, :3, 3] for g in grasps[:shown]]) \
-        if len(points_W) or grasps else np.zeros((1, 3))
+    # The limits hold the cloud, the palms and the arrows' tails (an arrow from above was cut off).
+    ends = [np.stack([g.X_WP[:3, 3], g.X_WP[:3, 3] - 0.08 * g.X_WP[:3, 2]]) for g in grasps[:shown]]
+    everything = np.vstack([points_W.reshape(-1, 3)] + ends) if len(points_W) or ends else np.zeros((1, 3))
     span = max(np.ptp(everything, axis=0).max() / 2, 0.05)
     mid = (everything.max(0) + everything.min(0)) / 2
     ax.set_xlim(mid[0] - span, mid[0] + span)
@@ -170,8 +171,8 @@ def save_grasp_figure(path: Path, grasps: list[Grasp], points_W: np.ndarray, met
     ax.set_ylabel("y")
     ax.set_zlabel("z")
     ax.set_title("best palm poses (arrow: approach) over the cloud", fontsize=10)
-    if grasps:
-        ax.legend(loc="upper left", fontsize=7)
+    if grasps:     # below the axes, where it hides no arrow
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2, fontsize=7)
     fig.suptitle(title)
     data = _figure_bytes(fig)
     plt.close(fig)
