@@ -35,6 +35,12 @@ def friction_coefficient(text: str) -> float:
     return value
 
 
+def _no_first_message(exc: Exception) -> str | None:
+    """The first line of Drake's error when an LCM subscriber got no first message in time, else None."""
+    text = str(exc)
+    return text.strip().splitlines()[0] if "Timed out without receiving any message" in text else None
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from usn_drake.app.trial_run import run_scenario
     from usn_drake.station.scenario import load_scenario
@@ -91,8 +97,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise UserError(f"{files}: {exc.args[0].splitlines()[-1] if exc.args else exc}") from None
         if isinstance(exc, ImageSizeMismatch):
             raise UserError(f"--hardware: {exc}") from None
-        if args.hardware and "Timed out without receiving any message" in str(exc):
-            raise UserError(f"--hardware: {str(exc).strip().splitlines()[0]}; is the robot's LCM driver running and "
+        if args.hardware and _no_first_message(exc):
+            raise UserError(f"--hardware: {_no_first_message(exc)}; is the robot's LCM driver running and "
                             "publishing on that bus (the scenario's lcm_buses and each driver's lcm_bus)?") from None
         raise
     s = result.summary
@@ -490,10 +496,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         try:
             result = bench.bench_hardware(Path(args.scenario))
         except RuntimeError as exc:
-            if "Timed out without receiving any message" not in str(exc):
+            if not _no_first_message(exc):
                 raise
-            raise UserError(f"bench hardware: {str(exc).strip().splitlines()[0]}; the loopback robot publishes "
-                            "over UDP multicast (LCM udpm, ttl=0): does this machine allow it?") from None
+            raise UserError(f"bench hardware: {_no_first_message(exc)}; the loopback robot publishes over UDP "
+                            "multicast (LCM udpm, ttl=0): does this machine allow it?") from None
     elif args.what == "trial":
         result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
                                    out_dir=Path(args.keep) if args.keep else None)

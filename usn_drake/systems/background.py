@@ -25,10 +25,12 @@ from typing import Callable, Hashable
 
 
 class BackgroundJob:
-    """At most one job at a time, known by a key (e.g. the request it serves)."""
+    """At most one job at a time, known by a key (e.g. the request it serves). With
+    ``background`` False (simulation) ``poll`` runs the job in the caller, at once."""
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, background: bool = True):
         self._name = name
+        self.background = background
         self._pool: ThreadPoolExecutor | None = None
         self._key: Hashable = None
         self._future: Future | None = None
@@ -37,6 +39,8 @@ class BackgroundJob:
         """(done, result) of the job ``key``. The first call for a key calls ``start()`` on this
         thread (it reads the inputs, e.g. from a Drake context) and runs the function it returns
         on the worker; later calls only look. The job's exception is raised here when it ends."""
+        if not self.background:
+            return True, start()()
         if self._key != key or self._future is None:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(1, thread_name_prefix=self._name)

@@ -39,8 +39,7 @@ class ShapeCompletionSystem(LeafSystem):
     def __init__(self, completer=None, samples: int = 20, seed: int = 0, request_time: float = 0.05,
                  true_mesh_W: trimesh.Trimesh | None = None, min_points: int = 50, background: bool = False):
         super().__init__()
-        self._background = background   # on hardware: complete on a worker thread (``background``)
-        self._job = BackgroundJob("completion")
+        self._job = BackgroundJob("completion", background)   # on hardware: on a worker thread
         if (completer is None) == (true_mesh_W is None):
             raise ValueError("give exactly one of completer (a network) or true_mesh_W (oracle)")
         self._completer = completer
@@ -81,12 +80,9 @@ class ShapeCompletionSystem(LeafSystem):
             X_WC = RigidTransform(self._pose.Eval(context))   # a copy: Eval returns Drake's cache entry
             return lambda: self.complete(points_W, X_WC, int(asked))
 
-        if self._background:
-            done, estimate = self._job.poll(int(asked), start)
-            if not done:
-                return EventStatus.DidNothing()
-        else:
-            estimate = start()()
+        done, estimate = self._job.poll(int(asked), start)
+        if not done:
+            return EventStatus.DidNothing()
         state.get_mutable_abstract_state(self._estimate).set_value(estimate)
         state.get_mutable_discrete_state(self._requests).set_value(np.array([asked, asked]))
         return EventStatus.Succeeded()

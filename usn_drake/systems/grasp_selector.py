@@ -24,8 +24,7 @@ class GraspSelectorSystem(LeafSystem):
 
     def __init__(self, settings: RobustGraspSettings, table_z: float, background: bool = False):
         super().__init__()
-        self._background = background   # on hardware: rank on a worker thread (``background``)
-        self._job = BackgroundJob("grasp_selection")
+        self._job = BackgroundJob("grasp_selection", background)   # on hardware: on a worker thread
         self._settings = settings
         self._table_z = float(table_z)
         self._shapes = self.DeclareAbstractInputPort("shape_estimate", AbstractValue.Make(None))
@@ -40,12 +39,9 @@ class GraspSelectorSystem(LeafSystem):
         current = context.get_abstract_state(self._selection).get_value()
         if estimate is None or (current is not None and current.request == estimate.request):
             return EventStatus.DidNothing()
-        if self._background:
-            done, selection = self._job.poll(estimate.request, lambda: lambda: self.select(estimate))
-            if not done:
-                return EventStatus.DidNothing()
-        else:
-            selection = self.select(estimate)
+        done, selection = self._job.poll(estimate.request, lambda: lambda: self.select(estimate))
+        if not done:
+            return EventStatus.DidNothing()
         state.get_mutable_abstract_state(self._selection).set_value(selection)
         return EventStatus.Succeeded()
 

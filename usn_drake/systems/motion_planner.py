@@ -34,8 +34,7 @@ class MotionPlannerSystem(LeafSystem):
 
     def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0, background: bool = False):
         super().__init__()
-        self._background = background   # on hardware: plan on a worker thread (``background``)
-        self._job = BackgroundJob("motion_planning")
+        self._job = BackgroundJob("motion_planning", background)   # on hardware: on a worker thread
         self._make_robot = make_robot
         self._trial = trial
         self._max_attempts = max_attempts
@@ -52,18 +51,16 @@ class MotionPlannerSystem(LeafSystem):
         current = context.get_abstract_state(self._plan).get_value()
         if selection is None or (current is not None and current.request == selection.request):
             return EventStatus.DidNothing()
-        if self._background:
-            def start():
-                estimate, q = self._shapes.Eval(context), self._q.Eval(context).copy()
-                return lambda: self.plan(selection, estimate, q, 0.0)
+        def start():
+            estimate, q = self._shapes.Eval(context), self._q.Eval(context).copy()
+            return lambda: self.plan(selection, estimate, q, 0.0)
 
-            done, plan = self._job.poll(selection.request, start)
-            if not done:
-                return EventStatus.DidNothing()
-            # Planned while the diagram ran on: the motion starts from now (the arm held still).
-            plan = dataclasses.replace(plan, start_time=context.get_time() + START_DELAY)
-        else:
-            plan = self.plan(selection, self._shapes.Eval(context), self._q.Eval(context), context.get_time())
+        done, plan = self._job.poll(selection.request, start)
+        if not done:
+            return EventStatus.DidNothing()
+        # The motion starts START_DELAY after the plan is taken (on hardware the diagram ran on
+        # while it was made, the arm holding still).
+        plan = dataclasses.replace(plan, start_time=context.get_time() + START_DELAY)
         state.get_mutable_abstract_state(self._plan).set_value(plan)
         return EventStatus.Succeeded()
 
