@@ -188,6 +188,24 @@ def build_object_model(name: str, mesh: trimesh.Trimesh,
     )
 
 
+def write_pieces_model(folder: Path, name: str, pieces: list[trimesh.Trimesh], mass: float,
+                       options: ObjectModelOptions = ObjectModelOptions()) -> Path:
+    """``object.sdf`` for a shape already given as convex pieces (world or any frame), in
+    ``folder`` (made if missing): an estimated shape's model, for one grasp ranking, not cached.
+    Its inertia is that of the pieces at uniform density; returns the SDF's path."""
+    if not pieces or mass <= 0:
+        raise ValueError(f"object {name!r}: needs at least one convex piece and a positive mass")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    union = trimesh.util.concatenate(pieces)
+    union.export(folder / "visual.obj", include_normals=True)
+    for i, piece in enumerate(pieces):
+        piece.export(folder / f"collision_{i}.obj", include_normals=True)
+    path = folder / "object.sdf"
+    path.write_text(_sdf(name, union, mass, len(pieces), options))
+    return path
+
+
 def _write_model_folder(folder: Path, name: str, mesh: trimesh.Trimesh, options: ObjectModelOptions) -> None:
     """Build in a temporary folder and rename it into place: never half a model."""
     mass = options.mass if options.mass is not None else options.density * mesh.volume

@@ -123,6 +123,8 @@ class Grasp:
     contacts: list[Contact] = field(default_factory=list)
     epsilon: np.ndarray = field(default_factory=lambda: np.zeros(0))   # (S,) per sampled shape
     volume: np.ndarray = field(default_factory=lambda: np.zeros(0))    # (S,) per sampled shape (NaN: not computed)
+    # (R,) Drake rollout scores on the first R sampled shapes (``planning.grasp_rollout``); empty: not tried
+    rollout: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self):
         self.rank = _integer(self.rank, "rank")
@@ -141,11 +143,19 @@ class Grasp:
             raise ValueError(f"volume has {len(self.volume)} samples but epsilon has {len(self.epsilon)}")
         if np.isinf(self.volume).any():
             raise ValueError("volume must be finite or NaN (not computed)")
+        self.rollout = _vector(self.rollout, "rollout")
+        if len(self.rollout) > max(len(self.epsilon), 1):
+            raise ValueError(f"rollout has {len(self.rollout)} scores but there are {len(self.epsilon)} samples")
 
     @property
     def mean_epsilon(self) -> float:
         """The ranking's score: epsilon averaged over the sampled shapes (NaN with no samples)."""
         return _mean(self.epsilon)
+
+    @property
+    def mean_rollout(self) -> float:
+        """The Drake rollout score averaged over the shapes it was tried on (NaN: not tried)."""
+        return _mean(self.rollout)
 
     @property
     def mean_volume(self) -> float:
@@ -164,7 +174,8 @@ class Grasp:
         return (self.rank, self.candidate, self.spread) == (other.rank, other.candidate, other.spread) \
             and np.array_equal(self.X_WP, other.X_WP) and np.array_equal(self.joints, other.joints) \
             and self.contacts == other.contacts and np.array_equal(self.epsilon, other.epsilon) \
-            and np.array_equal(self.volume, other.volume, equal_nan=True)
+            and np.array_equal(self.volume, other.volume, equal_nan=True) \
+            and np.array_equal(self.rollout, other.rollout)
 
     __hash__ = None  # mutable
 
@@ -180,6 +191,7 @@ class Grasp:
             "epsilon": self.epsilon.tolist(), "volume": self.volume.tolist(),
             "mean_epsilon": self.mean_epsilon, "mean_volume": self.mean_volume,
             "X_WP_start": self.X_WP_start().tolist(),
+            **({"rollout": self.rollout.tolist(), "mean_rollout": self.mean_rollout} if len(self.rollout) else {}),
         }
 
     @classmethod
@@ -217,4 +229,4 @@ class Grasp:
             volume = [np.nan if v is None else v for v in volume]
         return cls(rank=d.get("rank", 0), candidate=d.get("candidate", -1), X_WP=d["X_WP"], spread=spread,
                    joints=d.get("joints", [spread] + [0.0] * (len(JOINT_NAMES) - 1)), contacts=parsed,
-                   epsilon=epsilon, volume=volume)
+                   epsilon=epsilon, volume=volume, rollout=d.get("rollout", []))

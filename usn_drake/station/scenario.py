@@ -122,13 +122,23 @@ class CompletionConfig:
     checkpoint: str = ""
 
 
+GRASP_METRICS = ("epsilon", "volume", "rollout")
+
+
 @dc.dataclass
 class GraspingConfig:
     """Algorithm 1's settings and the executability checks of the chosen grasp.
 
     Args:
         candidates: uniform candidates around the mean shape (the paper: 600).
-        metric: "epsilon" or "volume": what the mean over samples ranks by.
+        metric: "epsilon" or "volume": what the mean over samples ranks by; or
+            "rollout": Algorithm 1 by epsilon, then its best rollout_grasps tried
+            in Drake (the hand closing, the table dropping away, the weight
+            turning as in the trial) on rollout_samples sampled shapes each, and
+            ranked by how many held (``planning.rollout_ranking``).
+        rollout_grasps, rollout_samples, rollout_enough: with "rollout", how many
+            grasps are tried, on how many sampled shapes each, and after how many
+            held on every shape the trying stops.
         mu: Coulomb friction of the grasp wrench space (GraspIt's rubber: 1.0).
         top: ranked grasps handed to the motion planner, tried best first.
         table_clearance: metres every hand part keeps above the table top, at the
@@ -147,6 +157,9 @@ class GraspingConfig:
     top: int = 20
     table_clearance: float = 0.01
     approach_points: str = DEFAULT_APPROACH_POINTS
+    rollout_grasps: int = 8
+    rollout_samples: int = 2
+    rollout_enough: int = 3
 
 
 @dc.dataclass
@@ -438,8 +451,11 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
     if c.checkpoint and not Path(c.checkpoint).is_file():
         _bad(path, "completion.checkpoint", f"checkpoint file {c.checkpoint!r} not found")
     _in_range(path, "grasping.candidates", g.candidates, 1, 20000)
-    if g.metric not in ("epsilon", "volume"):
-        _bad(path, "grasping.metric", f"must be 'epsilon' or 'volume', got {g.metric!r}")
+    if g.metric not in GRASP_METRICS:
+        _bad(path, "grasping.metric", f"must be one of {', '.join(GRASP_METRICS)}, got {g.metric!r}")
+    _in_range(path, "grasping.rollout_grasps", g.rollout_grasps, 1, 200)
+    _in_range(path, "grasping.rollout_samples", g.rollout_samples, 1, 256)
+    _in_range(path, "grasping.rollout_enough", g.rollout_enough, 1, 200)
     if g.approach_points not in APPROACH_POINTS:
         _bad(path, "grasping.approach_points", f"must be one of {', '.join(APPROACH_POINTS)}, got {g.approach_points!r}")
     _in_range(path, "grasping.mu", g.mu, 0.0, 10.0, lo_open=True)

@@ -1,0 +1,217 @@
+"""A grasp tried in Drake before the robot tries it: the trial's test in a reduced scene.
+
+The planner's epsilon is computed on a static object; in a trial the free object
+is pushed by the first finger, squeezed, lifted and turned, and epsilon ranks
+what then holds poorly (``docs/FIDELITY.md``). A rollout asks Drake instead, on
+a plant with only what decides the grip:
+
+* the BH8-282 (the model file the station loads), its base a floating body
+  locked so that ``bh_palm`` sits at the grasp's palm pose: the arm holds the
+  palm still while the fingers close, as in the trial;
+* the shape as a free body with compliant hydroelastic convex pieces and a
+  mass (the true object's model for the oracle, each sampled shape's pieces
+  and an estimated mass otherwise), standing where it was seen;
+* the station's table top, a locked body under the object;
+* gravity as a force on the object's centre of mass, so that its direction can
+  follow the hand's turn (the hand's own weight is the arm's business).
+
+The test follows the trial's stages: the station's Barrett driver ramps the
+flexion motors to the trial's close angle over its close duration and holds
+(``close``); the table drops away, which is the lift seen from the palm
+(``lift``); the weight turns about the approach axis to +-rotation_deg and back,
+which is the last joint's turn seen from the palm (``rotate``). The object is
+held when its centre never moves farther than the trial's slip tolerance from
+where the closed fingers left it: the trial's own monitor, in the palm frame.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from usn_drake.grasping.hand_model import BARRETT_SDF
+
+ROLLOUT_STAGES = ("close", "lift", "rotate")
+CHECK_EVERY = 0.02          # s: command updates and shift checks
+LIFT_TIME = 0.3             # s the object hangs in the closed hand before the turn
+TURN_STEPS_DEG = (45.0, 90.0, 45.0, 0.0, -45.0, -90.0, -45.0, 0.0)   # fractions of 90 deg, scaled to rotation_deg
+TURN_STEP_TIME = 0.15       # s the weight stays at each step of the turn
+TABLE_DROP = 1.0            # m the table falls away at the lift
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class RolloutObject:
+    """A shape as Drake's free body: a model file whose link ``object`` is in its own frame,
+    standing at ``X_WO`` (4 x 4)."""
+
+    sdf_path: Path
+    X_WO: np.ndarray
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    held: bool                  # never moved more than the slip tolerance after the close
+    failed_stage: str | None    # the stage it left the tolerance in (None when held)
+    max_shift: float            # m: farthest from where the closed fingers left it
+    pushed: float               # m: how far the closing fingers moved it
+    sim_time: float
+    wall_time: float
+    slip_tolerance: float = 0.03
+    drop_distance: float = 0.08
+
+    @property
+    def score(self) -> float:
+        """1 when held; otherwise at most 0.5, falling to 0 as the shift grows from the slip
+        tolerance to the drop distance (a slip ranks above a drop)."""
+        if self.held:
+            return 1.0
+        return 0.5 * float(np.clip(1.0 - (self.max_shift - self.slip_tolerance)
+                                   / max(self.drop_distance - self.slip_tolerance, 1e-9), 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class RolloutTiming:
+    """The trial's stage settings a rollout follows (``station.scenario.TrialConfig``'s values)."""
+
+    close_duration: float = 1.0
+    settle_duration: float = 0.2
+    finger_close_angle: float = 2.2
+    rotation_deg: float = 90.0
+    slip_tolerance: float = 0.03
+    drop_distance: float = 0.08
+
+    @staticmethod
+    def from_trial(trial) -> "RolloutTiming":
+        return RolloutTiming(trial.close_duration, trial.settle_duration, trial.finger_close_angle,
+                             trial.rotation_deg, trial.slip_tolerance, trial.drop_distance)
+
+
+class GraspRollouts:
+    """One reduced plant for one shape; ``run`` tries one grasp on it from a fresh state."""
+
+    def __init__(self, obj: RolloutObject, table_z: float, plant_config, driver, timing: RolloutTiming,
+                 table_sdf: Path | None = None):
+        """``plant_config``: the station's ``MultibodyPlantConfig``; ``driver``: its ``BarrettDriver``."""
+        from pydrake.math import RigidTransform
+        from pydrake.multibody.plant import AddMultibodyPlant
+        from pydrake.systems.framework import DiagramBuilder
+
+        from usn_drake.station.builder import MODELS_DIR, _actuated_joint_names, _barrett_gains, _set_gains, make_parser
+        from usn_drake.systems.drivers import BarrettMotorsToDesiredState
+
+        self.timing = timing
+        self.table_z = float(table_z)
+        builder = DiagramBuilder()
+        plant, self.scene_graph = AddMultibodyPlant(plant_config, builder)
+        parser = make_parser(plant)
+        (hand,) = parser.AddModels(str(BARRETT_SDF))
+        (obj_model,) = parser.AddModels(str(obj.sdf_path))
+        (table,) = parser.AddModels(str(table_sdf or Path(MODELS_DIR) / "table" / "table.sdf"))
+        joints = _actuated_joint_names(plant, hand)
+        _set_gains(plant, hand, *_barrett_gains(driver, joints))
+        plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+        plant.Finalize()
+        self.plant, self.hand = plant, hand
+        self.body = plant.GetBodyByName("object", obj_model)
+        self.base = plant.GetBodyByName("bh_base", hand)
+        self.table = plant.GetBodyByName("table_top", table)
+        self.X_BP = plant.GetFrameByName("bh_palm", hand).GetFixedPoseInBodyFrame()
+        self.X_WO = RigidTransform(np.asarray(obj.X_WO, float))
+        self.mass = float(self.body.default_mass())
+        self.com_B = np.asarray(self.body.default_com())
+        self._joints = joints
+        self._motors_system = BarrettMotorsToDesiredState(joints)
+        motors = builder.AddSystem(BarrettMotorsToDesiredState(joints))
+        builder.Connect(motors.get_output_port(), plant.get_desired_state_input_port(hand))
+        builder.ExportInput(motors.get_input_port(), "hand_command")
+        builder.ExportInput(plant.get_applied_spatial_force_input_port(), "object_force")
+        self.diagram = builder.Build()
+        self._locked = [self._floating_joint(self.base), self._floating_joint(self.table)]
+        self.X_table = RigidTransform([0.0, 0.0, self.table_z])
+        self.table_xy = None
+
+    def _floating_joint(self, body):
+        plant = self.plant
+        return next(plant.get_joint(j) for j in plant.GetJointIndices(body.model_instance())
+                    if plant.get_joint(j).child_body().index() == body.index() and plant.get_joint(j).num_positions() == 7)
+
+    def _object_force(self, direction_W: np.ndarray):
+        from pydrake.common.value import AbstractValue
+        from pydrake.multibody.math import SpatialForce
+        from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+
+        f = ExternallyAppliedSpatialForce()
+        f.body_index, f.p_BoBq_B = self.body.index(), self.com_B
+        f.F_Bq_W = SpatialForce(np.zeros(3), self.mass * GRAVITY * np.asarray(direction_W, float))
+        return AbstractValue.Make([f])
+
+    def run(self, X_WP: np.ndarray, spread: float) -> RolloutResult:
+        """Close, lift and turn one grasp (palm pose at contact, spread) from the shape at rest."""
+        from pydrake.math import RigidTransform
+        from pydrake.systems.analysis import Simulator
+
+        t0 = time.perf_counter()
+        X_WP = np.asarray(X_WP, float)
+        simulator = Simulator(self.diagram)
+        context = simulator.get_mutable_context()
+        plant, pc = self.plant, self.plant.GetMyMutableContextFromRoot(context)
+        command_port, force_port = self.diagram.get_input_port(0), self.diagram.get_input_port(1)
+        plant.SetFreeBodyPose(pc, self.base, RigidTransform(X_WP) @ self.X_BP.inverse())
+        centre = self.X_WO.translation()
+        plant.SetFreeBodyPose(pc, self.table, RigidTransform([centre[0], centre[1], self.table_z]))
+        plant.SetFreeBodyPose(pc, self.body, self.X_WO)
+        open_q = self._motors_system.joint_targets(np.array([spread, 0.0, 0.0, 0.0]))
+        for name, q in zip(self._joints, open_q):
+            plant.GetJointByName(name, self.hand).set_angle(pc, q)
+        for joint in self._locked:
+            joint.Lock(pc)
+        down = np.array([0.0, 0.0, -1.0])
+        force_port.FixValue(context, self._object_force(down))
+        command_port.FixValue(context, np.array([spread, 0.0, 0.0, 0.0]))
+        simulator.Initialize()
+
+        def com_W() -> np.ndarray:
+            return np.asarray(plant.EvalBodyPoseInWorld(pc, self.body).multiply(self.com_B))
+
+        tm = self.timing
+        start = com_W()
+        t, a = 0.0, tm.finger_close_angle
+        t_closed = tm.close_duration + tm.settle_duration
+        while t < t_closed - 1e-9:
+            t = min(t + CHECK_EVERY, t_closed)
+            motor = a * min(t / tm.close_duration, 1.0)
+            command_port.FixValue(context, np.array([spread, motor, motor, motor]))
+            simulator.AdvanceTo(t)
+        held_at = com_W()
+        pushed = float(np.linalg.norm(held_at - start))
+        # The lift: the table falls away from under the object (the hand stays where it closed).
+        X_T = plant.EvalBodyPoseInWorld(pc, self.table)
+        plant.SetFreeBodyPose(pc, self.table, RigidTransform(X_T.translation() - [0.0, 0.0, TABLE_DROP]))
+        approach = X_WP[:3, 2]
+        schedule = [("lift", down, LIFT_TIME)]
+        for deg in TURN_STEPS_DEG:
+            # Turning the hand by +theta about the approach turns the weight by -theta in the palm's frame.
+            turn = Rotation.from_rotvec(-np.radians(deg * tm.rotation_deg / 90.0) * approach)
+            schedule.append(("rotate", turn.apply(down), TURN_STEP_TIME))
+        max_shift, failed = 0.0, None
+        for stage, direction, duration in schedule:
+            force_port.FixValue(context, self._object_force(direction))
+            end = t + duration
+            while t < end - 1e-9:
+                t = min(t + CHECK_EVERY, end)
+                simulator.AdvanceTo(t)
+                shift = float(np.linalg.norm(com_W() - held_at))
+                max_shift = max(max_shift, shift if np.isfinite(shift) else np.inf)
+                if failed is None and max_shift > tm.slip_tolerance:
+                    failed = stage
+                if max_shift > tm.drop_distance:
+                    break
+            if max_shift > tm.drop_distance:
+                break
+        return RolloutResult(failed is None, failed, max_shift, pushed, t, time.perf_counter() - t0,
+                             tm.slip_tolerance, tm.drop_distance)
