@@ -60,23 +60,23 @@ def load_completer(scenario: Scenario):
     return ShapeCompleter.from_checkpoint(c.method, c.checkpoint or None)
 
 
-def _rollout_arguments(scenario, station, hardware: bool) -> dict:
-    """The grasp selector's rollout set-up for ``grasping.metric: rollout`` (else nothing): the
-    station's plant config, Barrett driver, trial timing and table; for the oracle, the true
+def rollout_judge(scenario, station, hardware: bool = False):
+    """The motion planner's rollout judge for ``grasping.metric: rollout`` (else None): the
+    station's plant config, Barrett driver, trial timing and table; for the oracle only, the true
     object's own model where it stands (no other method is given it)."""
     g = scenario.grasping
     if g.metric != "rollout":
-        return {}
+        return None
     from usn_drake.planning.grasp_rollout import RolloutObject
-    from usn_drake.planning.rollout_ranking import RolloutRanking, RolloutScene
+    from usn_drake.planning.rollout_ranking import RolloutJudge, RolloutRanking, RolloutScene
 
     true_object = None
     if scenario.completion.method == "oracle" and not hardware:
         true_object = RolloutObject(station.object_model.sdf_path, station.X_WO.GetAsMatrix4())
-    return {"rollout_scene": RolloutScene.from_scenario(scenario, station.table_z),
-            "rollout_ranking": RolloutRanking(grasps=g.rollout_grasps, samples=g.rollout_samples,
-                                              enough=g.rollout_enough, density=scenario.object.density),
-            "true_object": true_object}
+    return RolloutJudge(RolloutScene.from_scenario(scenario, station.table_z),
+                        RolloutRanking(grasps=g.rollout_grasps, samples=g.rollout_samples,
+                                       density=scenario.object.density),
+                        true_object)
 
 
 def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=None, completer=None,
@@ -138,13 +138,15 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     builder.AddNamedSystem("shape_completion", completion)
     settings = RobustGraspSettings(candidates=g.candidates, metric=g.metric, mu=g.mu, top=g.top,
                                    table_clearance=g.table_clearance, pregrasp_distance=t.pregrasp_distance,
-                                   approach_points=g.approach_points)
-    selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(
-        settings, station.table_z, background=hardware, **_rollout_arguments(scenario, station, hardware)))
+                                   approach_points=g.approach_points, fingertips_on_table=g.fingertips_on_table,
+                                   top_down=g.top_down)
+    selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(settings, station.table_z,
+                                                                            background=hardware))
     # The robot diagram is built now, not during the planning (where, on hardware, pydrake would hold
     # Python's lock for its 0.2 s and pause the command stream); each plan adds its obstacle.
     planner = builder.AddNamedSystem("motion_planner", MotionPlannerSystem(
-        RobotPlantFactory(scenario, arm_name), t, seed=scenario.random_seed, background=hardware))
+        RobotPlantFactory(scenario, arm_name), t, seed=scenario.random_seed, background=hardware,
+        judge=rollout_judge(scenario, station, hardware)))
     arm_source, hand_source, records = _add_command_sources(builder, scenario, arm_source, hand_source)
 
     monitor = None

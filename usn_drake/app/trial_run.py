@@ -314,6 +314,9 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     timings["completion"] = estimate.timings["completion"]
     timings["grasp_evaluation"] = selection.timings["grasp_evaluation"]
     timings["motion_planning"] = plan.timings["motion_planning"]
+    if "rollouts" in plan.timings:   # grasping.metric rollout: part of the motion planning's time
+        timings["rollouts"] = plan.timings["rollouts"]
+        timings["rollouts_run"] = plan.timings["rollouts_run"]
     # On hardware the drawing waits until after the motion: meanwhile no command would go out,
     # and the driver takes a command older than ~50 ms as expired.
     draw_after = trial.background
@@ -367,7 +370,8 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         "chosen_grasp": None if plan.grasp is None else {
             "rank": plan.chosen_rank, **{k: v for k, v in plan.grasp.to_json().items()
                                          if k in ("X_WP", "X_WP_start", "spread", "joints", "mean_epsilon",
-                                                  "mean_volume", "epsilon", "volume")}},
+                                                  "mean_volume", "epsilon", "volume", "rollout",
+                                                  "mean_rollout")}},
         "candidates": selection.candidates, "grasps_ranked": selection.reached,
         "grasps_offered_to_the_motion_planner": len(selection.grasps),
         "grasps_tried_by_the_motion_planner": _grasps_tried(selection.grasps, plan.chosen_rank),

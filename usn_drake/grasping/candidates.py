@@ -137,6 +137,33 @@ def uniform_candidates(bounds: np.ndarray, n_azimuth: int = 10, elevations_deg=(
     return Candidates(np.stack(poses), np.asarray(spread, float))
 
 
+TOP_DOWN_OFFSETS = (-1.0 / 3.0, 0.0, 1.0 / 3.0)   # fractions of the footprint's half extents
+
+
+def top_down_candidates(bounds: np.ndarray, up=(0.0, 0.0, 1.0), offsets=TOP_DOWN_OFFSETS, rolls: int = 8,
+                        spreads=(0.0, np.pi / 3, np.pi / 2), scale: float = 1.5) -> Candidates:
+    """Palms facing straight down over the shape's footprint: a grid of ``offsets`` across it (both
+    horizontal axes, fractions of its half extents) x ``rolls`` about the approach x ``spreads``
+    (216 by default), each starting ``scale`` times the half height above the centre. The pinch
+    family of a low or flat object: the ellipsoid's grid leans its steepest approach 45 degrees
+    off vertical on the hammer lying flat, and a palm coming down over its middle has the open
+    fingertips (4.5 cm below the palm) land on the table, which the stand-off then avoids."""
+    lo, hi = np.asarray(bounds, float)
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
+    basis = _up_basis(up)
+    extent = np.abs(basis.T @ half)          # half extents along e1, e2, up (an axis-aligned box)
+    poses, spread = [], []
+    for a in offsets:
+        for b in offsets:
+            p = centre + a * extent[0] * basis[:, 0] + b * extent[1] * basis[:, 1] + scale * extent[2] * basis[:, 2]
+            for roll in np.linspace(0, np.pi, rolls, endpoint=False):
+                X = palm_pose(p, -basis[:, 2], roll)
+                for sp in spreads:
+                    poses.append(X)
+                    spread.append(sp)
+    return Candidates(np.stack(poses), np.asarray(spread, float))
+
+
 def merged(first: Candidates, second: Candidates) -> Candidates:
     """``first``, then the candidates of ``second`` that are not in it (the same spread and a palm
     pose within ``SAME_POINT``): the two placements' grids share the directions along the box's axes."""

@@ -17,6 +17,14 @@ translation along the approach to the contact pose, then the fingers close.
 Height is linear along a translation, so the way in is lowest at one of its
 two ends; checking the open hand at both ends and the closed hand at contact
 covers the whole motion.
+
+With ``fingertips_on_table`` the closed hand's distal links may go below the
+table top by up to ``FINGERTIP_DEPTH``: a flat object is only reached by
+fingertips that land on the table and slide along it while they close (the
+kinematic closure passes through the table; in Drake, or on the robot, the
+torque-limited finger stalls on the table and its distal link curls in). The
+palm, the base, the knuckles and the proximal links, and the whole open hand
+on the way in, keep the clearance as before.
 """
 
 from __future__ import annotations
@@ -29,6 +37,8 @@ from usn_drake.grasping.hand_model import FINGERS, BarrettHandModel, default_han
 
 N_JOINTS = 7   # spread, then proximal and distal of fingers 1, 2, 3 (grasp.JOINT_NAMES)
 REASONS = ("pregrasp_below_table", "approach_below_table", "closed_hand_below_table")
+FINGERTIP_LINKS = tuple(f"bh_finger{f}_distal" for f in FINGERS)
+FINGERTIP_DEPTH = 0.02   # m: how far below the table top a closing fingertip may pass (it stalls there)
 
 
 def _link_poses(hand: BarrettHandModel, joints: np.ndarray) -> dict[str, np.ndarray]:
@@ -45,13 +55,15 @@ def _link_poses(hand: BarrettHandModel, joints: np.ndarray) -> dict[str, np.ndar
     return poses
 
 
-def hand_lowest_height(X_WP, joints, up=(0.0, 0.0, 1.0), hand: BarrettHandModel | None = None) -> np.ndarray:
+def hand_lowest_height(X_WP, joints, up=(0.0, 0.0, 1.0), hand: BarrettHandModel | None = None,
+                       links=None) -> np.ndarray:
     """Height along ``up`` of the hand's lowest point, for C hand configurations.
 
     X_WP : (C, 4, 4) or (4, 4) float, palm poses in the world
     joints : (C, 7) or (7,) float, [spread, f1_proximal, f1_distal, f2_proximal, f2_distal,
         f3_proximal, f3_distal] (a single pose or a single joint vector is used for every C)
     up : (3,) float, the direction heights are measured along (normalised here)
+    links : only these links' geometry (link names; None: the whole hand)
     Returns (C,) float, or a 0-d array when both inputs are single.
     """
     hand = hand or default_hand()
@@ -72,10 +84,14 @@ def hand_lowest_height(X_WP, joints, up=(0.0, 0.0, 1.0), hand: BarrettHandModel 
     poses = _link_poses(hand, joints)
     lowest = np.full(C, np.inf)
     for box in hand.boxes:
+        if links is not None and box.link not in links:
+            continue
         X = X_WP @ poses[box.link] @ box.X_LB
         reach = np.abs(np.einsum("cij,i->cj", X[:, :3, :3], u)) @ (box.size / 2)   # sum_i h_i |R_i . u|
         lowest = np.minimum(lowest, X[:, :3, 3] @ u - reach)
     for cyl in hand.cylinders:
+        if links is not None and cyl.link not in links:
+            continue
         X = X_WP @ poses[cyl.link] @ cyl.X_LC
         a = X[:, :3, 2]
         reach = cyl.length / 2 * np.abs(a @ u) + cyl.radius * np.linalg.norm(np.cross(a, u), axis=1)
@@ -103,7 +119,8 @@ def open_hand_joints(spread: np.ndarray) -> np.ndarray:
 
 
 def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float, pregrasp_distance: float,
-                          hand: BarrettHandModel | None = None) -> ClearanceResult:
+                          hand: BarrettHandModel | None = None, fingertips_on_table: bool = False
+                          ) -> ClearanceResult:
     """Whether C grasps keep the hand ``clearance`` above a table at height ``table_z`` (world z up).
 
     X_WP : (C, 4, 4) or (4, 4), palm poses at contact (+z = approach)
@@ -113,7 +130,9 @@ def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float
 
     Checked in the order of execution: the open hand (``open_hand_joints``) at the
     pre-grasp pose, then at the contact pose (the straight way in is lowest at
-    one of those ends), then the closed hand at the contact pose.
+    one of those ends), then the closed hand at the contact pose (with
+    ``fingertips_on_table``: its distal links only down to ``FINGERTIP_DEPTH`` below the table
+    top, the rest of it clear).
     """
     X = np.asarray(X_WP, float).reshape(-1, 4, 4)
     q = np.asarray(joints, float).reshape(-1, N_JOINTS)
@@ -123,10 +142,18 @@ def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float
     X_pre = X.copy()
     X_pre[:, :3, 3] -= pregrasp_distance * X[:, :3, 2]
     up = np.array([0.0, 0.0, 1.0])
+    closed = whole_closed = hand_lowest_height(X, q, up, hand)
+    if fingertips_on_table:
+        hand = hand or default_hand()
+        rigid = {b.link for b in hand.boxes} | {c.link for c in hand.cylinders}
+        tips_lowest = hand_lowest_height(X, q, up, hand, links=FINGERTIP_LINKS)
+        rest_lowest = hand_lowest_height(X, q, up, hand, links=rigid - set(FINGERTIP_LINKS))
+        # The tips may sink FINGERTIP_DEPTH below the top; shift their height so one threshold serves.
+        closed = np.minimum(rest_lowest, tips_lowest + FINGERTIP_DEPTH + clearance)
     heights = np.stack([hand_lowest_height(X_pre, open_q, up, hand), hand_lowest_height(X, open_q, up, hand),
-                        hand_lowest_height(X, q, up, hand)])           # 3 x C, in REASONS order
+                        closed])           # 3 x C, in REASONS order
     failed = heights < table_z + clearance
     first = np.argmax(failed, axis=0)
     ok = ~failed.any(axis=0)
     reason = [None if ok[c] else REASONS[first[c]] for c in range(C)]
-    return ClearanceResult(ok, reason, heights.min(axis=0))
+    return ClearanceResult(ok, reason, np.minimum(heights[:2].min(axis=0), whole_closed))

@@ -20,6 +20,7 @@ import numpy as np
 
 from usn_drake.grasping import wrench_space
 from usn_drake.grasping.candidates import (DEFAULT_APPROACH_POINTS, Candidates, candidates_from_params, merged,
+                                       top_down_candidates,
                                           uniform_candidates)
 from usn_drake.grasping.closure import CONTACT_LINK, LINKS, ClosureResult, close_hand
 from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
@@ -361,9 +362,14 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
 
 
 def default_candidates(bounds: np.ndarray, count: int = 600, min_height: float | None = None,
-                       up=(0.0, 0.0, 1.0), approach_points: str = DEFAULT_APPROACH_POINTS) -> Candidates:
+                       up=(0.0, 0.0, 1.0), approach_points: str = DEFAULT_APPROACH_POINTS,
+                       top_down: bool = False) -> Candidates:
     """The uniform grid (600 = 50 directions x 4 rolls x 3 spreads), or about ``count`` candidates;
-    ``approach_points``: see ``candidates`` ("both": about ``count`` of each placement)."""
+    ``approach_points``: see ``candidates`` ("both": about ``count`` of each placement);
+    ``top_down``: followed by ``candidates.top_down_candidates`` (216 more)."""
+    if top_down:
+        return merged(default_candidates(bounds, count, min_height, up, approach_points),
+                      top_down_candidates(bounds, up=up))
     if approach_points == "both":
         grid = dict(count=count, min_height=min_height, up=up)
         return merged(default_candidates(bounds, approach_points="ellipsoid", **grid),

@@ -45,6 +45,8 @@ class RobustGraspSettings:
     table_clearance: float = 0.01
     pregrasp_distance: float = 0.20
     approach_points: str = DEFAULT_APPROACH_POINTS   # see ``candidates``
+    fingertips_on_table: bool = False   # the closed hand's fingertips may land on the table (``clearance``)
+    top_down: bool = False              # the top-down pinch family joins the grid (``candidates``)
 
 
 @dataclass
@@ -78,7 +80,8 @@ STANDOFF_LADDER = np.arange(0.0, 0.0801, 0.01)    # m: further up than the first
 
 
 def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: float, clearance: float,
-                    mu: float = 1.0, pregrasp_distance: float = 0.20) -> np.ndarray:
+                    mu: float = 1.0, pregrasp_distance: float = 0.20, fingertips_on_table: bool = False
+                    ) -> np.ndarray:
     """(C,) stand-off travel for ``close_hand`` (NaN where none is needed or none helps).
 
     A candidate whose open hand at its contact pose on the mean shape is below ``table_z +
@@ -120,7 +123,7 @@ def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: f
         # first stand-off already does): no approach to trace.
         tried = close_hand(cands.X_WP[held], cands.spread[held], mean_sdf, palm_travel=trial)
         clear = check_table_clearance(tried.X_WP[:, 0], tried.joints[:, 0], cands.spread[held], table_z, clearance,
-                                      pregrasp_distance).ok
+                                      pregrasp_distance, fingertips_on_table=fingertips_on_table).ok
         # -1: cuts the table; -0.5: clears it but the fingers close on air; else epsilon.
         touching = tried.in_contact[:, 0].any(axis=-1)
         scored = live & clear & touching
@@ -147,14 +150,15 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
     t = time.perf_counter()
     bounds = occupied_bounds(mean_sdf)
     cands = default_candidates(bounds, settings.candidates, min_height=table_z + CANDIDATE_FLOOR,
-                               up=(0.0, 0.0, 1.0), approach_points=settings.approach_points)
+                               up=(0.0, 0.0, 1.0), approach_points=settings.approach_points,
+                               top_down=settings.top_down)
     cands.stop_travel = standoff_travel(cands, mean_sdf, table_z, settings.table_clearance, settings.mu,
-                                       settings.pregrasp_distance)
+                                       settings.pregrasp_distance, settings.fingertips_on_table)
     timings["candidates"] = time.perf_counter() - t
 
     def clear_of_table(X_WP, joints, spread):
         check = check_table_clearance(X_WP, joints, spread, table_z, settings.table_clearance,
-                                      settings.pregrasp_distance)
+                                      settings.pregrasp_distance, fingertips_on_table=settings.fingertips_on_table)
         return check.ok, check.reason
 
     plan = plan_grasps(mean_sdf, sample_sdf, cands, metric=settings.metric, mu=settings.mu, top=settings.top,

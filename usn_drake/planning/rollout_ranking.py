@@ -1,15 +1,14 @@
-"""Algorithm 1's best grasps re-ranked by Drake rollouts over the sampled shapes.
+"""Drake rollouts over the sampled shapes, as the last test before a grasp is executed.
 
 ``grasping.metric: rollout``: Algorithm 1 ranks every candidate by mean epsilon
 over the samples and the table check drops what would cut the table, as
-before; then the best ``grasps`` of those are each tried in Drake
-(``grasp_rollout``) on the first ``samples`` sampled shapes (the oracle: on the
-true object's own model), and a grasp's score is its rollout score averaged
-over those shapes, as Algorithm 1 averages epsilon. The handed-on order:
-grasps held on every shape tried, best score first (ties: Algorithm 1's
-order); then the grasps not tried; then the ones Drake dropped on some shape,
-best score first. Trying stops early once ``enough`` grasps held on every
-shape: the motion planner rarely needs more.
+before. The motion planner then walks that ranking: a grasp the arm can
+execute is tried in Drake (``grasp_rollout``) on the first ``samples`` sampled
+shapes (the oracle: on the true object's own model), and its score is the
+rollout score averaged over those shapes, as Algorithm 1 averages epsilon. The
+first executable grasp held on every shape is the one executed; after
+``grasps`` rollouts with none held, the best-scoring one tried is (ties:
+Algorithm 1's order).
 
 Each sampled shape becomes a free body from its occupancy grid's convex pieces
 (``geometry.voxel_pieces``) with an estimated mass (its occupied volume times
@@ -18,9 +17,10 @@ Each sampled shape becomes a free body from its occupancy grid's convex pieces
 
 from __future__ import annotations
 
+import shutil
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +30,8 @@ from usn_drake.planning.grasp_rollout import GraspRollouts, RolloutObject, Rollo
 
 @dataclass(frozen=True)
 class RolloutRanking:
-    grasps: int = 8          # Algorithm 1's best table-cleared grasps tried in Drake
+    grasps: int = 8          # executable grasps tried in Drake before settling for the best tried
     samples: int = 2         # sampled shapes each is tried on (all of them when fewer)
-    enough: int = 3          # stop once this many held on every shape tried
     density: float = 500.0   # kg/m^3: an estimated shape's mass is its volume times this
     max_pieces: int = 8      # convex pieces of a sampled shape
 
@@ -72,52 +71,73 @@ def sample_objects(samples: np.ndarray, frame, ranking: RolloutRanking, folder: 
     return objects
 
 
-def rerank_by_rollouts(grasps: list, objects: list[RolloutObject], scene: RolloutScene,
-                       ranking: RolloutRanking) -> tuple[list, dict]:
-    """``grasps`` (Algorithm 1's order) with rollout scores on the tried ones, in the module's
-    order; and timings (``rollouts`` seconds, ``rollouts_run``)."""
-    t0 = time.perf_counter()
-    if not grasps or not objects:
-        return list(grasps), {"rollouts": time.perf_counter() - t0, "rollouts_run": 0}
-    judges = [GraspRollouts(o, scene.table_z, scene.plant_config, scene.driver, scene.timing) for o in objects]
-    scored, held_count, runs = {}, 0, 0
-    for i, g in enumerate(grasps[:ranking.grasps]):
+def held_on_every_shape(scores: np.ndarray, shapes: int) -> bool:
+    return len(scores) == shapes and shapes > 0 and float(np.min(scores)) >= 1.0
+
+
+class ShapeRollouts:
+    """The rollouts of one shape estimate: one reduced plant per shape, built when first needed.
+    Use as a context manager: the sampled shapes' model files live until it closes."""
+
+    def __init__(self, objects: list[RolloutObject], scene: RolloutScene, folder: Path | None = None):
+        self.objects, self.scene, self._folder = list(objects), scene, folder
+        self._judges: list[GraspRollouts | None] = [None] * len(self.objects)
+        self.runs, self.seconds = 0, 0.0
+
+    @property
+    def shapes(self) -> int:
+        return len(self.objects)
+
+    def score(self, grasp) -> np.ndarray:
+        """Rollout scores of ``grasp`` shape by shape, stopping at the first shape it is not held
+        on (the grasp cannot be held on every shape then; the rest would not change its place)."""
+        t = time.perf_counter()
         scores = []
-        for judge in judges:
-            result = judge.run(g.X_WP, g.spread)
-            runs += 1
+        for i, obj in enumerate(self.objects):
+            if self._judges[i] is None:
+                s = self.scene
+                self._judges[i] = GraspRollouts(obj, s.table_z, s.plant_config, s.driver, s.timing)
+            result = self._judges[i].run(grasp.X_WP, grasp.spread)
+            self.runs += 1
             scores.append(result.score)
             if result.score < 1.0:
-                break   # dropped on one shape: it cannot head the list, the rest would not help
-        scored[i] = replace(g, rollout=np.array(scores))
-        if len(scores) == len(judges) and min(scores) >= 1.0:
-            held_count += 1
-            if held_count >= ranking.enough:
                 break
-    out = [scored.get(i, g) for i, g in enumerate(grasps)]
-    order = sorted(range(len(out)), key=lambda i: _order_key(out[i], len(judges), i))
-    return [out[i] for i in order], {"rollouts": time.perf_counter() - t0, "rollouts_run": runs}
+        self.seconds += time.perf_counter() - t
+        return np.array(scores)
+
+    def close(self) -> None:
+        self._judges = [None] * len(self.objects)
+        if self._folder is not None:
+            shutil.rmtree(self._folder, ignore_errors=True)
+            self._folder = None
+
+    def __enter__(self) -> "ShapeRollouts":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
-def _order_key(g, shapes: int, index: int) -> tuple:
-    if len(g.rollout) == 0:
-        return (1, 0.0, index)
-    if len(g.rollout) == shapes and g.rollout.min() >= 1.0:
-        return (0, 0.0, index)
-    return (2, -float(g.rollout.sum()) / shapes, index)
+@dataclass(frozen=True)
+class RolloutJudge:
+    """How a trial tries grasps in Drake: the station's scene, the ranking's settings and, for the
+    oracle only, the true object's model where it stands."""
 
+    scene: RolloutScene
+    ranking: RolloutRanking = RolloutRanking()
+    true_object: RolloutObject | None = None
 
-def rank_by_rollouts(grasps: list, estimate, scene: RolloutScene, ranking: RolloutRanking,
-                     true_object: RolloutObject | None = None) -> tuple[list, dict]:
-    """Re-rank ``grasps`` planned on ``estimate`` (``ShapeEstimate``): on ``true_object`` for the
-    oracle (``estimate.samples`` is None), else on the estimate's sampled shapes."""
-    if estimate.samples is None:
-        if true_object is None:
-            raise ValueError("an oracle estimate is rolled out on the true object's model: pass true_object")
-        return rerank_by_rollouts(grasps, [true_object], scene, ranking)
-    with tempfile.TemporaryDirectory(prefix="usn_drake_rollout_") as folder:
-        t = time.perf_counter()
-        objects = sample_objects(estimate.samples, estimate.frame, ranking, Path(folder))
-        t_models = time.perf_counter() - t
-        out, timings = rerank_by_rollouts(grasps, objects, scene, ranking)
-    return out, {**timings, "rollout_models": t_models}
+    def for_estimate(self, estimate) -> ShapeRollouts:
+        """The rollouts of ``estimate`` (``ShapeEstimate``): the true object for an oracle estimate
+        (``samples`` None), else its first sampled shapes (never the true object)."""
+        if estimate.samples is None:
+            if self.true_object is None:
+                raise ValueError("an oracle estimate is rolled out on the true object's model: give true_object")
+            return ShapeRollouts([self.true_object], self.scene)
+        folder = Path(tempfile.mkdtemp(prefix="usn_drake_rollout_"))
+        try:
+            objects = sample_objects(estimate.samples, estimate.frame, self.ranking, folder)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+        return ShapeRollouts(objects, self.scene, folder)

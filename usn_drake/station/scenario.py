@@ -132,13 +132,20 @@ class GraspingConfig:
     Args:
         candidates: uniform candidates around the mean shape (the paper: 600).
         metric: "epsilon" or "volume": what the mean over samples ranks by; or
-            "rollout": Algorithm 1 by epsilon, then its best rollout_grasps tried
-            in Drake (the hand closing, the table dropping away, the weight
-            turning as in the trial) on rollout_samples sampled shapes each, and
-            ranked by how many held (``planning.rollout_ranking``).
-        rollout_grasps, rollout_samples, rollout_enough: with "rollout", how many
-            grasps are tried, on how many sampled shapes each, and after how many
-            held on every shape the trying stops.
+            "rollout": Algorithm 1 by epsilon, then the motion planner tries each
+            executable grasp in Drake (the hand closing, the table dropping away,
+            the weight turning as in the trial) on rollout_samples sampled shapes
+            and executes the first held on all of them
+            (``planning.rollout_ranking``).
+        fingertips_on_table: the closed hand's fingertips (distal links) may land on
+            the table and slide along it, down to 2 cm below its top in the
+            kinematic closure (a flat object is out of reach otherwise); the palm,
+            knuckles, proximal links and the open hand keep table_clearance.
+        top_down: the top-down pinch family (216 palms facing straight down over
+            the footprint) joins the candidate grid.
+        rollout_grasps, rollout_samples: with "rollout", how many executable
+            grasps are tried before the best-scoring one tried is taken, and on how
+            many sampled shapes each.
         mu: Coulomb friction of the grasp wrench space (GraspIt's rubber: 1.0).
         top: ranked grasps handed to the motion planner, tried best first.
         table_clearance: metres every hand part keeps above the table top, at the
@@ -157,9 +164,10 @@ class GraspingConfig:
     top: int = 20
     table_clearance: float = 0.01
     approach_points: str = DEFAULT_APPROACH_POINTS
+    fingertips_on_table: bool = False
+    top_down: bool = False
     rollout_grasps: int = 8
     rollout_samples: int = 2
-    rollout_enough: int = 3
 
 
 @dc.dataclass
@@ -455,7 +463,6 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
         _bad(path, "grasping.metric", f"must be one of {', '.join(GRASP_METRICS)}, got {g.metric!r}")
     _in_range(path, "grasping.rollout_grasps", g.rollout_grasps, 1, 200)
     _in_range(path, "grasping.rollout_samples", g.rollout_samples, 1, 256)
-    _in_range(path, "grasping.rollout_enough", g.rollout_enough, 1, 200)
     if g.approach_points not in APPROACH_POINTS:
         _bad(path, "grasping.approach_points", f"must be one of {', '.join(APPROACH_POINTS)}, got {g.approach_points!r}")
     _in_range(path, "grasping.mu", g.mu, 0.0, 10.0, lo_open=True)

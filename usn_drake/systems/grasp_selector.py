@@ -6,6 +6,8 @@ unrestricted-update event, and its outputs only read the stored result.
 
 from __future__ import annotations
 
+import dataclasses
+
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import EventStatus, LeafSystem
@@ -22,15 +24,8 @@ class GraspSelectorSystem(LeafSystem):
     ``X_WP`` (the best grasp's palm pose at contact, RigidTransform; identity before there is one)
     and ``spread`` (1, rad)."""
 
-    def __init__(self, settings: RobustGraspSettings, table_z: float, background: bool = False,
-                 rollout_scene=None, rollout_ranking=None, true_object=None):
-        """With ``settings.metric == "rollout"``, ``rollout_scene`` (``planning.rollout_ranking.RolloutScene``)
-        and ``rollout_ranking`` say how Algorithm 1's best grasps are tried in Drake, and
-        ``true_object`` (``RolloutObject``) is the true object's model, for an oracle estimate only."""
+    def __init__(self, settings: RobustGraspSettings, table_z: float, background: bool = False):
         super().__init__()
-        if settings.metric == "rollout" and rollout_scene is None:
-            raise ValueError("metric 'rollout' needs rollout_scene (the station's plant config, driver and timing)")
-        self._rollout = (rollout_scene, rollout_ranking, true_object)
         self._job = BackgroundJob("grasp_selection", background)   # on hardware: on a worker thread
         self._settings = settings
         self._table_z = float(table_z)
@@ -63,21 +58,11 @@ class GraspSelectorSystem(LeafSystem):
             mean_sdf, sample_sdf = sdfs_from_samples(estimate.samples, estimate.frame, estimate.points_W)
         t_sdf = time.perf_counter() - t
         settings = self._settings
-        if settings.metric == "rollout":   # Algorithm 1 by epsilon, then its best tried in Drake
-            from dataclasses import replace
-
-            settings = replace(settings, metric="epsilon")
+        if settings.metric == "rollout":   # ranked by epsilon here; the motion planner tries them in Drake
+            settings = dataclasses.replace(settings, metric="epsilon")
         ranked = rank_executable_grasps(mean_sdf, sample_sdf, self._table_z, settings)
-        grasps, timings = list(ranked.grasps), {"signed_distance": t_sdf, **ranked.timings}
-        if self._settings.metric == "rollout":
-            from usn_drake.planning.rollout_ranking import RolloutRanking, rank_by_rollouts
-
-            scene, ranking, true_object = self._rollout
-            grasps, rollout_timings = rank_by_rollouts(grasps, estimate, scene, ranking or RolloutRanking(),
-                                                       true_object if estimate.samples is None else None)
-            timings.update(rollout_timings)
-        timings["grasp_evaluation"] = time.perf_counter() - t
-        return GraspSelection(estimate.request, tuple(grasps), ranked.candidates, ranked.reached,
+        timings = {"signed_distance": t_sdf, **ranked.timings, "grasp_evaluation": time.perf_counter() - t}
+        return GraspSelection(estimate.request, tuple(ranked.grasps), ranked.candidates, ranked.reached,
                               timings, tuple(ranked.rejected))
 
     def _best(self, context):

@@ -3,7 +3,11 @@
 Grasps are tried best first. Each is planned on a robot-only plant built from
 the scenario (``planning.robot_plant``) with the estimated shape as an
 obstacle; a grasp without a collision-free, in-limits IK solution for every
-waypoint is dropped with its reason and the next one is tried. The result, a
+waypoint is dropped with its reason and the next one is tried. With a rollout
+judge (``grasping.metric: rollout``, ``planning.rollout_ranking``), an executable
+grasp is also tried in Drake on the estimate's shapes; one dropped there is
+passed over (``dropped_in_rollout``) until one holds or the judge's budget is
+spent, and then the best-scoring one tried is executed. The result, a
 ``TrialPlan``, feeds the trajectory sources and the outcome monitor.
 """
 
@@ -32,8 +36,12 @@ class MotionPlannerSystem(LeafSystem):
     ``make_robot`` builds the robot-only plant from an obstacle mesh (world frame);
     ``trial`` is the scenario's ``TrialConfig``."""
 
-    def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0, background: bool = False):
+    def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0, background: bool = False,
+                 judge=None):
+        """``judge``: a ``planning.rollout_ranking.RolloutJudge``, or None to execute the first
+        executable grasp as ranked."""
         super().__init__()
+        self._judge = judge
         self._job = BackgroundJob("motion_planning", background)   # on hardware: on a worker thread
         self._make_robot = make_robot
         self._trial = trial
@@ -71,21 +79,50 @@ class MotionPlannerSystem(LeafSystem):
         planner = GraspMotionPlanner(robot, self._trial, np.asarray(q_start, float), seed=self._seed)
         rejected = list(selection.rejected)
         grasps = selection.grasps if self._max_attempts is None else selection.grasps[: self._max_attempts]
-        solves = 0
-        for grasp in grasps:
-            try:
-                motion = planner.plan(grasp.X_WP, grasp.spread)
-            except MotionPlanningError as exc:
-                rejected.append((grasp.rank, exc.reason))
-                solves += planner.solves
-                continue
-            solves += motion.ik_solves
-            return TrialPlan(selection.request, now + START_DELAY, motion, grasp, grasp.rank, tuple(rejected),
-                             timings={"motion_planning": time.perf_counter() - t, "ik_solves": solves})
+        solves, tried = 0, []     # tried: (grasp with its rollout scores, motion) in the order tried
+        rollouts = self._judge.for_estimate(estimate) if self._judge is not None else None
+        try:
+            for grasp in grasps:
+                if rollouts is not None and len(tried) >= self._judge.ranking.grasps:
+                    break
+                try:
+                    motion = planner.plan(grasp.X_WP, grasp.spread)
+                except MotionPlanningError as exc:
+                    rejected.append((grasp.rank, exc.reason))
+                    solves += planner.solves
+                    continue
+                solves += motion.ik_solves
+                if rollouts is not None:
+                    from usn_drake.planning.rollout_ranking import held_on_every_shape
+
+                    grasp = dataclasses.replace(grasp, rollout=rollouts.score(grasp))
+                    tried.append((grasp, motion))
+                    if not held_on_every_shape(grasp.rollout, rollouts.shapes):
+                        rejected.append((grasp.rank, "dropped_in_rollout"))
+                        continue
+                return self._chosen(selection, now, motion, grasp, rejected, t, solves, rollouts)
+            if tried:   # none held: the best-scoring one tried (ties: the ranking's order)
+                best = max(range(len(tried)), key=lambda i: (tried[i][0].mean_rollout, -i))
+                grasp, motion = tried[best]
+                rejected = [r for r in rejected if r != (grasp.rank, "dropped_in_rollout")]
+                return self._chosen(selection, now, motion, grasp, rejected, t, solves, rollouts)
+        finally:
+            if rollouts is not None:
+                rollouts.close()
         why = "no grasp reached the mean shape" if not selection.grasps and not selection.rejected else \
             f"none of the {len(rejected)} ranked grasps is executable"
         return TrialPlan(selection.request, now + START_DELAY, None, None, None, tuple(rejected), why,
-                         timings={"motion_planning": time.perf_counter() - t, "ik_solves": solves})
+                         timings={"motion_planning": time.perf_counter() - t, "ik_solves": solves,
+                                  **self._rollout_timings(rollouts)})
+
+    @staticmethod
+    def _rollout_timings(rollouts) -> dict:
+        return {} if rollouts is None else {"rollouts": rollouts.seconds, "rollouts_run": rollouts.runs}
+
+    def _chosen(self, selection, now, motion, grasp, rejected, t, solves, rollouts) -> TrialPlan:
+        return TrialPlan(selection.request, now + START_DELAY, motion, grasp, grasp.rank, tuple(rejected),
+                         timings={"motion_planning": time.perf_counter() - t, "ik_solves": solves,
+                                  **self._rollout_timings(rollouts)})
 
     def _output_plan(self, context, output) -> None:
         output.set_value(context.get_abstract_state(self._plan).get_value())
