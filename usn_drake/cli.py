@@ -65,6 +65,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
                           names=("completion.samples", "random_seed", name))
         except RequestError as exc:
             raise UserError(f"{args.overlays[-1] if args.overlays else scenario_path}: {exc}") from None
+    fixed_grasps = None
+    if args.grasps:
+        if args.until == "perception" or args.hardware:
+            raise UserError("--grasps: only for a simulated run that plans (not with --until perception or "
+                            "--hardware)")
+        from usn_drake.app.grasp_files import read_grasps
+
+        try:
+            fixed_grasps = tuple(read_grasps(Path(args.grasps)))
+        except GraspFileError as exc:
+            raise UserError(f"--grasps {exc}") from None
     completer = None
     if args.until != "perception" and scenario.completion.method != "oracle":
         from usn_drake.app.trial import load_completer
@@ -90,7 +101,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         result = run_scenario(scenario, scenario_path, out_dir, until=args.until, html=html, meshcat=meshcat,
                               progress=progress, hardware=args.hardware, overlays=tuple(map(Path, args.overlays)),
-                              completer=completer, first_message_timeout=args.first_message_timeout)
+                              completer=completer, first_message_timeout=args.first_message_timeout,
+                              fixed_grasps=fixed_grasps)
     except RuntimeError as exc:
         if "object points" in str(exc):
             files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
@@ -469,7 +481,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         from usn_drake.data import catalog
 
-        objects = tuple(o for o in (args.objects or ",".join(DEFAULT_OBJECTS)).split(",") if o)
+        defaults = DEFAULT_OBJECTS
+        if args.against == "trials":
+            from usn_drake.app.rollout_grading import DEFAULT_GRADED_OBJECTS as defaults
+        objects = tuple(o for o in (args.objects or ",".join(defaults)).split(",") if o)
         for name in objects:
             try:
                 catalog.load_object(name)
@@ -489,9 +504,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UserError(f"--hold-loads: {exc}") from None
         progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
-        result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
-                                progress=progress, object_motion=args.object_motion,
-                                object_modulus=args.object_modulus, hold_loads=hold_loads)
+        if args.against == "trials":
+            from usn_drake.app.rollout_grading import DEFAULT_GRADED_GRASPS, bench_against_trials
+
+            result = bench_against_trials(objects, grasps=args.poses or DEFAULT_GRADED_GRASPS,
+                                          workers=args.workers or 1, progress=progress,
+                                          rows_file=Path(args.out).with_suffix(".rows.jsonl") if args.out else None)
+        else:
+            result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
+                                    progress=progress, object_motion=args.object_motion,
+                                    object_modulus=args.object_modulus, hold_loads=hold_loads)
     elif args.what == "hardware":
         try:
             result = bench.bench_hardware(Path(args.scenario))
@@ -539,6 +561,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--first-message-timeout", type=positive_float, metavar="S",
                      help="--hardware: seconds (wall clock) each LCM subscriber waits for its first message "
                           "at the start before stopping with the channel named (default 10)")
+    run.add_argument("--grasps", metavar="FILE",
+                     help="execute the first executable grasp of this grasps.json (world frame, as run writes "
+                          "it) instead of ranking any: a saved plan replayed, or a hand-written grasp tried")
     run.set_defaults(func=_cmd_run)
 
     loop = sub.add_parser("loopback-robot", help="a stand-in robot on the LCM bus for rehearsing `run --hardware`: "
@@ -719,6 +744,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--poses", type=positive_int, help="fidelity: palm poses per object (default 20)")
     bench.add_argument("--workers", type=positive_int, help="fidelity: processes, one object each (default 1)")
     bench.add_argument("--quiet", action="store_true", help="fidelity: no progress lines on stderr")
+    bench.add_argument("--against", choices=("hold", "trials"), default="hold",
+                       help="fidelity: judge the planner's grasps by Drake's hold test on the hand alone (default), "
+                            "or grade the oracle plan's offered grasps (--poses of them per object, default 20; "
+                            "default objects: ten holdout YCB objects) by whole trials, with the AUROC of the "
+                            "rollout score and of epsilon")
     bench.add_argument("--object-motion", choices=("free", "still"), default="free",
                        help="fidelity: the object is free while the fingers close (default) or held still, "
                             "as the planner assumes, and freed for the hold test")

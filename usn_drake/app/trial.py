@@ -81,7 +81,8 @@ def rollout_judge(scenario, station, hardware: bool = False):
 
 def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=None, completer=None,
                 hardware: bool = False, lcm=None, arm_source: Callable | None = None,
-                hand_source: Callable | None = None, first_message_timeout: float | None = None) -> TrialDiagram:
+                hand_source: Callable | None = None, first_message_timeout: float | None = None,
+                fixed_grasps: tuple | None = None) -> TrialDiagram:
     """The station plus the trial's systems, wired by port name.
 
     With ``hardware`` the station is the LCM hardware interface (``station.hardware``): the
@@ -94,7 +95,10 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     scenario's driver (``PandaDriver`` / ``BarrettDriver``) and returns a LeafSystem (or Diagram)
     with an input ``plan`` and an output named as the station's command input
     (``panda.position`` / ``barrett.command``, ``ports.driver_port_names``). Its other inputs
-    are wired from the station's outputs of the same names (``panda.state_estimated``, ...)."""
+    are wired from the station's outputs of the same names (``panda.state_estimated``, ...).
+
+    ``fixed_grasps`` (``Grasp`` records) are offered to the motion planner instead of Algorithm
+    1's ranking (the completion still runs: its mean shape is the arm's obstacle)."""
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
@@ -140,8 +144,8 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
                                    table_clearance=g.table_clearance, pregrasp_distance=t.pregrasp_distance,
                                    approach_points=g.approach_points, fingertips_on_table=g.fingertips_on_table,
                                    top_down=g.top_down)
-    selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(settings, station.table_z,
-                                                                            background=hardware))
+    selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(
+        settings, station.table_z, background=hardware, fixed_grasps=fixed_grasps))
     # The robot diagram is built now, not during the planning (where, on hardware, pydrake would hold
     # Python's lock for its 0.2 s and pause the command stream); each plan adds its obstacle.
     planner = builder.AddNamedSystem("motion_planner", MotionPlannerSystem(

@@ -77,7 +77,8 @@ def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
 def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, until: str | None = None,
                  html: Path | None = None, meshcat=None, progress=None, completer=None,
                  hardware: bool = False, lcm=None, overlays: tuple[Path, ...] = (), changes: str = "",
-                 arm_source=None, hand_source=None, first_message_timeout: float | None = None) -> RunResult:
+                 arm_source=None, hand_source=None, first_message_timeout: float | None = None,
+                 fixed_grasps: tuple | None = None) -> RunResult:
     """Run ``scenario`` up to the stage ``until`` (default: the whole trial).
 
     The result folder keeps the scenario as run, every overlay applied (``scenario.yaml``: give it
@@ -91,7 +92,8 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
     clock) each of its subscribers waits for a first message (default 10 s).
 
     ``arm_source`` / ``hand_source``: another controller in place of the plan players
-    (``trial.build_trial``); ``summary.json`` names the classes used (``command_sources``)."""
+    (``trial.build_trial``); ``summary.json`` names the classes used (``command_sources``).
+    ``fixed_grasps``: offered to the motion planner in place of the ranking (``run --grasps``)."""
     from pydrake.geometry import Meshcat, Rgba
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
@@ -119,7 +121,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
         say("building the trial diagram (station, completion, grasp selection, motion planning, monitor)")
         trial = build_trial(scenario, scenario_path, meshcat=meshcat, completer=completer, hardware=hardware,
                             lcm=lcm, arm_source=arm_source, hand_source=hand_source,
-                            first_message_timeout=first_message_timeout)
+                            first_message_timeout=first_message_timeout, fixed_grasps=fixed_grasps)
         diagram, station = trial.diagram, trial.station
     else:
         from usn_drake.station.hardware import make_station

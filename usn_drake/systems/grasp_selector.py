@@ -24,8 +24,12 @@ class GraspSelectorSystem(LeafSystem):
     ``X_WP`` (the best grasp's palm pose at contact, RigidTransform; identity before there is one)
     and ``spread`` (1, rad)."""
 
-    def __init__(self, settings: RobustGraspSettings, table_z: float, background: bool = False):
+    def __init__(self, settings: RobustGraspSettings, table_z: float, background: bool = False,
+                 fixed_grasps: tuple | None = None):
+        """``fixed_grasps``: offer these grasps (``grasping.grasp.Grasp``, in this order) instead of
+        ranking any: a saved plan replayed, or one grasp graded by a whole trial."""
         super().__init__()
+        self._fixed = None if fixed_grasps is None else tuple(fixed_grasps)
         self._job = BackgroundJob("grasp_selection", background)   # on hardware: on a worker thread
         self._settings = settings
         self._table_z = float(table_z)
@@ -51,6 +55,9 @@ class GraspSelectorSystem(LeafSystem):
         """Rank grasps over the estimate's samples (also callable without a simulator)."""
         import time
 
+        if self._fixed is not None:
+            return GraspSelection(estimate.request, self._fixed, len(self._fixed), len(self._fixed),
+                                  {"grasp_evaluation": 0.0})
         t = time.perf_counter()
         if estimate.samples is None:
             mean_sdf, sample_sdf = sdfs_from_mesh(estimate.mean_mesh)

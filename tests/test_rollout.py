@@ -1,0 +1,268 @@
+"""Drake rollouts of grasps (``planning.grasp_rollout``, ``planning.rollout_ranking``), the fast convex
+pieces of sampled shapes, fingertips on the table, the top-down family, and the motion planner that
+executes the first grasp Drake holds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+BOX_SIZE = (0.05, 0.07, 0.10)
+BOX_CENTRE = (0.55, 0.0, 0.05)
+BOX_MASS = 0.1     # kg: a light box, easily pushed
+# A grasp the planner ranks on that box (rank 29 of 600 candidates, approach from +x, 30 deg down).
+_C, _S = np.cos(np.arctan2(0.50622, 0.86241)), np.sin(np.arctan2(0.50622, 0.86241))
+HOLDING_X_WP = np.array([[0.0, -_C, -_S, 0.58343],
+                         [-1.0, 0.0, 0.0, 0.0],
+                         [0.0, _S, -_C, 0.10696],
+                         [0.0, 0.0, 0.0, 1.0]])
+HOLDING_SPREAD = np.pi / 2
+
+
+def facing_the_robot(X: np.ndarray) -> np.ndarray:
+    """The grasp turned 180 deg about the box's vertical axis (the same grasp of the symmetric box),
+    approaching from the robot's side, where the arm reaches it."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([-1.0, -1.0, 1.0])
+    T[:2, 3] = 2 * np.asarray(BOX_CENTRE[:2])
+    return T @ X
+
+
+def pushing_pose(X_WP: np.ndarray = HOLDING_X_WP) -> np.ndarray:
+    """The same grasp 4.5 cm aside along the palm's y: one side's fingers meet the box alone."""
+    X = np.array(X_WP, float)
+    X[:3, 3] += 0.045 * X[:3, 1]
+    return X
+
+
+def box_mesh(size=BOX_SIZE, centre=BOX_CENTRE) -> trimesh.Trimesh:
+    box = trimesh.creation.box(size)
+    box.apply_translation(centre)
+    return box
+
+
+@pytest.fixture(scope="module")
+def box_object(tmp_path_factory):
+    from usn_drake.data.object_model import ObjectModelOptions, write_pieces_model
+    from usn_drake.planning.grasp_rollout import RolloutObject
+
+    folder = tmp_path_factory.mktemp("box")
+    path = write_pieces_model(folder, "box", [box_mesh()], BOX_MASS, ObjectModelOptions(mass=BOX_MASS))
+    return RolloutObject(path, np.eye(4))
+
+
+@pytest.fixture(scope="module")
+def scene(default_scenario):
+    from usn_drake.planning.rollout_ranking import RolloutScene
+
+    return RolloutScene.from_scenario(default_scenario, 0.0)
+
+
+def box_grid(lo=(10, 12, 8), hi=(22, 30, 26), size=40):
+    from usn_drake.geometry.grids import GridFrame
+
+    grid = np.zeros((size,) * 3)
+    grid[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = 0.9
+    frame = GridFrame(np.array([0.50, -0.05, 0.0]), np.eye(3), 0.004, size)
+    return grid, frame
+
+
+# --------------------------------------------------------------------------- cores
+
+
+def test_grid_pieces_cover_every_occupied_voxel_of_an_l_shape():
+    from usn_drake.geometry.voxel_pieces import grid_convex_pieces, occupied_volume
+
+    grid, frame = box_grid()
+    grid[10:22, 12:16, 26:36] = 0.8          # an arm up one side: an L, not convex
+    pieces = grid_convex_pieces(grid, frame, max_pieces=8)
+    assert 2 <= len(pieces) <= 8
+    centres = frame.to_world(np.argwhere(grid > 0.5) + 0.5)
+    inside = np.zeros(len(centres), bool)
+    for p in pieces:
+        inside |= p.contains(centres)
+    assert inside.all()
+    # The L's notch is not filled by one hull: the pieces' volume stays near the voxels'.
+    union = trimesh.util.concatenate(pieces).convex_hull.volume
+    assert sum(p.volume for p in pieces) < union
+    assert occupied_volume(grid, frame) == pytest.approx((grid > 0.5).sum() * 0.004 ** 3)
+    assert grid_convex_pieces(np.zeros_like(grid), frame) == []
+
+
+def test_pieces_model_refuses_no_pieces_or_no_mass(tmp_path):
+    from usn_drake.data.object_model import write_pieces_model
+
+    with pytest.raises(ValueError, match="'s0'"):
+        write_pieces_model(tmp_path, "s0", [], 1.0)
+    with pytest.raises(ValueError, match="positive mass"):
+        write_pieces_model(tmp_path, "s0", [box_mesh()], 0.0)
+
+
+def test_fingertips_may_land_on_the_table_only_when_allowed():
+    from usn_drake.grasping.clearance import FINGERTIP_DEPTH, check_table_clearance, hand_lowest_height
+
+    # Palm facing down, fingers closed to 90 deg: the distal links hang lowest.
+    X = np.eye(4)
+    X[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    q = np.array([0.0, 1.5, 0.9, 1.5, 0.9, 1.5, 0.9])
+    tips = hand_lowest_height(X, q, links=("bh_finger1_distal", "bh_finger2_distal", "bh_finger3_distal"))
+    rest = hand_lowest_height(X, q, links=("bh_base", "bh_finger1_proximal", "bh_finger2_proximal",
+                                           "bh_finger3_proximal", "bh_finger1_knuckle", "bh_finger2_knuckle"))
+    assert tips < rest
+    # The table between the two: the tips 1 cm into it, everything else clear.
+    table = tips + 0.01
+    assert table < rest - 0.01
+    # Clearance 0 and no pre-grasp distance: the open hand at the contact pose is well above it.
+    strict = check_table_clearance(X[None], q[None], 0.0, table, 0.0, 0.0)
+    relaxed = check_table_clearance(X[None], q[None], 0.0, table, 0.0, 0.0, fingertips_on_table=True)
+    assert strict.reason[0] == "closed_hand_below_table"
+    assert relaxed.ok[0] and relaxed.reason[0] is None
+    assert relaxed.lowest[0] == pytest.approx(tips)     # the true lowest point, tips included
+    # Deeper than FINGERTIP_DEPTH is refused even then, and so is a proximal link below the table.
+    deep = check_table_clearance(X[None], q[None], 0.0, tips + FINGERTIP_DEPTH + 0.005, 0.0, 0.0,
+                                 fingertips_on_table=True)
+    assert deep.reason[0] == "closed_hand_below_table"
+    low = check_table_clearance(X[None], q[None], 0.0, rest + 0.005, 0.0, 0.0, fingertips_on_table=True)
+    assert low.reason[0] == "closed_hand_below_table"
+
+
+def test_top_down_family_faces_straight_down_over_the_footprint():
+    from usn_drake.grasping.candidates import top_down_candidates
+    from usn_drake.grasping.planner import default_candidates
+
+    bounds = np.array([[0.4, -0.1, 0.0], [0.6, 0.1, 0.03]])
+    c = top_down_candidates(bounds)
+    assert len(c) == 216
+    assert np.allclose(c.X_WP[:, :3, 2], [0.0, 0.0, -1.0])
+    p = c.X_WP[:, :3, 3]
+    assert (p[:, 0] >= 0.4).all() and (p[:, 0] <= 0.6).all() and (p[:, 1] >= -0.1).all() and (p[:, 1] <= 0.1).all()
+    assert (p[:, 2] > 0.03).all()
+    both = default_candidates(bounds, 600, top_down=True)
+    assert len(both) == 816 and np.array_equal(both.X_WP[600:], c.X_WP)
+
+
+def test_grasp_json_keeps_the_rollout_scores():
+    from usn_drake.grasping.grasp import Grasp
+
+    g = Grasp(rank=3, candidate=7, X_WP=np.eye(4), spread=0.0, joints=np.zeros(7), epsilon=[0.1, 0.2],
+              volume=[0.0, 0.0], rollout=[1.0, 0.25])
+    d = g.to_json()
+    assert d["rollout"] == [1.0, 0.25] and d["mean_rollout"] == pytest.approx(0.625)
+    assert Grasp.from_json(d) == g
+    assert "rollout" not in Grasp(rank=0, candidate=0, X_WP=np.eye(4), spread=0.0, joints=np.zeros(7)).to_json()
+    with pytest.raises(ValueError, match="rollout has 3 scores"):
+        Grasp(rank=0, candidate=0, X_WP=np.eye(4), spread=0.0, joints=np.zeros(7), epsilon=[0.1, 0.2],
+              volume=[0.0, 0.0], rollout=[1.0, 1.0, 1.0])
+
+
+def test_rollout_metric_and_its_settings_are_checked(tmp_path, default_scenario):
+    from usn_drake.station.scenario import ScenarioError, load_scenario
+
+    from conftest import DEFAULT_SCENARIO
+
+    def overlay(text: str):
+        p = tmp_path / "o.yaml"
+        p.write_text(text)
+        return load_scenario(DEFAULT_SCENARIO, p)
+
+    s = overlay("grasping:\n  metric: rollout\n  rollout_grasps: 4\n")
+    assert s.grasping.metric == "rollout" and s.grasping.rollout_grasps == 4
+    with pytest.raises(ScenarioError, match="grasping.metric.*rollout"):
+        overlay("grasping:\n  metric: physics\n")
+    with pytest.raises(ScenarioError, match="grasping.rollout_grasps"):
+        overlay("grasping:\n  metric: rollout\n  rollout_grasps: 0\n")
+
+
+# --------------------------------------------------------------------------- Drake
+
+
+def test_a_holding_grasp_scores_high_and_a_pushing_one_low(box_object, scene):
+    from usn_drake.planning.grasp_rollout import GraspRollouts
+
+    judge = GraspRollouts(box_object, scene.table_z, scene.plant_config, scene.driver, scene.timing)
+    held = judge.run(HOLDING_X_WP, HOLDING_SPREAD)
+    assert held.held and held.score == 1.0 and held.max_shift < 0.01
+    pushed = judge.run(pushing_pose(), HOLDING_SPREAD)
+    assert not pushed.held and pushed.score < 0.5
+    assert pushed.pushed > 2 * held.pushed          # the lone fingers shove the box before it drops
+    assert pushed.failed_stage in ("lift", "rotate")
+
+
+def test_the_motion_planner_passes_over_a_grasp_drake_drops(default_scenario, box_object, scene):
+    """A real plan on the default robot: the pushing grasp ranks first, the holding one second;
+    the planner tries both in Drake and executes the one that holds."""
+    from usn_drake.grasping.grasp import Grasp
+    from usn_drake.planning.robot_plant import RobotPlantFactory
+    from usn_drake.planning.rollout_ranking import RolloutJudge, RolloutRanking
+    from usn_drake.systems.motion_planner import MotionPlannerSystem
+    from usn_drake.systems.records import GraspSelection, ShapeEstimate
+
+    joints = np.array([HOLDING_SPREAD, 1.4039, 1.201, 1.4039, 1.201, 1.3717, 1.2132])
+    X_WP = facing_the_robot(HOLDING_X_WP)
+    grasps = (Grasp(0, 0, pushing_pose(X_WP), HOLDING_SPREAD, joints, epsilon=[0.4], volume=[0.0]),
+              Grasp(1, 1, X_WP, HOLDING_SPREAD, joints, epsilon=[0.3], volume=[0.0]))
+    estimate = ShapeEstimate(1, "oracle", np.zeros((0, 3)), box_mesh())
+    planner = MotionPlannerSystem(RobotPlantFactory(default_scenario), default_scenario.trial,
+                                  judge=RolloutJudge(scene, RolloutRanking(grasps=4), box_object))
+    q0 = np.asarray(default_scenario.model_drivers["panda"].initial_position)
+    plan = planner.plan(GraspSelection(1, grasps, 2, 2), estimate, q0, 0.0)
+    assert plan.ok and plan.chosen_rank == 1
+    assert (0, "dropped_in_rollout") in plan.rejected
+    assert plan.grasp.rollout.tolist() == [1.0]
+    assert plan.timings["rollouts_run"] == 2
+    # Without a judge the first executable grasp is executed, as before.
+    plain = MotionPlannerSystem(RobotPlantFactory(default_scenario), default_scenario.trial)
+    assert plain.plan(GraspSelection(1, grasps, 2, 2), estimate, q0, 0.0).chosen_rank == 0
+
+
+def test_an_estimate_is_never_rolled_out_on_the_true_object(scene, box_object, tmp_path):
+    """usn's scores come from its own sampled shapes: swapping the true object changes nothing,
+    and an oracle estimate without the true object is refused."""
+    from usn_drake.data.object_model import ObjectModelOptions, write_pieces_model
+    from usn_drake.grasping.grasp import Grasp
+    from usn_drake.planning.grasp_rollout import RolloutObject
+    from usn_drake.planning.rollout_ranking import RolloutJudge, RolloutRanking
+    from usn_drake.systems.records import ShapeEstimate
+
+    # The box itself as the sampled shape: 5 mm voxels, the grid's corner 2 cm off the box's.
+    from usn_drake.geometry.grids import GridFrame
+
+    lo = np.asarray(BOX_CENTRE) - np.asarray(BOX_SIZE) / 2
+    frame = GridFrame(lo - [0.02, 0.02, 0.0], np.eye(3), 0.005, 40)
+    grid = np.zeros((40,) * 3)
+    grid[4:14, 4:18, 0:20] = 0.9
+    samples = np.stack([grid.reshape(-1), grid.reshape(-1)])
+    estimate = ShapeEstimate(1, "usn", np.zeros((0, 3)), box_mesh(), (), frame, samples)
+    other = RolloutObject(write_pieces_model(tmp_path, "other", [box_mesh((0.2, 0.2, 0.02))], 5.0,
+                                             ObjectModelOptions(mass=5.0)), np.eye(4))
+    grasp = Grasp(0, 0, HOLDING_X_WP, HOLDING_SPREAD, np.r_[HOLDING_SPREAD, np.zeros(6)], epsilon=[0.0, 0.0],
+                  volume=[0.0, 0.0])
+    ranking = RolloutRanking(samples=1)
+    scores = []
+    for true_object in (box_object, other, None):
+        with RolloutJudge(scene, ranking, true_object).for_estimate(estimate) as rollouts:
+            assert rollouts.shapes == 1 and all(o.sdf_path.name == "object.sdf" for o in rollouts.objects)
+            assert all("sample_" in str(o.sdf_path) for o in rollouts.objects)
+            scores.append(rollouts.score(grasp).tolist())
+    assert scores[0] == scores[1] == scores[2] == [1.0]   # held on the sampled box, whatever the truth
+    oracle = ShapeEstimate(1, "oracle", np.zeros((0, 3)), box_mesh())
+    with pytest.raises(ValueError, match="true object"):
+        RolloutJudge(scene, ranking, None).for_estimate(oracle)
+
+
+def test_the_trial_gives_the_true_object_to_the_oracle_only(default_scenario):
+    import dataclasses
+
+    from usn_drake.app.trial import rollout_judge
+    from usn_drake.station.builder import build_station
+
+    rollout = dataclasses.replace(default_scenario, grasping=dataclasses.replace(default_scenario.grasping,
+                                                                                 metric="rollout"))
+    station = build_station(rollout)
+    assert rollout_judge(default_scenario, station) is None
+    assert rollout_judge(rollout, station).true_object is None
+    oracle = dataclasses.replace(rollout, completion=dataclasses.replace(rollout.completion, method="oracle"))
+    judge = rollout_judge(oracle, station)
+    assert judge.true_object.sdf_path == station.object_model.sdf_path
+    assert rollout_judge(oracle, station, hardware=True).true_object is None
