@@ -11,28 +11,20 @@ import trimesh
 BOX_SIZE = (0.05, 0.07, 0.10)
 BOX_CENTRE = (0.55, 0.0, 0.05)
 BOX_MASS = 0.1     # kg: a light box, easily pushed
-# A grasp the planner ranks on that box (rank 29 of 600 candidates, approach from +x, 30 deg down).
-_C, _S = np.cos(np.arctan2(0.50622, 0.86241)), np.sin(np.arctan2(0.50622, 0.86241))
-HOLDING_X_WP = np.array([[0.0, -_C, -_S, 0.58343],
-                         [-1.0, 0.0, 0.0, 0.0],
-                         [0.0, _S, -_C, 0.10696],
+# A grasp the planner ranks on that box (rank 144 of its 816 candidates with the top-down family): the palm
+# straight down on the top, spread 90 deg, the arm reaches it from its start.
+HOLDING_X_WP = np.array([[1.0, 0.0, 0.0, 0.55],
+                         [0.0, -1.0, 0.0, 0.01175],
+                         [0.0, 0.0, -1.0, 0.110725],
                          [0.0, 0.0, 0.0, 1.0]])
 HOLDING_SPREAD = np.pi / 2
+HOLDING_JOINTS = np.array([np.pi / 2, 1.509377, 1.236164, 1.509377, 1.236164, 0.826828, 1.740521])
 
 
-def facing_the_robot(X: np.ndarray) -> np.ndarray:
-    """The grasp turned 180 deg about the box's vertical axis (the same grasp of the symmetric box),
-    approaching from the robot's side, where the arm reaches it."""
-    T = np.eye(4)
-    T[:3, :3] = np.diag([-1.0, -1.0, 1.0])
-    T[:2, 3] = 2 * np.asarray(BOX_CENTRE[:2])
-    return T @ X
-
-
-def pushing_pose(X_WP: np.ndarray = HOLDING_X_WP) -> np.ndarray:
-    """The same grasp 4.5 cm aside along the palm's y: one side's fingers meet the box alone."""
-    X = np.array(X_WP, float)
-    X[:3, 3] += 0.045 * X[:3, 1]
+def pushing_pose() -> np.ndarray:
+    """The same palm 6 cm aside (world -y): the fingers of one side meet the box's edge alone."""
+    X = HOLDING_X_WP.copy()
+    X[1, 3] -= 0.06
     return X
 
 
@@ -185,8 +177,8 @@ def test_a_holding_grasp_scores_high_and_a_pushing_one_low(box_object, scene):
     assert held.held and held.score == 1.0 and held.max_shift < 0.01
     pushed = judge.run(pushing_pose(), HOLDING_SPREAD)
     assert not pushed.held and pushed.score < 0.5
-    assert pushed.pushed > 2 * held.pushed          # the lone fingers shove the box before it drops
-    assert pushed.failed_stage in ("lift", "rotate")
+    assert pushed.pushed > 0.02 > held.pushed      # the lone fingers shove the box before it drops
+    assert pushed.failed_stage == "lift"
 
 
 def test_the_motion_planner_passes_over_a_grasp_drake_drops(default_scenario, box_object, scene):
@@ -198,10 +190,8 @@ def test_the_motion_planner_passes_over_a_grasp_drake_drops(default_scenario, bo
     from usn_drake.systems.motion_planner import MotionPlannerSystem
     from usn_drake.systems.records import GraspSelection, ShapeEstimate
 
-    joints = np.array([HOLDING_SPREAD, 1.4039, 1.201, 1.4039, 1.201, 1.3717, 1.2132])
-    X_WP = facing_the_robot(HOLDING_X_WP)
-    grasps = (Grasp(0, 0, pushing_pose(X_WP), HOLDING_SPREAD, joints, epsilon=[0.4], volume=[0.0]),
-              Grasp(1, 1, X_WP, HOLDING_SPREAD, joints, epsilon=[0.3], volume=[0.0]))
+    grasps = (Grasp(0, 0, pushing_pose(), HOLDING_SPREAD, HOLDING_JOINTS, epsilon=[0.4], volume=[0.0]),
+              Grasp(1, 1, HOLDING_X_WP, HOLDING_SPREAD, HOLDING_JOINTS, epsilon=[0.3], volume=[0.0]))
     estimate = ShapeEstimate(1, "oracle", np.zeros((0, 3)), box_mesh())
     planner = MotionPlannerSystem(RobotPlantFactory(default_scenario), default_scenario.trial,
                                   judge=RolloutJudge(scene, RolloutRanking(grasps=4), box_object))
@@ -236,8 +226,7 @@ def test_an_estimate_is_never_rolled_out_on_the_true_object(scene, box_object, t
     estimate = ShapeEstimate(1, "usn", np.zeros((0, 3)), box_mesh(), (), frame, samples)
     other = RolloutObject(write_pieces_model(tmp_path, "other", [box_mesh((0.2, 0.2, 0.02))], 5.0,
                                              ObjectModelOptions(mass=5.0)), np.eye(4))
-    grasp = Grasp(0, 0, HOLDING_X_WP, HOLDING_SPREAD, np.r_[HOLDING_SPREAD, np.zeros(6)], epsilon=[0.0, 0.0],
-                  volume=[0.0, 0.0])
+    grasp = Grasp(0, 0, HOLDING_X_WP, HOLDING_SPREAD, HOLDING_JOINTS, epsilon=[0.0, 0.0], volume=[0.0, 0.0])
     ranking = RolloutRanking(samples=1)
     scores = []
     for true_object in (box_object, other, None):

@@ -55,7 +55,7 @@ def _write(tmp_path: Path, extra: str) -> Path:
     ("grasping:\n  mu: .nan\n", "grasping.mu", "expected a finite number, got '.nan'"),
     ("object:\n  yaw_deg: +.inf\n", "object.yaw_deg", "must be in [-360.0, 360.0], got inf"),   # YAML's spelling
     ("grasping:\n  mu: -1.0\n", "grasping.mu", "must be in"),
-    ("grasping:\n  metric: beauty\n", "grasping.metric", "'epsilon' or 'volume'"),
+    ("grasping:\n  metric: beauty\n", "grasping.metric", "one of epsilon, volume, rollout"),
     ("grasping:\n  candidates: 0\n", "grasping.candidates", "must be in"),
     ("trial:\n  lift_height: -0.2\n", "trial.lift_height", "must be in"),
     ("trial:\n  rotation_deg: 400\n", "trial.rotation_deg", "must be in"),

@@ -148,14 +148,22 @@ def trial_report_lines(r: dict) -> list[str]:
         verdict += f"; {r['plan_failure']}"
     chosen = r["chosen_grasp"]
     why = ", ".join(f"{k} {v}" for k, v in r["rejected"]["by_reason"].items())
-    lines = [f"{r['method']} ({r['samples']} sample(s)): {r['grasps_ranked']} of {r['candidates']} candidates "
-             f"reached the mean shape and were ranked; the table check drops "
-             f"{r['table_check_rejections_in_whole_ranking']} of them"]
+    if r.get("grasps_given"):
+        lines = [f"{r['method']} ({r['samples']} sample(s)): {r['grasps_given']} grasp(s) given (--grasps), "
+                 "tried in order; none ranked"]
+    else:
+        lines = [f"{r['method']} ({r['samples']} sample(s)): {r['grasps_ranked']} of {r['candidates']} candidates "
+                 f"reached the mean shape and were ranked; the table check drops "
+                 f"{r['table_check_rejections_in_whole_ranking']} of them"]
     if chosen:
         verb = "chose (not executed)" if r["status"] == "planned" else "executed"
         lines.append(f"{verb} #{chosen['rank']} (ranks count from 0; mean epsilon {chosen['mean_epsilon']:.4f})"
                      + (f"; the {r['rejected']['count']} ranked above it were rejected: {why}" if why else ""))
-        if not chosen["mean_epsilon"] > 0:
+        rollout = chosen.get("rollout")
+        if rollout:
+            lines.append(f"tried in Drake first on {len(rollout)} shape(s): rollout score {chosen['mean_rollout']:.2f}"
+                         + ("" if min(rollout) >= 1.0 else " (none tried held; the best-scoring one)"))
+        if not chosen["mean_epsilon"] > 0 and not (rollout and min(rollout) >= 1.0):
             lines.append("warning: no grasp the robot can execute is in force closure on the estimated shape "
                          "(mean epsilon 0); this one is the best left and is likely to fail")
     else:

@@ -7,8 +7,11 @@ best table-cleared grasps; each of the first ``grasps`` of them is then
   (``planning.grasp_rollout``, what ``grasping.metric: rollout`` uses);
 * graded: executed in a whole trial of its own (``run_scenario`` with that one
   grasp offered: reach, close, lift, return, rotate on the full robot), success
-  or failure as the trial's monitor says. A grasp the arm cannot execute is not
-  graded.
+  or failure as the trial's monitor says.
+
+Only grasps the arm can execute are graded: the plan's best ``OFFERED`` are
+looked through in order, each checked by the motion planner first (IK, as the
+trial would), until ``grasps`` of them are graded.
 
 The bench reports how well each score ranks the graded grasps (AUROC: the chance
 that a held grasp scores above a dropped one, ties counted half), per object and
@@ -28,6 +31,7 @@ from usn_drake.data import catalog
 
 DEFAULT_GRADED_OBJECTS = tuple(o for o in catalog.YCB_HOLDOUT)[:10]
 DEFAULT_GRADED_GRASPS = 20
+OFFERED = 60    # the plan's best table-cleared grasps looked through for executable ones
 
 
 def auroc(scores, positives) -> float:
@@ -41,17 +45,22 @@ def _scenario(name: str, folder: Path):
     from usn_drake.station.scenario import SCENARIO_DIR, load_scenario
 
     overlay = folder / f"{name}.yaml"
-    overlay.write_text(f"object:\n  name: {name}\ncompletion:\n  method: oracle\n")
+    overlay.write_text(f"object:\n  name: {name}\ncompletion:\n  method: oracle\ngrasping:\n  top: {OFFERED}\n")
     base = Path(SCENARIO_DIR) / "default.yaml"
     return load_scenario(base, overlay), base, overlay
 
 
 def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) -> dict:
     """Rows (one per offered grasp) for ``name`` at the default scene, with both scores and the trial."""
+    from usn_drake.app.grasp_files import read_grasps
     from usn_drake.app.trial_run import run_scenario
     from usn_drake.planning.grasp_rollout import GraspRollouts, RolloutObject
     from usn_drake.planning.rollout_ranking import RolloutScene
+    from usn_drake.planning.robot_plant import RobotPlantFactory
     from usn_drake.station.builder import build_station
+    from usn_drake.station.scenario import PandaDriver
+    from usn_drake.systems.motion_planner import MotionPlannerSystem
+    from usn_drake.systems.records import GraspSelection, ShapeEstimate
 
     t0 = time.perf_counter()
     rows = []
@@ -59,16 +68,21 @@ def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) 
         folder = Path(tmp)
         scenario, base, overlay = _scenario(name, folder)
         planned = run_scenario(scenario, base, folder / "plan", until="planning", overlays=(overlay,))
-        from usn_drake.app.grasp_files import read_grasps
-
-        offered = read_grasps(planned.out_dir / "grasps.json")[:grasps]
+        offered = read_grasps(planned.out_dir / "grasps.json")
         station = build_station(scenario, base)
         scene = RolloutScene.from_scenario(scenario, station.table_z)
         judge = GraspRollouts(RolloutObject(station.object_model.sdf_path, station.X_WO.GetAsMatrix4()),
                               scene.table_z, scene.plant_config, scene.driver, scene.timing)
-        for k, g in enumerate(offered):
+        motion = MotionPlannerSystem(RobotPlantFactory(scenario), scenario.trial, seed=scenario.random_seed)
+        estimate = ShapeEstimate(1, "oracle", np.zeros((0, 3)), station.object_mesh_in_world())
+        q0 = np.asarray(next(d for d in scenario.model_drivers.values() if isinstance(d, PandaDriver)).initial_position)
+        for g in offered:
+            if len(rows) >= grasps:
+                break
+            if not motion.plan(GraspSelection(1, (g,), 1, 1), estimate, q0, 0.0).ok:
+                continue
             rollout = judge.run(g.X_WP, g.spread)
-            trial = run_scenario(scenario, base, folder / f"grasp_{k}", overlays=(overlay,), fixed_grasps=(g,))
+            trial = run_scenario(scenario, base, folder / f"grasp_{g.rank}", overlays=(overlay,), fixed_grasps=(g,))
             r = trial.result
             row = {"object": name, "rank": g.rank, "mean_epsilon": g.mean_epsilon, "rollout_score": rollout.score,
                    "rollout_held": rollout.held, "rollout_failed_stage": rollout.failed_stage,

@@ -318,7 +318,6 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     timings["motion_planning"] = plan.timings["motion_planning"]
     if "rollouts" in plan.timings:   # grasping.metric rollout: part of the motion planning's time
         timings["rollouts"] = plan.timings["rollouts"]
-        timings["rollouts_run"] = plan.timings["rollouts_run"]
     # On hardware the drawing waits until after the motion: meanwhile no command would go out,
     # and the driver takes a command older than ~50 ms as expired.
     draw_after = trial.background
@@ -382,12 +381,14 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
                      "note": "grasps ranked above the chosen one (executed, or only planned with --until "
                              "planning; with none chosen, above the last one offered), and why each was passed over"},
         "table_check_rejections_in_whole_ranking": sum(why.endswith("below_table") for _, why in everything),
+        "grasps_given": int(selection.timings.get("given_grasps", 0)),   # run --grasps: offered, not ranked
         "plan_failure": plan.failure,
         "simulation_error": simulation_error,
         "stages": [] if plan.motion is None else [
             {"name": st.name, "start": round(plan.start_time + st.start, 4), "end": round(plan.start_time + st.end, 4)}
             for st in plan.motion.stages],
         "ik_solves": plan.timings.get("ik_solves"),
+        "rollouts_run": plan.timings.get("rollouts_run"),   # grasping.metric rollout: Drake rollouts the plan ran
         "planning_wall_s": round(wall_planning, 4),
         "simulated_motion_s": round(sim_seconds, 4),
     }

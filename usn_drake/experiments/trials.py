@@ -72,16 +72,26 @@ class TrialsConfig:
 
         d = {**{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()},
              "object_masses": OBJECT_MASSES}
-        points = self._approach_points()
-        return d if points == DEFAULT_APPROACH_POINTS else {**d, "approach_points": points}
+        # Nor rows ranked another way (grasping.metric, fingertips_on_table, top_down other than
+        # the defaults every folder made before these options used).
+        g = self._grasping()
+        if g is None:
+            return {**d, "approach_points": "unknown"}
+        extra = {} if g.approach_points == DEFAULT_APPROACH_POINTS else {"approach_points": g.approach_points}
+        if g.metric != "epsilon":
+            extra["metric"] = g.metric
+            if g.metric == "rollout":
+                extra.update(rollout_grasps=g.rollout_grasps, rollout_samples=g.rollout_samples)
+        extra.update({k: True for k in ("fingertips_on_table", "top_down") if getattr(g, k)})
+        return {**d, **extra}
 
-    def _approach_points(self) -> str:
+    def _grasping(self):
         from usn_drake.station.scenario import ScenarioError, load_scenario
 
         try:
-            return load_scenario(self.base()).grasping.approach_points
+            return load_scenario(self.base()).grasping
         except ScenarioError:   # a missing or bad scenario is reported by ``items``, with its name
-            return "unknown"
+            return None
 
 
 def items(config: TrialsConfig, out: Path | None = None) -> list[tuple[str, dict[str, Any]]]:
@@ -162,7 +172,8 @@ def trial_item(params: dict[str, Any]) -> dict[str, Any]:
             "plan_failure": r["plan_failure"], "points": run.summary["perception"]["point_count"],
             "object_mass_kg": run.summary["object"].get("mass"), "mass_source": run.summary["object"].get("mass_source"),
             "load_average_1m": r["machine"]["load_average_1m"],
-            **{f"t_{k}": t.get(k) for k in TIMINGS}}
+            "chosen_rollout": (r["chosen_grasp"] or {}).get("mean_rollout"), "rollouts_run": r.get("rollouts_run"),
+            **{f"t_{k}": t.get(k) for k in TIMINGS + ("rollouts",)}}
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:

@@ -20,8 +20,10 @@ flexion motors to the trial's close angle over its close duration and holds
 (``close``); the table drops away, which is the lift seen from the palm
 (``lift``); the weight turns about the approach axis to +-rotation_deg and back,
 which is the last joint's turn seen from the palm (``rotate``). The object is
-held when its centre never moves farther than the trial's slip tolerance from
-where the closed fingers left it: the trial's own monitor, in the palm frame.
+held when its centre never moves farther than ``HOLD_MARGIN`` times the
+trial's slip tolerance from where the closed fingers left it: the trial's own
+monitor, in the palm frame, with a margin for what the reduced scene leaves out
+(the arm's accelerations, its compliance, the approach).
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ TURN_STEPS_DEG = (45.0, 90.0, 45.0, 0.0, -45.0, -90.0, -45.0, 0.0)   # fractions
 TURN_STEP_TIME = 0.15       # s the weight stays at each step of the turn
 TABLE_DROP = 1.0            # m the table falls away at the lift
 GRAVITY = 9.81
+HOLD_MARGIN = 0.5           # held: within this fraction of the trial's slip tolerance
 
 
 @dataclass(frozen=True)
@@ -55,19 +58,19 @@ class RolloutObject:
 
 @dataclass(frozen=True)
 class RolloutResult:
-    held: bool                  # never moved more than the slip tolerance after the close
+    held: bool                  # never moved more than HOLD_MARGIN x the slip tolerance after the close
     failed_stage: str | None    # the stage it left the tolerance in (None when held)
     max_shift: float            # m: farthest from where the closed fingers left it
     pushed: float               # m: how far the closing fingers moved it
     sim_time: float
     wall_time: float
-    slip_tolerance: float = 0.03
+    slip_tolerance: float = 0.015   # m: what ``held`` allowed (HOLD_MARGIN x the trial's)
     drop_distance: float = 0.08
 
     @property
     def score(self) -> float:
-        """1 when held; otherwise at most 0.5, falling to 0 as the shift grows from the slip
-        tolerance to the drop distance (a slip ranks above a drop)."""
+        """1 when held; otherwise at most 0.5, falling to 0 as the shift grows from the allowed
+        slip to the drop distance (a slip ranks above a drop)."""
         if self.held:
             return 1.0
         return 0.5 * float(np.clip(1.0 - (self.max_shift - self.slip_tolerance)
@@ -207,11 +210,11 @@ class GraspRollouts:
                 simulator.AdvanceTo(t)
                 shift = float(np.linalg.norm(com_W() - held_at))
                 max_shift = max(max_shift, shift if np.isfinite(shift) else np.inf)
-                if failed is None and max_shift > tm.slip_tolerance:
+                if failed is None and max_shift > HOLD_MARGIN * tm.slip_tolerance:
                     failed = stage
                 if max_shift > tm.drop_distance:
                     break
             if max_shift > tm.drop_distance:
                 break
         return RolloutResult(failed is None, failed, max_shift, pushed, t, time.perf_counter() - t0,
-                             tm.slip_tolerance, tm.drop_distance)
+                             HOLD_MARGIN * tm.slip_tolerance, tm.drop_distance)

@@ -2,8 +2,11 @@
 
 ``grasping.metric: rollout``: Algorithm 1 ranks every candidate by mean epsilon
 over the samples and the table check drops what would cut the table, as
-before. The motion planner then walks that ranking: a grasp the arm can
-execute is tried in Drake (``grasp_rollout``) on the first ``samples`` sampled
+before. The motion planner then walks that ranking, the grasps in force
+closure on the mean (mean epsilon > 0) first (``order``; a stand-off grasp ranks
+after every grasp with the palm on the shape, and the low objects' grasps that
+hold in Drake are stand-offs with epsilon > 0): a grasp the arm can execute is
+tried in Drake (``grasp_rollout``) on the first ``samples`` sampled
 shapes (the oracle: on the true object's own model), and its score is the
 rollout score averaged over those shapes, as Algorithm 1 averages epsilon. The
 first executable grasp held on every shape is the one executed; after
@@ -30,7 +33,7 @@ from usn_drake.planning.grasp_rollout import GraspRollouts, RolloutObject, Rollo
 
 @dataclass(frozen=True)
 class RolloutRanking:
-    grasps: int = 8          # executable grasps tried in Drake before settling for the best tried
+    grasps: int = 24         # executable grasps tried in Drake before settling for the best tried
     samples: int = 2         # sampled shapes each is tried on (all of them when fewer)
     density: float = 500.0   # kg/m^3: an estimated shape's mass is its volume times this
     max_pieces: int = 8      # convex pieces of a sampled shape
@@ -69,6 +72,13 @@ def sample_objects(samples: np.ndarray, frame, ranking: RolloutRanking, folder: 
                                   ObjectModelOptions(mass=mass))
         objects.append(RolloutObject(path, np.eye(4)))
     return objects
+
+
+def order(grasps) -> list:
+    """The order the motion planner tries grasps in: mean epsilon > 0 first, each group in the
+    ranking's order."""
+    grasps = list(grasps)
+    return [g for g in grasps if g.mean_epsilon > 0] + [g for g in grasps if not g.mean_epsilon > 0]
 
 
 def held_on_every_shape(scores: np.ndarray, shapes: int) -> bool:

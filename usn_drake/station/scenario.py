@@ -166,7 +166,7 @@ class GraspingConfig:
     approach_points: str = DEFAULT_APPROACH_POINTS
     fingertips_on_table: bool = False
     top_down: bool = False
-    rollout_grasps: int = 8
+    rollout_grasps: int = 24
     rollout_samples: int = 2
 
 

@@ -57,7 +57,7 @@ class GraspSelectorSystem(LeafSystem):
 
         if self._fixed is not None:
             return GraspSelection(estimate.request, self._fixed, len(self._fixed), len(self._fixed),
-                                  {"grasp_evaluation": 0.0})
+                                  {"grasp_evaluation": 0.0, "given_grasps": len(self._fixed)})
         t = time.perf_counter()
         if estimate.samples is None:
             mean_sdf, sample_sdf = sdfs_from_mesh(estimate.mean_mesh)

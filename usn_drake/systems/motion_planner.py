@@ -81,6 +81,10 @@ class MotionPlannerSystem(LeafSystem):
         grasps = selection.grasps if self._max_attempts is None else selection.grasps[: self._max_attempts]
         solves, tried = 0, []     # tried: (grasp with its rollout scores, motion) in the order tried
         rollouts = self._judge.for_estimate(estimate) if self._judge is not None else None
+        if rollouts is not None:
+            from usn_drake.planning.rollout_ranking import order
+
+            grasps = order(grasps)
         try:
             for grasp in grasps:
                 if rollouts is not None and len(tried) >= self._judge.ranking.grasps:
