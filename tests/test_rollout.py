@@ -172,7 +172,7 @@ def test_rollout_metric_and_its_settings_are_checked(tmp_path, default_scenario)
 def test_a_holding_grasp_scores_high_and_a_pushing_one_low(box_object, scene):
     from usn_drake.planning.grasp_rollout import GraspRollouts
 
-    judge = GraspRollouts(box_object, scene.table_z, scene.plant_config, scene.driver, scene.timing)
+    judge = GraspRollouts(box_object, scene.table_z, scene.plant_config, scene.driver, scene.trial)
     held = judge.run(HOLDING_X_WP, HOLDING_SPREAD)
     assert held.held and held.score == 1.0 and held.max_shift < 0.01
     pushed = judge.run(pushing_pose(), HOLDING_SPREAD)

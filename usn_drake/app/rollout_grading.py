@@ -72,7 +72,7 @@ def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) 
         station = build_station(scenario, base)
         scene = RolloutScene.from_scenario(scenario, station.table_z)
         judge = GraspRollouts(RolloutObject(station.object_model.sdf_path, station.X_WO.GetAsMatrix4()),
-                              scene.table_z, scene.plant_config, scene.driver, scene.timing)
+                              scene.table_z, scene.plant_config, scene.driver, scene.trial)
         motion = MotionPlannerSystem(RobotPlantFactory(scenario), scenario.trial, seed=scenario.random_seed)
         estimate = ShapeEstimate(1, "oracle", np.zeros((0, 3)), station.object_mesh_in_world())
         q0 = np.asarray(next(d for d in scenario.model_drivers.values() if isinstance(d, PandaDriver)).initial_position)

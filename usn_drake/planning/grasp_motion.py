@@ -52,6 +52,20 @@ class Stage:
     end: float
 
 
+PALM_PATH_DT = 0.05     # s between the palm states a rollout follows
+
+
+@dataclass(frozen=True)
+class PalmState:
+    """The palm at one instant of a planned motion (world frame unless named)."""
+
+    stage: str
+    R_WP: np.ndarray        # 3 x 3 orientation
+    a_W: np.ndarray         # linear acceleration of the palm origin (m/s^2)
+    omega_P: np.ndarray     # angular velocity, palm frame (rad/s)
+    alpha_P: np.ndarray     # angular acceleration, palm frame (rad/s^2)
+
+
 @dataclass
 class GraspMotion:
     """A planned trial: the arm trajectory (7 joints), the hand schedule (4 motors), stage times."""
@@ -185,6 +199,37 @@ class GraspMotionPlanner:
                 raise MotionPlanningError("reach_in_collision", f"at {s:.0%} of the reach")
 
     # -- the whole trial --------------------------------------------------------------------------
+    def palm_path(self, motion: GraspMotion, after: str = "close", dt: float = PALM_PATH_DT) -> list[PalmState]:
+        """The palm's motion along ``motion`` from the end of stage ``after`` to the end, every
+        ``dt``: orientation, linear acceleration, angular velocity and acceleration, by forward
+        kinematics of the arm trajectory and finite differences. What the held object feels of
+        gravity and of the motion through the lift, the return and the turn
+        (``grasp_rollout.GraspRollouts.run``)."""
+        plant = self.robot.plant
+        context = plant.CreateDefaultContext()
+        start = motion.stage(after).end
+        times = np.arange(start - dt, motion.duration + 1.5 * dt, dt)   # one sample either side
+        R, p = [], []
+        for t in times:
+            plant.SetPositions(context, self.robot.arm,
+                               np.asarray(motion.arm.value(float(np.clip(t, 0.0, motion.duration)))).ravel())
+            X = self.robot.palm_frame.CalcPoseInWorld(context)
+            R.append(X.rotation().matrix())
+            p.append(X.translation())
+        R, p = np.array(R), np.array(p)
+        # Angular velocity in the palm frame between samples: log(R_k^T R_k+1) / dt.
+        from scipy.spatial.transform import Rotation
+
+        omega = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec() / dt
+        path = []
+        for k in range(1, len(times) - 1):
+            stage = next((st.name for st in motion.stages if st.start <= times[k] <= st.end), motion.stages[-1].name)
+            a_W = (p[k + 1] - 2 * p[k] + p[k - 1]) / dt ** 2
+            w = 0.5 * (omega[k - 1] + omega[k])
+            alpha = (omega[k] - omega[k - 1]) / dt
+            path.append(PalmState(stage, R[k], a_W, w, alpha))
+        return path
+
     def plan(self, X_WP: np.ndarray, spread: float) -> GraspMotion:
         """Plan the trial for one grasp (palm pose at contact, spread) or raise MotionPlanningError."""
         c = self.config

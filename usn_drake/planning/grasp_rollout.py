@@ -15,11 +15,17 @@ a plant with only what decides the grip:
 * gravity as a force on the object's centre of mass, so that its direction can
   follow the hand's turn (the hand's own weight is the arm's business).
 
-The test follows the trial's stages: the station's Barrett driver ramps the
+The test follows the trial's stages: the open hand comes in along the approach
+over its last ``APPROACH_BACK`` at the trial's line speed (the base moved a
+plant step at a time, so the open fingers push the object as the arm's would);
+the station's Barrett driver ramps the
 flexion motors to the trial's close angle over its close duration and holds
 (``close``); the table drops away, which is the lift seen from the palm
-(``lift``); the weight turns about the approach axis to +-rotation_deg and back,
-which is the last joint's turn seen from the palm (``rotate``). The object is
+(``lift``); then the object feels what it would in the palm through the planned
+lift, return and rotation (``palm_path``: gravity and the palm's accelerations
+as loads on its centre of mass, each held briefly), or, without a planned
+motion, its weight turning about the approach axis to +-rotation_deg and back
+(the last joint's turn). The object is
 held when its centre never moves farther than ``HOLD_MARGIN`` times the
 trial's slip tolerance from where the closed fingers left it: the trial's own
 monitor, in the palm frame, with a margin for what the reduced scene leaves out
@@ -37,7 +43,8 @@ from scipy.spatial.transform import Rotation
 
 from usn_drake.grasping.hand_model import BARRETT_SDF
 
-ROLLOUT_STAGES = ("close", "lift", "rotate")
+ROLLOUT_STAGES = ("approach", "close", "lift", "rotate")
+APPROACH_BACK = 0.06        # m: the open fingertips stand about 4.5 cm ahead of the palm
 CHECK_EVERY = 0.02          # s: command updates and shift checks
 LIFT_TIME = 0.3             # s the object hangs in the closed hand before the turn
 TURN_STEPS_DEG = (45.0, 90.0, 45.0, 0.0, -45.0, -90.0, -45.0, 0.0)   # fractions of 90 deg, scaled to rotation_deg
@@ -45,6 +52,8 @@ TURN_STEP_TIME = 0.15       # s the weight stays at each step of the turn
 TABLE_DROP = 1.0            # m the table falls away at the lift
 GRAVITY = 9.81
 HOLD_MARGIN = 0.5           # held: within this fraction of the trial's slip tolerance
+LOAD_STEP = 0.1             # g: a planned path's loads closer than this to the last one kept are merged
+PALM_PATH_HOLD = 0.1        # s each kept load of a planned path is held
 
 
 @dataclass(frozen=True)
@@ -61,7 +70,7 @@ class RolloutResult:
     held: bool                  # never moved more than HOLD_MARGIN x the slip tolerance after the close
     failed_stage: str | None    # the stage it left the tolerance in (None when held)
     max_shift: float            # m: farthest from where the closed fingers left it
-    pushed: float               # m: how far the closing fingers moved it
+    pushed: float               # m: how far the approach and the closing fingers moved it
     sim_time: float
     wall_time: float
     slip_tolerance: float = 0.015   # m: what ``held`` allowed (HOLD_MARGIN x the trial's)
@@ -77,29 +86,13 @@ class RolloutResult:
                                    / max(self.drop_distance - self.slip_tolerance, 1e-9), 0.0, 1.0))
 
 
-@dataclass(frozen=True)
-class RolloutTiming:
-    """The trial's stage settings a rollout follows (``station.scenario.TrialConfig``'s values)."""
-
-    close_duration: float = 1.0
-    settle_duration: float = 0.2
-    finger_close_angle: float = 2.2
-    rotation_deg: float = 90.0
-    slip_tolerance: float = 0.03
-    drop_distance: float = 0.08
-
-    @staticmethod
-    def from_trial(trial) -> "RolloutTiming":
-        return RolloutTiming(trial.close_duration, trial.settle_duration, trial.finger_close_angle,
-                             trial.rotation_deg, trial.slip_tolerance, trial.drop_distance)
-
-
 class GraspRollouts:
     """One reduced plant for one shape; ``run`` tries one grasp on it from a fresh state."""
 
-    def __init__(self, obj: RolloutObject, table_z: float, plant_config, driver, timing: RolloutTiming,
+    def __init__(self, obj: RolloutObject, table_z: float, plant_config, driver, trial,
                  table_sdf: Path | None = None):
-        """``plant_config``: the station's ``MultibodyPlantConfig``; ``driver``: its ``BarrettDriver``."""
+        """``plant_config``: the station's ``MultibodyPlantConfig``; ``driver``: its ``BarrettDriver``;
+        ``trial``: the scenario's ``TrialConfig`` (close timing and angle, turn, slip and drop)."""
         from pydrake.math import RigidTransform
         from pydrake.multibody.plant import AddMultibodyPlant
         from pydrake.systems.framework import DiagramBuilder
@@ -107,7 +100,7 @@ class GraspRollouts:
         from usn_drake.station.builder import MODELS_DIR, _actuated_joint_names, _barrett_gains, _set_gains, make_parser
         from usn_drake.systems.drivers import BarrettMotorsToDesiredState
 
-        self.timing = timing
+        self.trial = trial
         self.table_z = float(table_z)
         builder = DiagramBuilder()
         plant, self.scene_graph = AddMultibodyPlant(plant_config, builder)
@@ -153,8 +146,35 @@ class GraspRollouts:
         f.F_Bq_W = SpatialForce(np.zeros(3), self.mass * GRAVITY * np.asarray(direction_W, float))
         return AbstractValue.Make([f])
 
-    def run(self, X_WP: np.ndarray, spread: float) -> RolloutResult:
-        """Close, lift and turn one grasp (palm pose at contact, spread) from the shape at rest."""
+    def _felt_loads(self, X_WP: np.ndarray, palm_path) -> list[tuple[str, np.ndarray, float]]:
+        """(stage, load per unit weight in this scene's world, seconds) for a planned palm path.
+
+        In the trial's palm frame the object's centre of mass, at r from the palm origin, feels
+        per unit mass g_P - a_P - alpha x r - omega x (omega x r) (gravity, and the frame's
+        acceleration); the palm stays at ``X_WP`` here, so that load is turned into this world by
+        R_WP(grasp). Consecutive loads within ``LOAD_STEP`` of the last one kept are merged; each
+        kept one is held ``PALM_PATH_HOLD``: what a load does at its peak, not for how long."""
+        R_grasp = X_WP[:3, :3]
+        com = np.asarray(self.X_WO.multiply(self.com_B)).ravel()
+        r_P = R_grasp.T @ (com - X_WP[:3, 3])
+        g_W = np.array([0.0, 0.0, -GRAVITY])
+        schedule, last = [], None
+        for i, s in enumerate(palm_path):
+            w, al = np.asarray(s.omega_P), np.asarray(s.alpha_P)
+            f_P = s.R_WP.T @ (g_W - np.asarray(s.a_W)) - np.cross(al, r_P) - np.cross(w, np.cross(w, r_P))
+            load = R_grasp @ f_P / GRAVITY
+            if last is not None and i < len(palm_path) - 1 and np.linalg.norm(load - last) < LOAD_STEP:
+                continue
+            schedule.append((s.stage, load, PALM_PATH_HOLD))
+            last = load
+        return schedule
+
+    def run(self, X_WP: np.ndarray, spread: float, palm_path=None) -> RolloutResult:
+        """Close, lift and turn one grasp (palm pose at contact, spread) from the shape at rest.
+
+        ``palm_path``: the planned motion's palm states after the close
+        (``GraspMotionPlanner.palm_path``); the object then feels gravity and the motion as the
+        palm does (``_felt_loads``). None: a lift, then the last joint's turn about the approach."""
         from pydrake.math import RigidTransform
         from pydrake.systems.analysis import Simulator
 
@@ -164,7 +184,14 @@ class GraspRollouts:
         context = simulator.get_mutable_context()
         plant, pc = self.plant, self.plant.GetMyMutableContextFromRoot(context)
         command_port, force_port = self.diagram.get_input_port(0), self.diagram.get_input_port(1)
-        plant.SetFreeBodyPose(pc, self.base, RigidTransform(X_WP) @ self.X_BP.inverse())
+        approach = X_WP[:3, 2]
+
+        def palm_at(back: float) -> None:
+            X = X_WP.copy()
+            X[:3, 3] -= back * approach
+            plant.SetFreeBodyPose(pc, self.base, RigidTransform(X) @ self.X_BP.inverse())
+
+        palm_at(APPROACH_BACK)
         centre = self.X_WO.translation()
         plant.SetFreeBodyPose(pc, self.table, RigidTransform([centre[0], centre[1], self.table_z]))
         plant.SetFreeBodyPose(pc, self.body, self.X_WO)
@@ -181,13 +208,21 @@ class GraspRollouts:
         def com_W() -> np.ndarray:
             return np.asarray(plant.EvalBodyPoseInWorld(pc, self.body).multiply(self.com_B))
 
-        tm = self.timing
+        tm = self.trial
         start = com_W()
-        t, a = 0.0, tm.finger_close_angle
-        t_closed = tm.close_duration + tm.settle_duration
+        # The approach: the locked base moved one plant step at a time at the trial's line speed.
+        dt = plant.time_step()
+        steps = max(1, int(np.ceil(APPROACH_BACK / (tm.line_speed * dt))))
+        t = 0.0
+        for k in range(1, steps + 1):
+            palm_at(APPROACH_BACK * (1.0 - k / steps))
+            t += dt
+            simulator.AdvanceTo(t)
+        t_close, a = t, tm.finger_close_angle
+        t_closed = t_close + tm.close_duration + tm.settle_duration
         while t < t_closed - 1e-9:
             t = min(t + CHECK_EVERY, t_closed)
-            motor = a * min(t / tm.close_duration, 1.0)
+            motor = a * min((t - t_close) / tm.close_duration, 1.0)
             command_port.FixValue(context, np.array([spread, motor, motor, motor]))
             simulator.AdvanceTo(t)
         held_at = com_W()
@@ -195,15 +230,17 @@ class GraspRollouts:
         # The lift: the table falls away from under the object (the hand stays where it closed).
         X_T = plant.EvalBodyPoseInWorld(pc, self.table)
         plant.SetFreeBodyPose(pc, self.table, RigidTransform(X_T.translation() - [0.0, 0.0, TABLE_DROP]))
-        approach = X_WP[:3, 2]
-        schedule = [("lift", down, LIFT_TIME)]
-        for deg in TURN_STEPS_DEG:
-            # Turning the hand by +theta about the approach turns the weight by -theta in the palm's frame.
-            turn = Rotation.from_rotvec(-np.radians(deg * tm.rotation_deg / 90.0) * approach)
-            schedule.append(("rotate", turn.apply(down), TURN_STEP_TIME))
+        if palm_path is not None:
+            schedule = self._felt_loads(X_WP, palm_path)
+        else:
+            schedule = [("lift", down, LIFT_TIME)]
+            for deg in TURN_STEPS_DEG:
+                # Turning the hand by +theta about the approach turns the weight by -theta in the palm's frame.
+                turn = Rotation.from_rotvec(-np.radians(deg * tm.rotation_deg / 90.0) * approach)
+                schedule.append(("rotate", turn.apply(down), TURN_STEP_TIME))
         max_shift, failed = 0.0, None
         for stage, direction, duration in schedule:
-            force_port.FixValue(context, self._object_force(direction))
+            force_port.FixValue(context, self._object_force(direction))   # direction: load in units of the weight
             end = t + duration
             while t < end - 1e-9:
                 t = min(t + CHECK_EVERY, end)

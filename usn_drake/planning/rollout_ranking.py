@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usn_drake.planning.grasp_rollout import GraspRollouts, RolloutObject, RolloutTiming
+from usn_drake.planning.grasp_rollout import GraspRollouts, RolloutObject
 
 
 @dataclass(frozen=True)
@@ -41,12 +41,12 @@ class RolloutRanking:
 
 @dataclass(frozen=True)
 class RolloutScene:
-    """What the rollouts share with the station: its plant config, Barrett driver, trial timing
-    and table top height."""
+    """What the rollouts share with the station: its plant config, Barrett driver, the trial's
+    settings (``TrialConfig``) and the table top's height."""
 
     plant_config: object
     driver: object
-    timing: RolloutTiming
+    trial: object
     table_z: float
 
     @staticmethod
@@ -54,7 +54,7 @@ class RolloutScene:
         from usn_drake.station.scenario import BarrettDriver
 
         driver = next(d for d in scenario.model_drivers.values() if isinstance(d, BarrettDriver))
-        return RolloutScene(scenario.plant_config, driver, RolloutTiming.from_trial(scenario.trial), float(table_z))
+        return RolloutScene(scenario.plant_config, driver, scenario.trial, float(table_z))
 
 
 def sample_objects(samples: np.ndarray, frame, ranking: RolloutRanking, folder: Path) -> list[RolloutObject]:
@@ -98,16 +98,17 @@ class ShapeRollouts:
     def shapes(self) -> int:
         return len(self.objects)
 
-    def score(self, grasp) -> np.ndarray:
+    def score(self, grasp, palm_path=None) -> np.ndarray:
         """Rollout scores of ``grasp`` shape by shape, stopping at the first shape it is not held
-        on (the grasp cannot be held on every shape then; the rest would not change its place)."""
+        on (the grasp cannot be held on every shape then; the rest would not change its place).
+        ``palm_path``: the planned motion's palm orientations (``GraspRollouts.run``)."""
         t = time.perf_counter()
         scores = []
         for i, obj in enumerate(self.objects):
             if self._judges[i] is None:
                 s = self.scene
-                self._judges[i] = GraspRollouts(obj, s.table_z, s.plant_config, s.driver, s.timing)
-            result = self._judges[i].run(grasp.X_WP, grasp.spread)
+                self._judges[i] = GraspRollouts(obj, s.table_z, s.plant_config, s.driver, s.trial)
+            result = self._judges[i].run(grasp.X_WP, grasp.spread, palm_path)
             self.runs += 1
             scores.append(result.score)
             if result.score < 1.0:

@@ -99,7 +99,7 @@ class MotionPlannerSystem(LeafSystem):
                 if rollouts is not None:
                     from usn_drake.planning.rollout_ranking import held_on_every_shape
 
-                    grasp = dataclasses.replace(grasp, rollout=rollouts.score(grasp))
+                    grasp = dataclasses.replace(grasp, rollout=rollouts.score(grasp, planner.palm_path(motion)))
                     tried.append((grasp, motion))
                     if not held_on_every_shape(grasp.rollout, rollouts.shapes):
                         rejected.append((grasp.rank, "dropped_in_rollout"))
