@@ -255,3 +255,40 @@ def test_the_trial_gives_the_true_object_to_the_oracle_only(default_scenario):
     judge = rollout_judge(oracle, station)
     assert judge.true_object.sdf_path == station.object_model.sdf_path
     assert rollout_judge(oracle, station, hardware=True).true_object is None
+
+
+def test_felt_loads_are_gravity_and_the_palms_acceleration(box_object, scene):
+    from usn_drake.planning.grasp_motion import PalmState
+    from usn_drake.planning.grasp_rollout import GraspRollouts
+
+    judge = GraspRollouts(box_object, scene.table_z, scene.plant_config, scene.driver, scene.trial)
+    R = HOLDING_X_WP[:3, :3]
+    still = PalmState("lift", R, np.zeros(3), np.zeros(3), np.zeros(3))
+    rising = PalmState("lift", R, np.array([0.0, 0.0, 9.81]), np.zeros(3), np.zeros(3))
+    # The palm turned upside down (its approach up): the weight, as the palm sees it, points the other way.
+    flipped = PalmState("rotate", R @ np.diag([1.0, -1.0, -1.0]), np.zeros(3), np.zeros(3), np.zeros(3))
+    loads = judge._felt_loads(HOLDING_X_WP, [still, rising, flipped])
+    assert [s for s, _, _ in loads] == ["lift", "lift", "rotate"]
+    assert np.allclose(loads[0][1], [0.0, 0.0, -1.0])
+    assert np.allclose(loads[1][1], [0.0, 0.0, -2.0], atol=1e-3)     # 1 g up: it weighs twice as much
+    assert np.allclose(loads[2][1], [0.0, 0.0, 1.0])
+    # A load within LOAD_STEP of the last one kept is merged (not the path's last).
+    assert len(judge._felt_loads(HOLDING_X_WP, [still, still, still])) == 2
+
+
+def test_palm_path_follows_the_planned_motion(default_scenario):
+    from usn_drake.planning.grasp_motion import GraspMotionPlanner
+    from usn_drake.planning.robot_plant import RobotPlantFactory
+
+    robot = RobotPlantFactory(default_scenario)(box_mesh())
+    planner = GraspMotionPlanner(robot, default_scenario.trial,
+                                 np.asarray(default_scenario.model_drivers["panda"].initial_position))
+    motion = planner.plan(HOLDING_X_WP, HOLDING_SPREAD)
+    path = planner.palm_path(motion)
+    assert {"lift", "return", "rotate"} <= {s.stage for s in path} and path[-1].stage == "rotate"
+    assert np.allclose(path[0].R_WP, HOLDING_X_WP[:3, :3], atol=2e-2)   # where the fingers closed
+    assert max(np.linalg.norm(s.a_W) for s in path) < 0.5 * 9.81        # a smooth motion: well under 1 g
+    turning = [s for s in path if s.stage == "rotate" and np.linalg.norm(s.omega_P) > 0.2]
+    assert turning
+    for s in turning:   # the last joint turns about the flange axis, the palm's approach
+        assert abs(s.omega_P[2]) / np.linalg.norm(s.omega_P) > 0.99
