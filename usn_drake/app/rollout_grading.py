@@ -4,7 +4,8 @@ For each object: the oracle's plan (the true mesh, the station's scene) offers i
 best table-cleared grasps; each of the first ``grasps`` of them is then
 
 * scored: Algorithm 1's epsilon, and the Drake rollout score on the true object
-  (``planning.grasp_rollout``, what ``grasping.metric: rollout`` uses);
+  along the grasp's planned motion (``planning.grasp_rollout``, as ``grasping.metric:
+  rollout`` scores it);
 * graded: executed in a whole trial of its own (``run_scenario`` with that one
   grasp offered: reach, close, lift, return, rotate on the full robot), success
   or failure as the trial's monitor says.
@@ -59,8 +60,7 @@ def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) 
     from usn_drake.planning.robot_plant import RobotPlantFactory
     from usn_drake.station.builder import build_station
     from usn_drake.station.scenario import PandaDriver
-    from usn_drake.systems.motion_planner import MotionPlannerSystem
-    from usn_drake.systems.records import GraspSelection, ShapeEstimate
+    from usn_drake.planning.grasp_motion import GraspMotionPlanner, MotionPlanningError
 
     t0 = time.perf_counter()
     rows = []
@@ -73,15 +73,17 @@ def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) 
         scene = RolloutScene.from_scenario(scenario, station.table_z)
         judge = GraspRollouts(RolloutObject(station.object_model.sdf_path, station.X_WO.GetAsMatrix4()),
                               scene.table_z, scene.plant_config, scene.driver, scene.trial)
-        motion = MotionPlannerSystem(RobotPlantFactory(scenario), scenario.trial, seed=scenario.random_seed)
-        estimate = ShapeEstimate(1, "oracle", np.zeros((0, 3)), station.object_mesh_in_world())
+        robot = RobotPlantFactory(scenario)(station.object_mesh_in_world())
         q0 = np.asarray(next(d for d in scenario.model_drivers.values() if isinstance(d, PandaDriver)).initial_position)
+        planner = GraspMotionPlanner(robot, scenario.trial, q0, seed=scenario.random_seed)
         for g in offered:
             if len(rows) >= grasps:
                 break
-            if not motion.plan(GraspSelection(1, (g,), 1, 1), estimate, q0, 0.0).ok:
+            try:   # as the trial's motion planner would: the same robot, obstacle, start and seed
+                motion = planner.plan(g.X_WP, g.spread)
+            except MotionPlanningError:
                 continue
-            rollout = judge.run(g.X_WP, g.spread)
+            rollout = judge.run(g.X_WP, g.spread, planner.palm_path(motion))
             trial = run_scenario(scenario, base, folder / f"grasp_{g.rank}", overlays=(overlay,), fixed_grasps=(g,))
             r = trial.result
             row = {"object": name, "rank": g.rank, "mean_epsilon": g.mean_epsilon, "rollout_score": rollout.score,
