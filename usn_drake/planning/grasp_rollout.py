@@ -18,18 +18,17 @@ a plant with only what decides the grip:
 The test follows the trial's stages: the open hand comes in along the approach
 over its last ``APPROACH_BACK`` at the trial's line speed (the base moved a
 plant step at a time, so the open fingers push the object as the arm's would);
-the station's Barrett driver ramps the
-flexion motors to the trial's close angle over its close duration and holds
-(``close``); the table drops away, which is the lift seen from the palm
-(``lift``); then the object feels what it would in the palm through the planned
-lift, return and rotation (``palm_path``: gravity and the palm's accelerations
-as loads on its centre of mass, each held briefly), or, without a planned
-motion, its weight turning about the approach axis to +-rotation_deg and back
-(the last joint's turn). The object is
-held when its centre never moves farther than ``HOLD_MARGIN`` times the
-trial's slip tolerance from where the closed fingers left it: the trial's own
-monitor, in the palm frame, with a margin for what the reduced scene leaves out
-(the arm's accelerations, its compliance, the approach).
+the station's Barrett driver ramps the flexion motors to the trial's close
+angle over its close duration and holds (``close``); the table drops away,
+which is the lift seen from the palm (``lift``); then the object feels what it
+would in the palm through the planned lift, return and rotation (``palm_path``:
+gravity and the palm's accelerations as loads on its centre of mass, each held
+briefly), or, without a planned motion, its weight turning about the approach
+axis to +-rotation_deg and back (the last joint's turn). The object is held
+when its centre never moves farther than ``HOLD_MARGIN`` times the trial's slip
+tolerance from where the closed fingers left it: the trial's own monitor, in
+the palm frame, with a margin for what the reduced scene leaves out (the arm's
+compliance and how it tracks the plan).
 """
 
 from __future__ import annotations
@@ -43,7 +42,6 @@ from scipy.spatial.transform import Rotation
 
 from usn_drake.grasping.hand_model import BARRETT_SDF
 
-ROLLOUT_STAGES = ("approach", "close", "lift", "rotate")
 APPROACH_BACK = 0.06        # m: the open fingertips stand about 4.5 cm ahead of the palm
 CHECK_EVERY = 0.02          # s: command updates and shift checks
 LIFT_TIME = 0.3             # s the object hangs in the closed hand before the turn
