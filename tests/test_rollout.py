@@ -130,6 +130,9 @@ def test_top_down_family_faces_straight_down_over_the_footprint():
     p = c.X_WP[:, :3, 3]
     assert (p[:, 0] >= 0.4).all() and (p[:, 0] <= 0.6).all() and (p[:, 1] >= -0.1).all() and (p[:, 1] <= 0.1).all()
     assert (p[:, 2] > 0.03).all()
+    # A third of the half extents either side of the centre, on both horizontal axes.
+    assert np.allclose(np.unique(p[:, 0].round(6)), [0.5 - 0.1 / 3, 0.5, 0.5 + 0.1 / 3])
+    assert np.allclose(np.unique(p[:, 1].round(6)), [-0.1 / 3, 0.0, 0.1 / 3])
     both = default_candidates(bounds, 600, top_down=True)
     assert len(both) == 816 and np.array_equal(both.X_WP[600:], c.X_WP)
 
