@@ -488,3 +488,25 @@ def test_where_candidates_start_is_part_of_each_experiments_settings(tmp_path):
     ResultStore(tmp_path / "e2", "grasp-sim", grasp_sim.GraspSimConfig().as_json())
     with pytest.raises(ExperimentError, match="other settings"):
         ResultStore(tmp_path / "e2", "grasp-sim", grasp_sim.GraspSimConfig(approach_points="radial").as_json())
+
+
+def test_how_the_hand_closes_is_part_of_the_trials_settings(tmp_path):
+    """Rows closed with the fingers timed together, or another grip, are not mixed with rows
+    closed at the defaults (every folder made before the options)."""
+    from conftest import DEFAULT_SCENARIO
+
+    from usn_drake.experiments import trials
+
+    default = trials.TrialsConfig().as_json()
+    assert "finger_timing" not in default and "grip_torque" not in default
+    together = tmp_path / "together.yaml"
+    assert "\ntrial:" not in DEFAULT_SCENARIO.read_text()
+    together.write_text(DEFAULT_SCENARIO.read_text() + "\ntrial:\n  finger_timing: together\n")
+    assert trials.TrialsConfig(scenario=str(together)).as_json()["finger_timing"] == "together"
+    grip = tmp_path / "grip.yaml"
+    grip.write_text(DEFAULT_SCENARIO.read_text().replace("barrett: !BarrettDriver {}",
+                                                         "barrett: !BarrettDriver\n    grip_torque: 3.0"))
+    assert trials.TrialsConfig(scenario=str(grip)).as_json()["grip_torque"] == [3.0]
+    ResultStore(tmp_path / "e3", "trials", default)
+    with pytest.raises(ExperimentError, match="other settings"):
+        ResultStore(tmp_path / "e3", "trials", trials.TrialsConfig(scenario=str(together)).as_json())

@@ -4,6 +4,8 @@ executes the first grasp Drake holds."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -295,3 +297,120 @@ def test_palm_path_follows_the_planned_motion(default_scenario):
     assert turning
     for s in turning:   # the last joint turns about the flange axis, the palm's approach
         assert abs(s.omega_P[2]) / np.linalg.norm(s.omega_P) > 0.99
+
+
+# --------------------------------------------------------------------------- the closing and the squeeze
+
+
+@pytest.fixture(scope="module")
+def heavy_box(tmp_path_factory):
+    from usn_drake.data.object_model import ObjectModelOptions, write_pieces_model
+    from usn_drake.planning.grasp_rollout import RolloutObject
+
+    folder = tmp_path_factory.mktemp("heavy_box")
+    return RolloutObject(write_pieces_model(folder, "box", [box_mesh()], 0.5, ObjectModelOptions(mass=0.5)),
+                         np.eye(4))
+
+
+def six_directions(seconds: float = 0.3) -> list:
+    """The box's weight turned to each of the palm's six axis directions (in the world)."""
+    R = HOLDING_X_WP[:3, :3]
+    return [(f"{sign}{axis}", R @ (sign_value * np.eye(3)[i]), seconds)
+            for i, axis in enumerate("xyz") for sign, sign_value in (("+", 1.0), ("-", -1.0))]
+
+
+@pytest.mark.parametrize("timing", ["together", "same_speed"])
+def test_the_squeeze_holds_half_a_kilo_against_1g_in_six_directions(heavy_box, scene, timing):
+    """0.5 kg, the top-down grasp closed by the trial's rule, then 1 g along +-x, +-y, +-z of the
+    palm; with a feeble grip (0.1 Nm) the same closing lets it go."""
+    import dataclasses
+
+    from usn_drake.planning.grasp_rollout import GraspRollouts
+
+    trial = dataclasses.replace(scene.trial, finger_timing=timing)
+    judge = GraspRollouts(heavy_box, scene.table_z, scene.plant_config, scene.driver, trial)
+    held = judge.run(HOLDING_X_WP, HOLDING_SPREAD, joints=HOLDING_JOINTS, loads=six_directions())
+    assert held.held and held.max_shift < 0.01
+    feeble = GraspRollouts(heavy_box, scene.table_z, scene.plant_config,
+                           dataclasses.replace(scene.driver, grip_torque=0.1), trial)
+    assert not feeble.run(HOLDING_X_WP, HOLDING_SPREAD, joints=HOLDING_JOINTS, loads=six_directions()).held
+
+
+def test_the_station_squeezes_with_the_drivers_grip_torque(tmp_path):
+    from usn_drake.station.builder import build_station
+    from usn_drake.station.scenario import load_scenario
+
+    from conftest import DEFAULT_SCENARIO
+
+    overlay = tmp_path / "grip.yaml"
+    overlay.write_text("model_drivers:\n  barrett: !BarrettDriver\n    grip_torque: 3.0\n")
+    plant = build_station(load_scenario(DEFAULT_SCENARIO, overlay)).plant
+    limits = {plant.get_joint_actuator(i).joint().name(): plant.get_joint_actuator(i).effort_limit()
+              for i in plant.GetJointActuatorIndices(plant.GetModelInstanceByName("barrett"))}
+    assert limits["bh_finger1_proximal_joint"] == 3.0 and limits["bh_finger3_distal_joint"] == 1.5
+    assert limits["bh_finger1_spread"] == 2.0          # the spread keeps the model's own limit
+
+
+def test_the_planned_hand_schedule_brings_the_fingers_to_their_contacts_together(default_scenario):
+    import dataclasses
+
+    from usn_drake.planning.grasp_motion import GraspMotionPlanner
+    from usn_drake.planning.hand_closing import ARRIVAL_FRACTION, contact_motors
+    from usn_drake.planning.robot_plant import RobotPlantFactory
+
+    robot = RobotPlantFactory(default_scenario)(box_mesh())
+    q0 = np.asarray(default_scenario.model_drivers["panda"].initial_position)
+    trial = dataclasses.replace(default_scenario.trial, finger_timing="together")
+    motion = GraspMotionPlanner(robot, trial, q0).plan(HOLDING_X_WP, HOLDING_SPREAD, HOLDING_JOINTS)
+    close = motion.stage("close")
+    arrive = close.start + ARRIVAL_FRACTION * trial.close_duration
+    assert motion.hand.value(arrive).ravel()[1:] == pytest.approx(np.minimum(contact_motors(HOLDING_JOINTS),
+                                                                             trial.finger_close_angle))
+    assert motion.hand.value(close.start).ravel()[1:] == pytest.approx([0.0, 0.0, 0.0])
+    assert motion.hand.value(motion.duration).ravel() == pytest.approx([HOLDING_SPREAD] + [trial.finger_close_angle] * 3)
+    same = GraspMotionPlanner(robot, default_scenario.trial, q0).plan(HOLDING_X_WP, HOLDING_SPREAD, HOLDING_JOINTS)
+    fingers = same.hand.value(arrive).ravel()[1:]
+    assert np.ptp(fingers) == 0.0 and fingers[0] == pytest.approx(ARRIVAL_FRACTION * trial.finger_close_angle)
+    with pytest.raises(ValueError, match="contact angles"):
+        GraspMotionPlanner(robot, trial, q0).plan(HOLDING_X_WP, HOLDING_SPREAD)
+
+
+def test_finger_timing_and_grip_torque_are_checked(tmp_path):
+    from usn_drake.station.scenario import ScenarioError, load_scenario
+
+    from conftest import DEFAULT_SCENARIO
+
+    def overlay(text: str):
+        p = tmp_path / "o.yaml"
+        p.write_text(text)
+        return load_scenario(DEFAULT_SCENARIO, p)
+
+    assert overlay("trial:\n  finger_timing: together\n").trial.finger_timing == "together"
+    with pytest.raises(ScenarioError, match="trial.finger_timing.*same_speed, together"):
+        overlay("trial:\n  finger_timing: fast\n")
+    with pytest.raises(ScenarioError, match="model_drivers.barrett.grip_torque"):
+        overlay("model_drivers:\n  barrett: !BarrettDriver\n    grip_torque: 0.0\n")
+
+
+@pytest.mark.slow
+def test_a_flat_bar_is_lifted_in_a_trial(tmp_path):
+    """A bar 3 cm tall lying on the table (16 x 4 cm, 150 g): the oracle's plan with rollouts,
+    the top-down family and the fingers timed to touch together lifts it through the whole trial
+    (reach, close, lift, return, rotate) with a palm straight down."""
+    from usn_drake.app.trial_run import run_scenario
+    from usn_drake.station.scenario import SCENARIO_DIR, load_scenario
+
+    from conftest import DEFAULT_SCENARIO
+
+    bar = trimesh.creation.box((0.16, 0.04, 0.03))
+    bar.export(tmp_path / "bar.obj")
+    overlay = tmp_path / "bar.yaml"
+    overlay.write_text("object:\n  source: mesh\n  name: flat_bar\n  mesh_file: bar.obj\n  mass: 0.15\n"
+                       "  yaw_deg: 0.0\ncompletion:\n  method: oracle\n")
+    rollout = Path(SCENARIO_DIR) / "overlays" / "rollout.yaml"     # its fingers touch together
+    scenario = load_scenario(DEFAULT_SCENARIO, rollout, overlay)
+    result = run_scenario(scenario, DEFAULT_SCENARIO, tmp_path / "run", overlays=(rollout, overlay)).result
+    assert result["status"] == "success", result["monitor"]
+    assert result["monitor"]["object_rise"] > 0.15
+    approach = np.array(result["chosen_grasp"]["X_WP"])[:3, 2]
+    assert approach @ [0.0, 0.0, -1.0] > np.cos(np.radians(10.0))

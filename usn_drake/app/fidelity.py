@@ -267,7 +267,7 @@ class DrakeHandJudge:
         from pydrake.systems.primitives import TrajectorySource
         from pydrake.trajectories import PiecewisePolynomial
 
-        from usn_drake.station.builder import _actuated_joint_names, _barrett_gains, _set_gains, make_parser
+        from usn_drake.station.builder import configure_barrett, make_parser
         from usn_drake.systems.drivers import BarrettMotorsToDesiredState
 
         builder = DiagramBuilder()
@@ -279,8 +279,7 @@ class DrakeHandJudge:
         body = plant.GetBodyByName("object", obj)
         if self.object_motion == "welded":
             plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform())
-        joints = _actuated_joint_names(plant, hand)
-        _set_gains(plant, hand, *_barrett_gains(self.driver, joints))
+        joints = configure_barrett(plant, hand, self.driver)
         motors = BarrettMotorsToDesiredState(joints)
         for j, q in zip(joints, motors.joint_targets(np.array([spread, 0.0, 0.0, 0.0]))):
             plant.GetJointByName(j, hand).set_default_angle(q)

@@ -80,10 +80,10 @@ def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) 
             if len(rows) >= grasps:
                 break
             try:   # as the trial's motion planner would: the same robot, obstacle, start and seed
-                motion = planner.plan(g.X_WP, g.spread)
+                motion = planner.plan(g.X_WP, g.spread, g.joints)
             except MotionPlanningError:
                 continue
-            rollout = judge.run(g.X_WP, g.spread, planner.palm_path(motion))
+            rollout = judge.run(g.X_WP, g.spread, planner.palm_path(motion), g.joints)
             trial = run_scenario(scenario, base, folder / f"grasp_{g.rank}", overlays=(overlay,), fixed_grasps=(g,))
             r = trial.result
             row = {"object": name, "rank": g.rank, "mean_epsilon": g.mean_epsilon, "rollout_score": rollout.score,

@@ -74,22 +74,29 @@ class TrialsConfig:
              "object_masses": OBJECT_MASSES}
         # Nor rows ranked another way (grasping.metric, fingertips_on_table, top_down other than
         # the defaults every folder made before these options used).
-        g = self._grasping()
-        if g is None:
+        scenario = self._scenario()
+        if scenario is None:
             return {**d, "approach_points": "unknown"}
+        g = scenario.grasping
         extra = {} if g.approach_points == DEFAULT_APPROACH_POINTS else {"approach_points": g.approach_points}
         if g.metric != "epsilon":
             extra["metric"] = g.metric
             if g.metric == "rollout":
                 extra.update(rollout_grasps=g.rollout_grasps, rollout_samples=g.rollout_samples)
         extra.update({k: True for k in ("fingertips_on_table", "top_down") if getattr(g, k)})
+        # Nor rows closed another way (the finger timing, the grip) than the defaults.
+        if scenario.trial.finger_timing != "same_speed":
+            extra["finger_timing"] = scenario.trial.finger_timing
+        grips = {d.grip_torque for d in scenario.model_drivers.values() if hasattr(d, "grip_torque")}
+        if grips != {5.0}:
+            extra["grip_torque"] = sorted(grips)
         return {**d, **extra}
 
-    def _grasping(self):
+    def _scenario(self):
         from usn_drake.station.scenario import ScenarioError, load_scenario
 
         try:
-            return load_scenario(self.base()).grasping
+            return load_scenario(self.base())
         except ScenarioError:   # a missing or bad scenario is reported by ``items``, with its name
             return None
 

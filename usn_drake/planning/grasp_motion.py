@@ -12,7 +12,8 @@ and end at rest.
 
 The hand's command schedule (spread, three flexion motors) runs alongside: the
 spread is set during the reach, the fingers close while the arm holds still
-at the grasp, and stay commanded closed to the end.
+at the grasp (timed by ``trial.finger_timing``, ``planning.hand_closing``), and
+stay commanded closed to the end.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.solvers import Solve
 from pydrake.trajectories import PiecewisePolynomial
 
+from usn_drake.planning.hand_closing import closing_knots, contact_motors, motors_at
 from usn_drake.planning.robot_plant import RobotPlant
 from usn_drake.robots.panda import PANDA_LIMITS
 from usn_drake.station.scenario import TrialConfig
@@ -230,8 +232,11 @@ class GraspMotionPlanner:
             path.append(PalmState(stage, R[k], a_W, w, alpha))
         return path
 
-    def plan(self, X_WP: np.ndarray, spread: float) -> GraspMotion:
-        """Plan the trial for one grasp (palm pose at contact, spread) or raise MotionPlanningError."""
+    def plan(self, X_WP: np.ndarray, spread: float, joints: np.ndarray | None = None) -> GraspMotion:
+        """Plan the trial for one grasp (palm pose at contact, spread) or raise MotionPlanningError.
+
+        ``joints``: the grasp's planned closed joints (``Grasp.joints``), which the
+        ``together`` finger timing needs (``planning.hand_closing``)."""
         c = self.config
         X_WP = np.asarray(X_WP, float)
         rot = np.deg2rad(c.rotation_deg)
@@ -291,16 +296,15 @@ class GraspMotionPlanner:
         arm = _smooth_through(np.array(times), np.array(knots), np.array(rest))
 
         close = stages[2]
-        motors = [(0.0, 0.0), (close.start, 0.0), (close.start + c.close_duration, c.finger_close_angle),
-                  (t, c.finger_close_angle)]
-        hand_times = [m[0] for m in motors]
+        closing = closing_knots(c.finger_timing, c.close_duration, c.finger_close_angle,
+                                None if joints is None else contact_motors(joints))
         spread_ramp_end = min(stages[0].end, 1.0)
-        hand_times = sorted(set([0.0, spread_ramp_end] + hand_times))
+        hand_times = sorted(set([0.0, spread_ramp_end, close.start, t] + [close.start + k[0] for k in closing]))
         hand_knots = []
         for ht in hand_times:
-            motor = np.interp(ht, [m[0] for m in motors], [m[1] for m in motors])
+            motors = motors_at(closing, ht - close.start) if ht >= close.start else np.zeros(3)
             sp = spread * min(1.0, ht / spread_ramp_end)
-            hand_knots.append([sp, motor, motor, motor])
+            hand_knots.append([sp, *motors])
         hand = PiecewisePolynomial.FirstOrderHold(hand_times, np.array(hand_knots).T)
         return GraspMotion(arm, hand, stages, q_grasp, X_WP, self.solves,
                            {"pregrasp": q_pre, "grasp": q_grasp, "lift": lift[-1]})

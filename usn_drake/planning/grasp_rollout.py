@@ -18,9 +18,12 @@ a plant with only what decides the grip:
 The test follows the trial's stages: the open hand comes in along the approach
 over its last ``APPROACH_BACK`` at the trial's line speed (the base moved a
 plant step at a time, so the open fingers push the object as the arm's would);
-the station's Barrett driver ramps the flexion motors to the trial's close
-angle over its close duration and holds (``close``); the table drops away,
-which is the lift seen from the palm (``lift``); then the object feels what it
+the station's Barrett driver closes the flexion motors as the trial's hand
+schedule does (``planning.hand_closing``: same speed, or timed to touch
+together, then squeezing with the driver's grip torque) and holds (``close``);
+the palm rises ``LIFT_OFF_TABLE`` at the line speed with the table in place
+(``lift``: a long object resting on the table pivots about it, as in the trial),
+then the table drops away and the object feels what it
 would in the palm through the planned lift, return and rotation (``palm_path``:
 gravity and the palm's accelerations as loads on its centre of mass, each held
 briefly), or, without a planned motion, its weight turning about the approach
@@ -41,8 +44,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from usn_drake.grasping.hand_model import BARRETT_SDF
+from usn_drake.planning.hand_closing import closing_knots, contact_motors, motors_at
 
 APPROACH_BACK = 0.06        # m: the open fingertips stand about 4.5 cm ahead of the palm
+LIFT_OFF_TABLE = 0.05       # m the palm rises with the table still in place
+CHECK_STEPS = 10            # plant steps between shift checks while the palm is moved
 CHECK_EVERY = 0.02          # s: command updates and shift checks
 LIFT_TIME = 0.3             # s the object hangs in the closed hand before the turn
 TURN_STEPS_DEG = (45.0, 90.0, 45.0, 0.0, -45.0, -90.0, -45.0, 0.0)   # fractions of 90 deg, scaled to rotation_deg
@@ -95,7 +101,7 @@ class GraspRollouts:
         from pydrake.multibody.plant import AddMultibodyPlant
         from pydrake.systems.framework import DiagramBuilder
 
-        from usn_drake.station.builder import MODELS_DIR, _actuated_joint_names, _barrett_gains, _set_gains, make_parser
+        from usn_drake.station.builder import MODELS_DIR, configure_barrett, make_parser
         from usn_drake.systems.drivers import BarrettMotorsToDesiredState
 
         self.trial = trial
@@ -106,8 +112,7 @@ class GraspRollouts:
         (hand,) = parser.AddModels(str(BARRETT_SDF))
         (obj_model,) = parser.AddModels(str(obj.sdf_path))
         (table,) = parser.AddModels(str(table_sdf or Path(MODELS_DIR) / "table" / "table.sdf"))
-        joints = _actuated_joint_names(plant, hand)
-        _set_gains(plant, hand, *_barrett_gains(driver, joints))
+        joints = configure_barrett(plant, hand, driver)
         plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
         plant.Finalize()
         self.plant, self.hand = plant, hand
@@ -125,7 +130,8 @@ class GraspRollouts:
         builder.ExportInput(motors.get_input_port(), "hand_command")
         builder.ExportInput(plant.get_applied_spatial_force_input_port(), "object_force")
         self.diagram = builder.Build()
-        self._locked = [self._floating_joint(self.base), self._floating_joint(self.table)]
+        self._base_joint = self._floating_joint(self.base)
+        self._locked = [self._base_joint, self._floating_joint(self.table)]
         self.X_table = RigidTransform([0.0, 0.0, self.table_z])
         self.table_xy = None
 
@@ -167,13 +173,18 @@ class GraspRollouts:
             last = load
         return schedule
 
-    def run(self, X_WP: np.ndarray, spread: float, palm_path=None) -> RolloutResult:
+    def run(self, X_WP: np.ndarray, spread: float, palm_path=None, joints: np.ndarray | None = None,
+            loads: list[tuple[str, np.ndarray, float]] | None = None) -> RolloutResult:
         """Close, lift and turn one grasp (palm pose at contact, spread) from the shape at rest.
 
         ``palm_path``: the planned motion's palm states after the close
         (``GraspMotionPlanner.palm_path``); the object then feels gravity and the motion as the
-        palm does (``_felt_loads``). None: a lift, then the last joint's turn about the approach."""
+        palm does (``_felt_loads``). None: a lift, then the last joint's turn about the approach.
+        ``joints``: the grasp's planned closed joints, for the trial's finger timing
+        (``planning.hand_closing``). ``loads``: (stage, load in units of the weight in this
+        scene's world, seconds) to apply after the lift instead of either."""
         from pydrake.math import RigidTransform
+        from pydrake.multibody.math import SpatialVelocity
         from pydrake.systems.analysis import Simulator
 
         t0 = time.perf_counter()
@@ -184,12 +195,12 @@ class GraspRollouts:
         command_port, force_port = self.diagram.get_input_port(0), self.diagram.get_input_port(1)
         approach = X_WP[:3, 2]
 
-        def palm_at(back: float) -> None:
+        def palm_at(offset_W: np.ndarray) -> None:
             X = X_WP.copy()
-            X[:3, 3] -= back * approach
+            X[:3, 3] += offset_W
             plant.SetFreeBodyPose(pc, self.base, RigidTransform(X) @ self.X_BP.inverse())
 
-        palm_at(APPROACH_BACK)
+        palm_at(-APPROACH_BACK * approach)
         centre = self.X_WO.translation()
         plant.SetFreeBodyPose(pc, self.table, RigidTransform([centre[0], centre[1], self.table_z]))
         plant.SetFreeBodyPose(pc, self.body, self.X_WO)
@@ -206,6 +217,14 @@ class GraspRollouts:
         def com_W() -> np.ndarray:
             return np.asarray(plant.EvalBodyPoseInWorld(pc, self.body).multiply(self.com_B))
 
+        def com_in_palm() -> np.ndarray:
+            X_WPalm = plant.EvalBodyPoseInWorld(pc, self.base) @ self.X_BP
+            return np.asarray(X_WPalm.inverse().multiply(com_W()))
+
+        def moved_from(held_at: np.ndarray) -> float:
+            shift = float(np.linalg.norm(com_in_palm() - held_at))
+            return shift if np.isfinite(shift) else np.inf
+
         tm = self.trial
         start = com_W()
         # The approach: the locked base moved one plant step at a time at the trial's line speed.
@@ -213,22 +232,44 @@ class GraspRollouts:
         steps = max(1, int(np.ceil(APPROACH_BACK / (tm.line_speed * dt))))
         t = 0.0
         for k in range(1, steps + 1):
-            palm_at(APPROACH_BACK * (1.0 - k / steps))
+            palm_at(-APPROACH_BACK * (1.0 - k / steps) * approach)
             t += dt
             simulator.AdvanceTo(t)
-        t_close, a = t, tm.finger_close_angle
+        closing = closing_knots(tm.finger_timing, tm.close_duration, tm.finger_close_angle,
+                                None if joints is None else contact_motors(joints))
+        t_close = t
         t_closed = t_close + tm.close_duration + tm.settle_duration
         while t < t_closed - 1e-9:
             t = min(t + CHECK_EVERY, t_closed)
-            motor = a * min((t - t_close) / tm.close_duration, 1.0)
-            command_port.FixValue(context, np.array([spread, motor, motor, motor]))
+            command_port.FixValue(context, np.array([spread, *motors_at(closing, t - t_close)]))
             simulator.AdvanceTo(t)
-        held_at = com_W()
-        pushed = float(np.linalg.norm(held_at - start))
-        # The lift: the table falls away from under the object (the hand stays where it closed).
+        pushed = float(np.linalg.norm(com_W() - start))
+        held_at = com_in_palm()
+        max_shift, failed = 0.0, None
+        # The lift's start, with the table still there: the palm rises at the line speed, so a
+        # long object still resting on the table pivots about that contact as in the trial.
+        steps = max(1, int(np.ceil(LIFT_OFF_TABLE / (tm.line_speed * dt))))
+        # The base is driven, not locked, here: friction carries the object up only if the
+        # fingers have their true velocity (a locked base moved pose by pose has none).
+        self._base_joint.Unlock(pc)
+        rise = SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, LIFT_OFF_TABLE / (steps * dt)]))
+        for k in range(1, steps + 1):
+            palm_at(np.array([0.0, 0.0, LIFT_OFF_TABLE * (k - 1) / steps]))
+            plant.SetFreeBodySpatialVelocity(pc, self.base, rise)
+            t += dt
+            simulator.AdvanceTo(t)
+            if k % CHECK_STEPS == 0 or k == steps:
+                max_shift = max(max_shift, moved_from(held_at))
+                if failed is None and max_shift > HOLD_MARGIN * tm.slip_tolerance:
+                    failed = "lift"
+        palm_at(np.array([0.0, 0.0, LIFT_OFF_TABLE]))
+        self._base_joint.Lock(pc)
+        # Then the table falls away (the rest of the lift is what the object feels, below).
         X_T = plant.EvalBodyPoseInWorld(pc, self.table)
         plant.SetFreeBodyPose(pc, self.table, RigidTransform(X_T.translation() - [0.0, 0.0, TABLE_DROP]))
-        if palm_path is not None:
+        if loads is not None:
+            schedule = [(stage, np.asarray(load, float), float(seconds)) for stage, load, seconds in loads]
+        elif palm_path is not None:
             schedule = self._felt_loads(X_WP, palm_path)
         else:
             schedule = [("lift", down, LIFT_TIME)]
@@ -236,15 +277,15 @@ class GraspRollouts:
                 # Turning the hand by +theta about the approach turns the weight by -theta in the palm's frame.
                 turn = Rotation.from_rotvec(-np.radians(deg * tm.rotation_deg / 90.0) * approach)
                 schedule.append(("rotate", turn.apply(down), TURN_STEP_TIME))
-        max_shift, failed = 0.0, None
         for stage, direction, duration in schedule:
+            if max_shift > tm.drop_distance:
+                break
             force_port.FixValue(context, self._object_force(direction))   # direction: load in units of the weight
             end = t + duration
             while t < end - 1e-9:
                 t = min(t + CHECK_EVERY, end)
                 simulator.AdvanceTo(t)
-                shift = float(np.linalg.norm(com_W() - held_at))
-                max_shift = max(max_shift, shift if np.isfinite(shift) else np.inf)
+                max_shift = max(max_shift, moved_from(held_at))
                 if failed is None and max_shift > HOLD_MARGIN * tm.slip_tolerance:
                     failed = stage
                 if max_shift > tm.drop_distance:

@@ -108,7 +108,7 @@ class ShapeRollouts:
             if self._judges[i] is None:
                 s = self.scene
                 self._judges[i] = GraspRollouts(obj, s.table_z, s.plant_config, s.driver, s.trial)
-            result = self._judges[i].run(grasp.X_WP, grasp.spread, palm_path)
+            result = self._judges[i].run(grasp.X_WP, grasp.spread, palm_path, grasp.joints)
             self.runs += 1
             scores.append(result.score)
             if result.score < 1.0:

@@ -102,6 +102,19 @@ def _barrett_gains(driver: BarrettDriver, joints: list[str]) -> tuple[list[float
     return kp, kd
 
 
+def configure_barrett(plant: MultibodyPlant, instance, driver: BarrettDriver) -> list[str]:
+    """The hand's PD gains and its grip (before Finalize): each proximal actuator's effort limit
+    is ``driver.grip_torque`` and each distal one's half of it, so a stopped finger squeezes with
+    that torque however far its motor target runs on. Returns the actuated joints' names."""
+    joints = _actuated_joint_names(plant, instance)
+    _set_gains(plant, instance, *_barrett_gains(driver, joints))
+    for name, index in zip(joints, _actuator_indices(plant, instance)):
+        if name.endswith("_proximal_joint") or name.endswith("_distal_joint"):
+            limit = driver.grip_torque * (0.5 if name.endswith("_distal_joint") else 1.0)
+            plant.get_mutable_joint_actuator(index).set_effort_limit(limit)
+    return joints
+
+
 def _add_models(builder: DiagramBuilder, scenario: Scenario):
     """The plant, its scene graph, and the directives' models (robot, hand, table)."""
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
@@ -168,8 +181,7 @@ def _apply_prefinalize_driver_configs(plant: MultibodyPlant, scenario: Scenario)
             for j, q in zip(_actuated_joint_names(plant, instance), driver.initial_position):
                 plant.GetJointByName(j, instance).set_default_angle(q)
         elif isinstance(driver, BarrettDriver):
-            joints = _actuated_joint_names(plant, instance)
-            _set_gains(plant, instance, *_barrett_gains(driver, joints))
+            joints = configure_barrett(plant, instance, driver)
             q0 = BarrettMotorsToDesiredState(joints).joint_targets(np.array([driver.initial_spread, 0, 0, 0]))
             for j, q in zip(joints, q0):
                 plant.GetJointByName(j, instance).set_default_angle(q)

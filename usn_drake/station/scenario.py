@@ -27,6 +27,7 @@ from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, OBJECT_MODU
 from usn_drake.data.ycb import ycb_names
 from usn_drake.geometry.cloud_io import MIN_CLOUD_POINTS
 from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS
+from usn_drake.planning.hand_closing import FINGER_TIMINGS
 from usn_drake.station.yaml_check import ScenarioError, check_yaml_against_schema
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -66,6 +67,9 @@ class BarrettDriver:
     kp_finger: float = 10.0
     kd_finger: float = 0.3
     initial_spread: float = 0.0
+    # Nm: the most each proximal joint pushes with once its finger is stopped (the squeeze); the
+    # distal joints get half, as the model's own effort limits (5 and 2.5 Nm).
+    grip_torque: float = 5.0
 
 
 DriverConfig = typing.Union[PandaDriver, BarrettDriver]
@@ -186,6 +190,9 @@ class TrialConfig:
         line_speed: palm speed (m/s) along the straight approach, lift and return.
         finger_close_angle: flexion motor target when closing (rad); contact stalls
             the fingers before it.
+        finger_timing: "same_speed" (every motor ramps to finger_close_angle over
+            close_duration) or "together" (each finger reaches the grasp's planned
+            contact at the same moment, then all squeeze on; ``planning.hand_closing``).
         slip_tolerance: the object may move this far in the palm frame after the
             grasp closed and still count as held.
         drop_distance: farther than this from its grasped place, it has left the hand.
@@ -202,6 +209,7 @@ class TrialConfig:
     min_motion_duration: float = 1.0
     line_speed: float = 0.15
     finger_close_angle: float = 2.2
+    finger_timing: str = "same_speed"
     slip_tolerance: float = 0.03
     drop_distance: float = 0.08
     min_clearance: float = 0.005
@@ -430,6 +438,8 @@ def validate_scenario(s: Scenario, path: "Path | KeyOrigins") -> None:
                     _bad(path, f"{key}.{field}", f"needs 7 values, got {len(getattr(driver, field))}")
             if driver.hand_model_name not in s.model_drivers:
                 _bad(path, f"{key}.hand_model_name", f"no driver for hand model {driver.hand_model_name!r}")
+        else:
+            _in_range(path, f"{key}.grip_torque", driver.grip_torque, 0.0, 20.0, lo_open=True)
     _validate_pipeline(s, path)
     if "panda" not in s.model_drivers or not isinstance(s.model_drivers["panda"], PandaDriver):
         _bad(path, "model_drivers.panda", "a !PandaDriver for the model instance 'panda' is required")
@@ -477,6 +487,8 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
     _in_range(path, "trial.min_motion_duration", t.min_motion_duration, 0.05, 30.0)
     _in_range(path, "trial.line_speed", t.line_speed, 0.0, 1.0, lo_open=True)
     _in_range(path, "trial.finger_close_angle", t.finger_close_angle, 0.1, 2.44)
+    if t.finger_timing not in FINGER_TIMINGS:
+        _bad(path, "trial.finger_timing", f"must be one of {', '.join(FINGER_TIMINGS)}, got {t.finger_timing!r}")
     _in_range(path, "trial.slip_tolerance", t.slip_tolerance, 0.0, 0.5, lo_open=True)
     if np.isfinite(t.slip_tolerance) and np.isfinite(t.drop_distance) and t.drop_distance <= t.slip_tolerance:
         _bad(path, "trial.drop_distance", f"must be larger than trial.slip_tolerance ({t.slip_tolerance}): an "

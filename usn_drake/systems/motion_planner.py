@@ -90,7 +90,7 @@ class MotionPlannerSystem(LeafSystem):
                 if rollouts is not None and len(tried) >= self._judge.ranking.grasps:
                     break
                 try:
-                    motion = planner.plan(grasp.X_WP, grasp.spread)
+                    motion = planner.plan(grasp.X_WP, grasp.spread, grasp.joints)
                 except MotionPlanningError as exc:
                     rejected.append((grasp.rank, exc.reason))
                     solves += planner.solves
