@@ -13,14 +13,24 @@ from pathlib import Path
 from usn_drake.app.kernel_cache import note_kernel_compile
 from usn_drake.arg_types import (increasing_positive_floats, non_negative_int, positive_float, positive_int,
                                  positive_int_list, seed_value, torsion_radius)
-from usn_drake.errors import CheckpointError, CloudError, DatasetError, GraspFileError, RequestError
-from usn_drake.fileio import OutputError, check_output_file, check_output_folder
+from usn_drake.errors import CheckpointError, GraspFileError, RequestError, UsnDrakeError
+from usn_drake.fileio import check_output_file, check_output_folder
 from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS, candidate_budget
-from usn_drake.station.yaml_check import ScenarioError
 
 
-class UserError(Exception):
+class UserError(UsnDrakeError):
     """A mistake in the command line or an input file: reported without a traceback."""
+
+
+# Exit statuses of ``usn-drake run`` (and every command): a shell loop can count outcomes.
+EXIT_OK = 0               # success; also a hardware run that executed, and --until perception/planning
+EXIT_ERROR = 1            # the system refused (disk full, read-only, ...)
+EXIT_USER_ERROR = 2       # a bad command line or input file, named in the message
+EXIT_TRIAL_FAILED = 3     # the trial ran and failed: no executable plan, or the object was not held
+EXIT_STATUSES = (f"exit status: {EXIT_OK} success (a --hardware run: executed; --until: stopped as asked), "
+                 f"{EXIT_TRIAL_FAILED} the trial ran and failed (result.json says why), "
+                 f"{EXIT_USER_ERROR} a bad command line or input file, {EXIT_ERROR} the system refused, "
+                 "130 interrupted")
 
 
 def friction_coefficient(text: str) -> float:
@@ -130,7 +140,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 time.sleep(1.0)
         except KeyboardInterrupt:
             pass
-    return 0
+    failed = result.result is not None and result.result["status"] == "failure"
+    return EXIT_TRIAL_FAILED if failed else EXIT_OK
 
 
 def trial_report_lines(r: dict) -> list[str]:
@@ -551,7 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a scenario's grasp trial headlessly (see, complete, rank, reach, close, "
-                                     "lift, return, rotate) and write its results")
+                                     "lift, return, rotate) and write its results", epilog=EXIT_STATUSES)
     run.add_argument("scenario", help="scenario YAML, e.g. scenarios/default.yaml")
     run.add_argument("overlays", nargs="*", default=[],
                      help="overlay YAMLs applied in order (each overrides what it names)")
@@ -791,10 +802,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ScenarioError, UserError, DatasetError, CloudError, CheckpointError, GraspFileError, OutputError,
-            RequestError) as exc:
+    except UsnDrakeError as exc:
         print(f"usn-drake: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print("usn-drake: interrupted", file=sys.stderr)
         return 130
@@ -812,7 +822,7 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"usn-drake: error: {where}{exc.strerror or exc} ({type(exc).__name__}; USN_DRAKE_TRACEBACK=1 "
               "shows where)", file=sys.stderr)
-        return 1
+        return EXIT_ERROR
 
 
 if __name__ == "__main__":

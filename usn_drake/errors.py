@@ -1,29 +1,37 @@
 """The user-facing errors, in a module light enough for the CLI to import at start-up.
 
-Each is raised by the module named in its docstring and re-exported there; the
-command line reports them as one line naming the file or value at fault, with
-exit status 2, instead of a traceback.
+Every one derives from ``UsnDrakeError``: the command line reports any of them
+as one line naming the file or value at fault, with exit status 2, instead of a
+traceback. Each is raised by the module named in its docstring; the errors of
+the scenario file (``ScenarioError``), of output paths (``OutputError``) and of
+the experiments (``ExperimentError``) live beside their checks and derive from
+it too. Each also keeps its builtin kind (``ValueError``), so code that caught
+that still does.
 """
 
 from __future__ import annotations
 
 
-class CheckpointError(ValueError):
+class UsnDrakeError(Exception):
+    """A mistake in a command line or an input a user gave: the message says what and where."""
+
+
+class CheckpointError(UsnDrakeError, ValueError):
     """A checkpoint that is missing, corrupt, or does not fit what was asked for (``completion.checkpoints``)."""
 
 
-class DatasetError(ValueError):
+class DatasetError(UsnDrakeError, ValueError):
     """A dataset folder that is missing, incomplete or built with other options (``data.dataset``)."""
 
 
-class CloudError(ValueError):
+class CloudError(UsnDrakeError, ValueError):
     """A point cloud that cannot be put in a grid: empty, non-finite, degenerate (``geometry.grids``)."""
 
 
-class GraspFileError(ValueError):
+class GraspFileError(UsnDrakeError, ValueError):
     """A grasps or mesh file that cannot be read (``app.grasp_files``)."""
 
 
-class RequestError(ValueError):
+class RequestError(UsnDrakeError, ValueError):
     """A request out of range or too large for this machine: a seed, or samples and candidates
     whose memory estimate is over the limit (``app.complete_files``); the message says how much."""

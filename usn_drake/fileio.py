@@ -10,6 +10,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from usn_drake.errors import UsnDrakeError
+
 
 def cache_root() -> Path:
     """Where derived files (object models, cleaned meshes) are cached:
@@ -89,7 +91,7 @@ def _umask() -> int:
     return mask
 
 
-class OutputError(ValueError):
+class OutputError(UsnDrakeError, ValueError):
     """An output path that cannot be used (a file where a folder must go, not writable, ...)."""
 
 

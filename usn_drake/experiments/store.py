@@ -15,6 +15,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from usn_drake.errors import UsnDrakeError
 from usn_drake.fileio import write_json
 
 ROWS = "rows.jsonl"
@@ -22,7 +23,7 @@ ERRORS = "errors.jsonl"
 CONFIG = "config.json"
 
 
-class ExperimentError(ValueError):
+class ExperimentError(UsnDrakeError, ValueError):
     """Bad experiment input or an output folder that belongs to another experiment (exit status 2)."""
 
 

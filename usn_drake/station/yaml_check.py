@@ -17,11 +17,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from usn_drake.errors import UsnDrakeError
+
 
 _YAML_SPECIAL_FLOATS = {".nan": "nan", ".inf": "inf", "+.inf": "inf", "-.inf": "-inf"}
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UsnDrakeError, ValueError):
     """A user mistake in a scenario file; the message names the file and key."""
 
 
