@@ -414,3 +414,17 @@ def test_a_flat_bar_is_lifted_in_a_trial(tmp_path):
     assert result["monitor"]["object_rise"] > 0.15
     approach = np.array(result["chosen_grasp"]["X_WP"])[:3, 2]
     assert approach @ [0.0, 0.0, -1.0] > np.cos(np.radians(10.0))
+
+
+def test_a_rollout_drake_cannot_finish_counts_as_a_drop(box_object, scene, monkeypatch):
+    """Drake's solver meeting a NaN in one rollout ends that rollout as dropped, not the trial."""
+    from usn_drake.planning.grasp_rollout import GraspRollouts
+
+    judge = GraspRollouts(box_object, scene.table_z, scene.plant_config, scene.driver, scene.trial)
+
+    def diverge(*args):
+        raise RuntimeError("The Hessian of the momentum cost along the search direction is NaN.")
+
+    monkeypatch.setattr(judge, "_simulate", diverge)
+    result = judge.run(HOLDING_X_WP, HOLDING_SPREAD)
+    assert not result.held and result.failed_stage == "simulation_failed" and result.score == 0.0

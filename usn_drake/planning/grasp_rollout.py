@@ -175,6 +175,18 @@ class GraspRollouts:
 
     def run(self, X_WP: np.ndarray, spread: float, palm_path=None, joints: np.ndarray | None = None,
             loads: list[tuple[str, np.ndarray, float]] | None = None) -> RolloutResult:
+        """``_simulate`` (below), with a simulation Drake cannot go on with (its solver meets a NaN)
+        counted as a drop (``failed_stage`` "simulation_failed"): one bad rollout must not end the
+        trial."""
+        t0 = time.perf_counter()
+        try:
+            return self._simulate(X_WP, spread, palm_path, joints, loads)
+        except (RuntimeError, SystemExit):   # pydrake raises a C++ failure inside a Python system as SystemExit
+            tm = self.trial
+            return RolloutResult(False, "simulation_failed", float(tm.drop_distance), 0.0, 0.0,
+                                 time.perf_counter() - t0, HOLD_MARGIN * tm.slip_tolerance, tm.drop_distance)
+
+    def _simulate(self, X_WP: np.ndarray, spread: float, palm_path, joints, loads) -> RolloutResult:
         """Close, lift and turn one grasp (palm pose at contact, spread) from the shape at rest.
 
         ``palm_path``: the planned motion's palm states after the close
