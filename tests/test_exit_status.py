@@ -61,6 +61,7 @@ def test_every_user_error_kind_is_a_usn_drake_error_and_exits_2(monkeypatch, cap
 
     kinds = (errors.CheckpointError, errors.DatasetError, errors.CloudError, errors.GraspFileError,
              errors.RequestError, ScenarioError, OutputError, ExperimentError, cli.UserError)
+    assert issubclass(errors.PerceptionError, errors.UsnDrakeError)     # reported with the scene's files (run)
     assert all(issubclass(k, errors.UsnDrakeError) for k in kinds)
     assert all(issubclass(k, ValueError) for k in kinds if k is not cli.UserError)   # callers catching that still do
     for kind in kinds:

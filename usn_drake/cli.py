@@ -13,7 +13,7 @@ from pathlib import Path
 from usn_drake.app.kernel_cache import note_kernel_compile
 from usn_drake.arg_types import (increasing_positive_floats, non_negative_int, positive_float, positive_int,
                                  positive_int_list, seed_value, torsion_radius)
-from usn_drake.errors import CheckpointError, GraspFileError, RequestError, UsnDrakeError
+from usn_drake.errors import CheckpointError, GraspFileError, PerceptionError, RequestError, UsnDrakeError
 from usn_drake.fileio import check_output_file, check_output_folder
 from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS, candidate_budget
 
@@ -113,10 +113,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
                               progress=progress, hardware=args.hardware, overlays=tuple(map(Path, args.overlays)),
                               completer=completer, first_message_timeout=args.first_message_timeout,
                               fixed_grasps=fixed_grasps)
+    except PerceptionError as exc:     # the scene's files put the object where the camera misses it
+        files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
+        raise UserError(f"{files}: {exc}") from None
     except RuntimeError as exc:
-        if "object points" in str(exc):
-            files = " + ".join(str(f) for f in [scenario_path, *args.overlays])
-            raise UserError(f"{files}: {exc.args[0].splitlines()[-1] if exc.args else exc}") from None
         if isinstance(exc, ImageSizeMismatch):
             raise UserError(f"--hardware: {exc}") from None
         if args.hardware and _no_first_message(exc):

@@ -35,3 +35,8 @@ class GraspFileError(UsnDrakeError, ValueError):
 class RequestError(UsnDrakeError, ValueError):
     """A request out of range or too large for this machine: a seed, or samples and candidates
     whose memory estimate is over the limit (``app.complete_files``); the message says how much."""
+
+
+class PerceptionError(UsnDrakeError, RuntimeError):
+    """The camera sees too few of the object's points to go on (``app.trial_run``,
+    ``systems.completion_system``): the scene, not the code, is at fault."""

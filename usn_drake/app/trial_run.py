@@ -28,6 +28,7 @@ import trimesh
 
 from usn_drake.app.machine import machine_info
 from usn_drake.app.plots import save_perception_figure
+from usn_drake.errors import PerceptionError
 from usn_drake.geometry.cloud_io import ply_with_frame
 from usn_drake.fileio import (OutputError, ResultFolder, check_output_file, check_output_folder, write_atomically,
                               write_json, write_with)
@@ -68,7 +69,7 @@ def _perception_images(diagram, context, scenario: Scenario):
 def _check_points(points_W: np.ndarray, scenario: Scenario) -> None:
     p = scenario.perception
     if len(points_W) < p.min_points:
-        raise RuntimeError(
+        raise PerceptionError(
             f"camera {p.camera!r} sees only {len(points_W)} object points (perception.min_points = "
             f"{p.min_points}); check where the object is (object.x, object.y: on the table, in front of the camera), "
             "the camera pose and perception.workspace_min/max")

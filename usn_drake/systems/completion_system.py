@@ -18,14 +18,11 @@ from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import EventStatus, LeafSystem
 
+from usn_drake.errors import PerceptionError
 from usn_drake.systems.background import BackgroundJob
 from usn_drake.systems.records import ShapeEstimate
 
 CHECK_PERIOD = 0.01   # s between checks for a new request (the event does nothing in between)
-
-
-class PerceptionError(RuntimeError):
-    """The view holds too few object points to complete."""
 
 
 class ShapeCompletionSystem(LeafSystem):
