@@ -428,3 +428,24 @@ def test_a_rollout_drake_cannot_finish_counts_as_a_drop(box_object, scene, monke
     monkeypatch.setattr(judge, "_simulate", diverge)
     result = judge.run(HOLDING_X_WP, HOLDING_SPREAD)
     assert not result.held and result.failed_stage == "simulation_failed" and result.score == 0.0
+
+
+def test_auroc_counts_ties_half_and_needs_both_outcomes():
+    from usn_drake.app.rollout_grading import auroc
+
+    assert auroc([0.9, 0.8, 0.1], [True, True, False]) == 1.0
+    assert auroc([1.0, 1.0, 1.0, 0.2], [True, False, True, False]) == pytest.approx(0.75)
+    assert np.isnan(auroc([0.3, 0.4], [True, True]))
+
+
+@pytest.mark.slow
+def test_grading_scores_an_offered_grasp_and_runs_its_trial():
+    """One offered grasp of the tuna can (low and round: the top-down family's), rolled out and
+    executed in a trial of its own with the rollout overlay's closing."""
+    from usn_drake.app.rollout_grading import grade_object
+
+    graded = grade_object("007_tuna_fish_can", grasps=1)
+    (row,) = graded["rows"]
+    assert row["object"] == "007_tuna_fish_can" and row["graded"]
+    assert row["trial_status"] in ("success", "failure") and 0.0 <= row["rollout_score"] <= 1.0
+    assert row["rollout_held"] == (row["rollout_score"] == 1.0)

@@ -1,6 +1,7 @@
 """Does a grasp score predict the trial? ``usn-drake bench fidelity --against trials``.
 
-For each object: the oracle's plan (the true mesh, the station's scene) offers its
+For each object: the oracle's plan (the true mesh, the station's scene with the rollout
+overlay's candidates and closing: ``scenarios/overlays/rollout.yaml``) offers its
 best table-cleared grasps; each of the first ``grasps`` of them is then
 
 * scored: Algorithm 1's epsilon, and the Drake rollout score on the true object
@@ -43,12 +44,15 @@ def auroc(scores, positives) -> float:
 
 
 def _scenario(name: str, folder: Path):
+    """The default scene with the rollout overlay's candidates and closing (the top-down family,
+    the fingers timed to touch together), planned on ``name``'s true mesh."""
     from usn_drake.station.scenario import SCENARIO_DIR, load_scenario
 
     overlay = folder / f"{name}.yaml"
     overlay.write_text(f"object:\n  name: {name}\ncompletion:\n  method: oracle\ngrasping:\n  top: {OFFERED}\n")
     base = Path(SCENARIO_DIR) / "default.yaml"
-    return load_scenario(base, overlay), base, overlay
+    overlays = (Path(SCENARIO_DIR) / "overlays" / "rollout.yaml", overlay)
+    return load_scenario(base, *overlays), base, overlays
 
 
 def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) -> dict:
@@ -66,8 +70,8 @@ def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) 
     rows = []
     with tempfile.TemporaryDirectory(prefix="usn_drake_grade_") as tmp:
         folder = Path(tmp)
-        scenario, base, overlay = _scenario(name, folder)
-        planned = run_scenario(scenario, base, folder / "plan", until="planning", overlays=(overlay,))
+        scenario, base, overlays = _scenario(name, folder)
+        planned = run_scenario(scenario, base, folder / "plan", until="planning", overlays=overlays)
         offered = read_grasps(planned.out_dir / "grasps.json")
         station = build_station(scenario, base)
         scene = RolloutScene.from_scenario(scenario, station.table_z)
@@ -84,7 +88,7 @@ def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) 
             except MotionPlanningError:
                 continue
             rollout = judge.run(g.X_WP, g.spread, planner.palm_path(motion), g.joints)
-            trial = run_scenario(scenario, base, folder / f"grasp_{g.rank}", overlays=(overlay,), fixed_grasps=(g,))
+            trial = run_scenario(scenario, base, folder / f"grasp_{g.rank}", overlays=overlays, fixed_grasps=(g,))
             r = trial.result
             row = {"object": name, "rank": g.rank, "mean_epsilon": g.mean_epsilon, "rollout_score": rollout.score,
                    "rollout_held": rollout.held, "rollout_failed_stage": rollout.failed_stage,
