@@ -85,10 +85,12 @@ class TrialsConfig:
                 extra.update(rollout_grasps=g.rollout_grasps, rollout_samples=g.rollout_samples)
         extra.update({k: True for k in ("fingertips_on_table", "top_down") if getattr(g, k)})
         # Nor rows closed another way (the finger timing, the grip) than the defaults.
-        if scenario.trial.finger_timing != "same_speed":
+        from usn_drake.station.scenario import BarrettDriver, TrialConfig
+
+        if scenario.trial.finger_timing != TrialConfig().finger_timing:
             extra["finger_timing"] = scenario.trial.finger_timing
-        grips = {d.grip_torque for d in scenario.model_drivers.values() if hasattr(d, "grip_torque")}
-        if grips != {5.0}:
+        grips = {d.grip_torque for d in scenario.model_drivers.values() if isinstance(d, BarrettDriver)}
+        if grips != {BarrettDriver().grip_torque}:
             extra["grip_torque"] = sorted(grips)
         return {**d, **extra}
 
