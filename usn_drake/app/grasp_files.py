@@ -20,7 +20,7 @@ import trimesh
 from usn_drake.app.complete_files import check_request, load_completer, memory_limit
 from usn_drake.errors import GraspFileError  # noqa: F401 (re-exported)
 from usn_drake.fileio import check_output_file, write_figure, write_json
-from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, Candidates, candidate_budget
+from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, DEFAULT_CANDIDATES, Candidates, candidate_budget
 from usn_drake.grasping.closure import close_hand
 from usn_drake.grasping.mesh_contacts import contacts_on_mesh
 from usn_drake.grasping.grasp import Grasp
@@ -47,9 +47,9 @@ def anneal_chains(candidates: int) -> int:
     return max(4, candidates // 20)
 
 
-def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: int = 600, metric: str = "epsilon",
-                    method: str = "usn", planner: str = "uniform", seed: int = 0, mu: float = 1.0,
-                    checkpoint: Path | None = None, top: int | None = DEFAULT_TOP, plot: bool = True,
+def plan_from_cloud(cloud_path: Path, out: Path, samples: int = 20, candidates: int = DEFAULT_CANDIDATES,
+                    metric: str = "epsilon", method: str = "usn", planner: str = "uniform", seed: int = 0,
+                    mu: float = 1.0, checkpoint: Path | None = None, top: int | None = DEFAULT_TOP, plot: bool = True,
                     approach_points: str = DEFAULT_APPROACH_POINTS) -> dict:
     from usn_drake.app.machine import machine_info
     from usn_drake.geometry.cloud_io import read_cloud

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from usn_drake.data import catalog
-from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS
+from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, DEFAULT_CANDIDATES
 
 METHOD_ORDER = ("oracle", "usn", "sn", "va")
 CANDIDATE_FLOOR = 0.03     # m above the object's base (the table top), as the trial's selector keeps them
@@ -57,7 +57,7 @@ class GraspSimConfig:
     split: str = "holdout_model"
     objects: tuple[str, ...] = catalog.YCB_HOLDOUT
     views: int = 5
-    candidates: int = 600
+    candidates: int = DEFAULT_CANDIDATES
     samples: tuple[int, ...] = (10, 20)
     seed: int = 0
     dropout_seed: int = 0

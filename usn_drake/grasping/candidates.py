@@ -67,6 +67,9 @@ def _direction(az: float, el: float, basis: np.ndarray) -> np.ndarray:
 APPROACH_POINTS = ("ellipsoid", "radial", "both")
 SAME_POINT = 1e-9   # m: a radial approach point this close to the authors' is the same candidate
 DEFAULT_APPROACH_POINTS = "ellipsoid"
+# The paper's candidate count, the size of ``uniform_candidates``' default grid (50 directions x
+# 4 rolls x 3 spreads); every default candidate count in the package is this one.
+DEFAULT_CANDIDATES = 600
 
 
 def candidate_budget(count: int, approach_points: str, name: str) -> tuple[int, str]:

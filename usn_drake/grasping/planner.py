@@ -19,9 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usn_drake.grasping import wrench_space
-from usn_drake.grasping.candidates import (DEFAULT_APPROACH_POINTS, Candidates, candidates_from_params, merged,
-                                       top_down_candidates,
-                                          uniform_candidates)
+from usn_drake.grasping.candidates import (DEFAULT_APPROACH_POINTS, DEFAULT_CANDIDATES, Candidates,
+                                          candidates_from_params, merged, top_down_candidates, uniform_candidates)
 from usn_drake.grasping.closure import CONTACT_LINK, LINKS, ClosureResult, close_hand
 from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
 from usn_drake.grasping.quality import CONE_EDGES, Quality, contact_wrenches, hull_quality
@@ -361,10 +360,14 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
     return candidates_from_params(centre, half, best, min_height, up, approach_points)
 
 
-def default_candidates(bounds: np.ndarray, count: int = 600, min_height: float | None = None,
+def default_candidates(bounds: np.ndarray, count: int = DEFAULT_CANDIDATES, min_height: float | None = None,
                        up=(0.0, 0.0, 1.0), approach_points: str = DEFAULT_APPROACH_POINTS,
                        top_down: bool = False) -> Candidates:
-    """The uniform grid (600 = 50 directions x 4 rolls x 3 spreads), or about ``count`` candidates;
+    """About ``count`` candidates, by one rule for every count: the ``uniform_candidates`` grid
+    (4 rolls x 3 spreads a direction) whose direction count is nearest ``count / 12``, as
+    elevations even from 0 to 80 degrees (one: 30) x azimuths, cut to ``count`` where it comes
+    out larger. For 600 that is the paper's grid (5 elevations x 10 azimuths), bit for bit, so
+    every other count is the same family.
     ``approach_points``: see ``candidates`` ("both": about ``count`` of each placement);
     ``top_down``: followed by ``candidates.top_down_candidates`` (216 more)."""
     if top_down:
@@ -374,8 +377,6 @@ def default_candidates(bounds: np.ndarray, count: int = 600, min_height: float |
         grid = dict(count=count, min_height=min_height, up=up)
         return merged(default_candidates(bounds, approach_points="ellipsoid", **grid),
                       default_candidates(bounds, approach_points="radial", **grid))
-    if count == 600:
-        return uniform_candidates(bounds, min_height=min_height, up=up, approach_points=approach_points)
     n_dir = max(1, int(round(count / 12)))
     n_el = max(1, int(round(np.sqrt(n_dir / 2))))
     n_az = max(1, int(round(n_dir / n_el)))

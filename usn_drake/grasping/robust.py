@@ -24,24 +24,30 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
-from usn_drake.geometry.grids import GridFrame
-from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, Candidates
-from usn_drake.grasping.planner import default_candidates, plan_grasps
-from usn_drake.grasping.sdf import SignedDistanceBatch, occupied_bounds, sdf_from_mesh, sdf_from_probability_grids
+from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, DEFAULT_CANDIDATES, Candidates
+
+if TYPE_CHECKING:   # light to import (the scenario reads its defaults here): torch and trimesh load on use
+    import trimesh
+
+    from usn_drake.geometry.grids import GridFrame
+    from usn_drake.grasping.sdf import SignedDistanceBatch
 
 CANDIDATE_FLOOR = 0.03   # m: candidate approach points stay this far above the table top
 
 
 @dataclass(frozen=True)
 class RobustGraspSettings:
-    candidates: int = 600
+    """The selector's settings, and the one home of their defaults: the scenario's
+    ``GraspingConfig`` (and ``TrialConfig.pregrasp_distance``) read theirs from here."""
+
+    candidates: int = DEFAULT_CANDIDATES
     metric: str = "epsilon"
     mu: float = 1.0
-    top: int = 20
+    top: int | None = 20                # None: all; 20 as planner.DEFAULT_TOP
     table_clearance: float = 0.01
     pregrasp_distance: float = 0.20
     approach_points: str = DEFAULT_APPROACH_POINTS   # see ``candidates``
@@ -61,6 +67,8 @@ class RankedGrasps:
 def sdfs_from_samples(samples: np.ndarray, frame: GridFrame, points_W: np.ndarray
                       ) -> tuple[SignedDistanceBatch, SignedDistanceBatch]:
     """Signed distances of the mean grid and of each sampled grid (observed points trusted)."""
+    from usn_drake.grasping.sdf import sdf_from_probability_grids
+
     samples = np.asarray(samples)
     # One batch (its threads share out every shape), then apart: views, no copies.
     shapes = sdf_from_probability_grids(np.concatenate([samples.mean(axis=0)[None], samples]), frame,
@@ -70,6 +78,8 @@ def sdfs_from_samples(samples: np.ndarray, frame: GridFrame, points_W: np.ndarra
 
 def sdfs_from_mesh(mesh_W: trimesh.Trimesh) -> tuple[SignedDistanceBatch, SignedDistanceBatch]:
     """One shape known exactly (the ``oracle``): it is both the mean and the only sample."""
+    from usn_drake.grasping.sdf import sdf_from_mesh
+
     sdf = sdf_from_mesh(mesh_W)
     return sdf, sdf
 
@@ -80,8 +90,9 @@ STANDOFF_LADDER = np.arange(0.0, 0.0801, 0.01)    # m: further up than the first
 
 
 def standoff_travel(cands: Candidates, mean_sdf: SignedDistanceBatch, table_z: float, clearance: float,
-                    mu: float = 1.0, pregrasp_distance: float = 0.20, fingertips_on_table: bool = False
-                    ) -> np.ndarray:
+                    mu: float = RobustGraspSettings.mu,
+                    pregrasp_distance: float = RobustGraspSettings.pregrasp_distance,
+                    fingertips_on_table: bool = RobustGraspSettings.fingertips_on_table) -> np.ndarray:
     """(C,) stand-off travel for ``close_hand`` (NaN where none is needed or none helps).
 
     A candidate whose open hand at its contact pose on the mean shape is below ``table_z +
@@ -145,6 +156,8 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
                            settings: RobustGraspSettings) -> RankedGrasps:
     """Algorithm 1 on world-frame shapes standing on a table at height ``table_z``."""
     from usn_drake.grasping.clearance import check_table_clearance
+    from usn_drake.grasping.planner import default_candidates, plan_grasps
+    from usn_drake.grasping.sdf import occupied_bounds
 
     timings = {}
     t = time.perf_counter()

@@ -26,7 +26,8 @@ from pydrake.visualization import VisualizationConfig
 from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, OBJECT_MODULUS_RANGE
 from usn_drake.data.ycb import ycb_names
 from usn_drake.geometry.cloud_io import MIN_CLOUD_POINTS
-from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS
+from usn_drake.grasping.candidates import APPROACH_POINTS
+from usn_drake.grasping.robust import RobustGraspSettings
 from usn_drake.planning.hand_closing import FINGER_TIMINGS
 from usn_drake.station.yaml_check import ScenarioError, check_yaml_against_schema
 
@@ -127,6 +128,8 @@ class CompletionConfig:
 
 
 GRASP_METRICS = ("epsilon", "volume", "rollout")
+# The grasping core's settings: those the scenario shares with it take their defaults from there.
+_GRASP_DEFAULTS = RobustGraspSettings()
 
 
 @dc.dataclass
@@ -162,14 +165,14 @@ class GraspingConfig:
             twice the grasp evaluation).
     """
 
-    candidates: int = 600
-    metric: str = "epsilon"
-    mu: float = 1.0
-    top: int = 20
-    table_clearance: float = 0.01
-    approach_points: str = DEFAULT_APPROACH_POINTS
-    fingertips_on_table: bool = False
-    top_down: bool = False
+    candidates: int = _GRASP_DEFAULTS.candidates
+    metric: str = _GRASP_DEFAULTS.metric
+    mu: float = _GRASP_DEFAULTS.mu
+    top: int = _GRASP_DEFAULTS.top
+    table_clearance: float = _GRASP_DEFAULTS.table_clearance
+    approach_points: str = _GRASP_DEFAULTS.approach_points
+    fingertips_on_table: bool = _GRASP_DEFAULTS.fingertips_on_table
+    top_down: bool = _GRASP_DEFAULTS.top_down
     rollout_grasps: int = 24
     rollout_samples: int = 2
 
@@ -200,7 +203,7 @@ class TrialConfig:
             estimated shape (except where the hand is meant to touch it).
     """
 
-    pregrasp_distance: float = 0.20
+    pregrasp_distance: float = _GRASP_DEFAULTS.pregrasp_distance
     lift_height: float = 0.20
     rotation_deg: float = 90.0
     close_duration: float = 1.0
