@@ -10,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drake import lcmt_allegro_command, lcmt_allegro_status, lcmt_panda_command, lcmt_panda_status
+from drake import lcmt_panda_command, lcmt_panda_status
 from pydrake.common.value import AbstractValue
 from pydrake.lcm import DrakeLcm, DrakeLcmParams
 from pydrake.manipulation import PandaControlMode
 from pydrake.systems.analysis import Simulator
 
+from usn_drake.lcmtypes import lcmt_barrett_command, lcmt_barrett_status
 from usn_drake.station import ports
 from usn_drake.station.builder import Station, build_station
 from usn_drake.station.hardware import (COMMAND_PERIOD, DriverChannels, HardwareInterface, build_hardware_interface,
@@ -65,13 +66,13 @@ class FakeRobot:
     def __init__(self, lcm: DrakeLcm, hw: HardwareInterface, record_commands: bool = True):
         self.lcm, self.hw = lcm, hw
         self.panda_commands: list[lcmt_panda_command] = []
-        self.barrett_commands: list[lcmt_allegro_command] = []
+        self.barrett_commands: list[lcmt_barrett_command] = []
         if not record_commands:     # see test_on_hardware_the_commands_keep_flowing_while_the_trial_plans
             return
         lcm.Subscribe(hw.channels["panda"].command, lambda data: self.panda_commands.append(
             lcmt_panda_command.decode(data)))
         lcm.Subscribe(hw.channels["barrett"].command, lambda data: self.barrett_commands.append(
-            lcmt_allegro_command.decode(data)))
+            lcmt_barrett_command.decode(data)))
 
     def publish_panda(self, q, v) -> None:
         msg = lcmt_panda_status()
@@ -85,11 +86,13 @@ class FakeRobot:
         self.lcm.Publish(self.hw.channels["panda"].status, msg.encode())
 
     def publish_barrett(self, q, v) -> None:
-        msg = lcmt_allegro_status()
+        msg = lcmt_barrett_status()
         msg.utime = 1
         msg.num_joints = 8
-        msg.joint_position_measured, msg.joint_velocity_estimated = list(q), list(v)
-        msg.joint_position_commanded = msg.joint_torque_commanded = [0.0] * 8
+        msg.joint_position, msg.joint_velocity = list(q), list(v)
+        msg.num_motors = 4
+        msg.motor_position = [q[0], q[1], q[4], q[6]]
+        msg.motor_torque = [0.0, 1.5, 2.5, 3.5]
         self.lcm.Publish(self.hw.channels["barrett"].status, msg.encode())
 
     def publish_images(self, depth=None, color=None, camera: str | None = None) -> None:
@@ -147,9 +150,11 @@ def test_loopback_fake_robot_gets_commands_and_interface_reports_status(default_
         assert msg.control_mode_expected == PandaControlMode.kPosition
         assert msg.num_joint_position == 7 and msg.num_joint_torque == 0
         np.testing.assert_array_equal(msg.joint_position, Q_PANDA_COMMAND)
-    for msg in fake.barrett_commands:
-        assert msg.num_joints == 4 and msg.num_torques == 0
-        np.testing.assert_array_equal(msg.joint_position, BARRETT_COMMAND)
+    for msg in fake.barrett_commands:   # position mode, the scenario's grip on each flexion motor
+        assert msg.control_mode == lcmt_barrett_command.MODE_POSITION and msg.num_motors == 4
+        np.testing.assert_array_equal(msg.position, BARRETT_COMMAND)
+        np.testing.assert_array_equal(msg.velocity, np.zeros(4))
+        np.testing.assert_array_equal(msg.torque, [0.0, 5.0, 5.0, 5.0])
     assert [m.utime for m in fake.barrett_commands] == [round(i * COMMAND_PERIOD * 1e6) for i in range(5)]
 
     # A new status reaches the ports while the diagram runs.
@@ -238,16 +243,21 @@ def test_no_robot_bounded_wait_then_a_clear_error(default_scenario):
 def test_hand_state_is_never_made_up(default_scenario):
     hw = build_hardware_interface(default_scenario, DrakeLcm("memq://"))
     context = hw.diagram.CreateDefaultContext()  # not initialised: no status yet
-    with pytest.raises(RuntimeError, match="no lcmt_allegro_status received on BARRETT_STATUS"):
+    with pytest.raises(RuntimeError, match="no lcmt_barrett_status received on BARRETT_STATUS"):
         hw.diagram.GetOutputPort("barrett.state_measured").Eval(context)
     receiver = BarrettStatusReceiver([f"j{i}" for i in range(8)])
     receiver_context = receiver.CreateDefaultContext()
-    msg = lcmt_allegro_status()
+    msg = lcmt_barrett_status()
     msg.num_joints = 7
-    msg.joint_position_measured = msg.joint_velocity_estimated = [0.0] * 7
+    msg.joint_position = msg.joint_velocity = [0.0] * 7
     receiver.get_input_port().FixValue(receiver_context, msg)
     with pytest.raises(RuntimeError, match="reports 7 joints, the hand model has 8"):
-        receiver.get_output_port().Eval(receiver_context)
+        receiver.GetOutputPort("state_measured").Eval(receiver_context)
+    msg.num_joints = 8
+    msg.joint_position, msg.joint_velocity = [0.0] * 7 + [float("nan")], [0.0] * 8
+    receiver.get_input_port().FixValue(receiver_context, msg)
+    with pytest.raises(RuntimeError, match="not finite"):
+        receiver.GetOutputPort("state_measured").Eval(receiver_context)
 
 
 def test_channels_buses_and_one_entry_for_both_twins(default_scenario, station):

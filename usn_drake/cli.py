@@ -15,7 +15,7 @@ from usn_drake.arg_types import (increasing_positive_floats, non_negative_int, p
                                  positive_int_list, seed_value, torsion_radius)
 from usn_drake.errors import CheckpointError, GraspFileError, PerceptionError, RequestError, UsnDrakeError
 from usn_drake.fileio import check_output_file, check_output_folder
-from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS, candidate_budget
+from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS, DEFAULT_CANDIDATES, candidate_budget
 
 
 class UserError(UsnDrakeError):
@@ -535,7 +535,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                     object_modulus=args.object_modulus, hold_loads=hold_loads)
     elif args.what == "hardware":
         try:
-            result = bench.bench_hardware(Path(args.scenario))
+            result = bench.bench_hardware_trials(Path(args.scenario), trials=args.trials,
+                                                 progress=None if args.quiet else
+                                                 (lambda message: print(message, file=sys.stderr, flush=True)))
         except RuntimeError as exc:
             if not _no_first_message(exc):
                 raise
@@ -659,7 +661,7 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--cloud", required=True, help=".npy (camera frame), .npz (points + X_WC) or .ply")
     gr.add_argument("--samples", type=positive_int,
                     help="MC-dropout samples for --method usn; sn and va draw one shape (default: 20)")
-    gr.add_argument("--candidates", type=positive_int, default=600,
+    gr.add_argument("--candidates", type=positive_int, default=DEFAULT_CANDIDATES,
                     help="palm poses to try (default: %(default)s); --planner anneal runs --candidates / 20 "
                          "chains (at least 4) and keeps one candidate per chain")
     gr.add_argument("--metric", choices=["epsilon", "volume"], default="epsilon",
@@ -756,13 +758,15 @@ def build_parser() -> argparse.ArgumentParser:
                        help="station, meshing, completion: timed repeats, the best reported; grasping: runs of "
                        "Algorithm 1 end to end, the median reported (default 5)")
     bench.add_argument("--out", help="also write the JSON here")
+    bench.add_argument("--trials", type=positive_int, default=1,
+                       help="hardware: whole trials against the loopback robot, each on a bus of its own (default 1)")
     bench.add_argument("--no-sweep", action="store_true",
                        help="trial: only the default trial (not the 5 yaws x 2 viewpoints x usn/oracle sweep)")
     bench.add_argument("--keep", help="trial: keep every run's files under this folder")
     bench.add_argument("--objects", help="fidelity: comma-separated object names (default: five YCB objects)")
     bench.add_argument("--poses", type=positive_int, help="fidelity: palm poses per object (default 20)")
     bench.add_argument("--workers", type=positive_int, help="fidelity: processes, one object each (default 1)")
-    bench.add_argument("--quiet", action="store_true", help="fidelity: no progress lines on stderr")
+    bench.add_argument("--quiet", action="store_true", help="fidelity, hardware: no progress lines on stderr")
     bench.add_argument("--against", choices=("hold", "trials"), default="hold",
                        help="fidelity: judge the planner's grasps by Drake's hold test on the hand alone (default), "
                             "or grade the oracle plan's offered grasps (--poses of them per object, default 20; "

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from usn_drake.app.machine import machine_info
+from usn_drake.grasping.candidates import DEFAULT_CANDIDATES
 
 _STATION_WORKER = r"""
 import json, sys, time
@@ -176,7 +177,7 @@ def bench_completion(samples: int = 20, repeats: int = 3, checkpoint: Path | Non
             "machine": machine_info()}
 
 
-def bench_grasping(candidates: int = 600, samples: int = 20, checkpoint: Path | None = None,
+def bench_grasping(candidates: int = DEFAULT_CANDIDATES, samples: int = 20, checkpoint: Path | None = None,
                    reference_pairs: int = 300, repeats: int = 5) -> dict:
     """Closure and epsilon of ``candidates`` x ``samples`` (target 2 s on 2 cores): Algorithm 1
     on USN samples of the station's mustard-bottle view.
@@ -431,6 +432,29 @@ def bench_hardware(scenario: Path, until: str | None = None, timeout: float = 18
             "last_arm_position": commands["last_arm_position"], "last_hand_command": commands["last_hand_command"],
             "target": f"no gap between arm commands over {arm['expiry_s']} s",
             "meets_target": arm["gaps_over_expiry"] == 0, "machine": machine_info()}
+
+
+def bench_hardware_trials(scenario: Path, trials: int = 1, progress=None) -> dict:
+    """``bench_hardware`` ``trials`` times: every trial's gaps, how many met the target, and the
+    99th percentile and the longest gap over all of them."""
+    runs = []
+    for i in range(trials):
+        runs.append(bench_hardware(scenario))
+        arm = runs[-1]["arm_commands"]
+        if progress:
+            progress(f"hardware trial {i + 1}/{trials}: {runs[-1]['status']}, {arm['commands']} arm commands, "
+                     f"{arm['gaps_over_expiry']} gaps over {arm['expiry_s']} s, longest {arm['max_gap_s']} s")
+    if trials == 1:
+        return runs[0]
+    arms = [r["arm_commands"] for r in runs]
+    return {"benchmark": "hardware", "scenario": str(scenario), "trials": trials,
+            "target": runs[0]["target"],
+            "trials_meeting_target": sum(r["meets_target"] for r in runs),
+            "gaps_over_expiry_per_trial": [a["gaps_over_expiry"] for a in arms],
+            "p99_gap_s_per_trial": [a.get("p99_gap_s") for a in arms],
+            "max_gap_s_per_trial": [a["max_gap_s"] for a in arms],
+            "max_gap_s": max(a["max_gap_s"] for a in arms if a["max_gap_s"] is not None),
+            "statuses": [r["status"] for r in runs], "runs": runs, "machine": machine_info()}
 
 
 BENCHMARKS = ("station", "data", "meshing", "completion", "grasping", "trial", "fidelity", "hardware")

@@ -11,7 +11,7 @@
 The picture is taken after ``perception.settle_time``; the completion, the
 grasp ranking and the motion plan each run once, in their own events, at the
 next checks (0.01 s apart in simulated time); the motion then plays and the
-monitor judges it. On hardware those three jobs run on worker threads instead
+monitor judges it. On hardware those three jobs run in a worker process instead
 (``systems.background``): the diagram steps on meanwhile, so the drivers'
 commands keep flowing, and the motion starts when its plan is ready.
 """
@@ -38,7 +38,7 @@ class TrialDiagram:
     arm_source: object
     hand_source: object
     palm_logger: object             # VectorLogSink of the monitor's object_in_palm
-    background: bool = False        # completion, ranking and planning on worker threads (hardware)
+    worker: object = None           # systems.background.PlanningWorker: completion, ranking and planning (hardware)
     command_sources: dict = field(default_factory=dict)   # summary.json's record (``command_sources``)
 
 
@@ -58,6 +58,18 @@ def load_completer(scenario: Scenario):
     from usn_drake.completion.sampler import ShapeCompleter
 
     return ShapeCompleter.from_checkpoint(c.method, c.checkpoint or None)
+
+
+def grasp_settings(scenario: Scenario):
+    """The grasping core's settings from the scenario: every ``grasping`` key they share, and the
+    trial's pre-grasp distance."""
+    import dataclasses
+
+    from usn_drake.grasping.robust import RobustGraspSettings
+
+    shared = {f.name: getattr(scenario.grasping, f.name) for f in dataclasses.fields(RobustGraspSettings)
+              if hasattr(scenario.grasping, f.name)}
+    return RobustGraspSettings(**shared, pregrasp_distance=scenario.trial.pregrasp_distance)
 
 
 def rollout_judge(scenario, station, hardware: bool = False):
@@ -102,7 +114,6 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from usn_drake.grasping.robust import RobustGraspSettings
     from usn_drake.planning.robot_plant import PALM_FRAME, RobotPlantFactory
     from usn_drake.station import ports
     from usn_drake.station.builder import build_station
@@ -125,6 +136,13 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     arm_name, hand_name = _driver_names(scenario)
     arm_ports = ports.driver_port_names(arm_name, scenario.model_drivers[arm_name])
     hand_ports = ports.driver_port_names(hand_name, scenario.model_drivers[hand_name])
+    # On hardware the heavy work runs in a process beside the diagram, which keeps the drivers'
+    # commands flowing (``systems.background``); in simulation it runs in the events.
+    worker = None
+    if hardware:
+        from usn_drake.systems.background import PlanningWorker
+
+        worker = PlanningWorker()
     builder = DiagramBuilder()
     builder.AddNamedSystem("station", station.diagram)
     s = station.diagram
@@ -134,22 +152,17 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
                                            request_time=scenario.perception.settle_time,
                                            min_points=scenario.perception.min_points)
     else:
-        # On hardware the heavy work runs beside the diagram, which keeps the drivers' commands
-        # flowing (``systems.background``); in simulation it runs in the events, as it always did.
         completion = ShapeCompletionSystem(completer or load_completer(scenario), samples=c.samples,
                                            seed=scenario.random_seed, request_time=scenario.perception.settle_time,
-                                           min_points=scenario.perception.min_points, background=hardware)
+                                           min_points=scenario.perception.min_points, worker=worker)
     builder.AddNamedSystem("shape_completion", completion)
-    settings = RobustGraspSettings(candidates=g.candidates, metric=g.metric, mu=g.mu, top=g.top,
-                                   table_clearance=g.table_clearance, pregrasp_distance=t.pregrasp_distance,
-                                   approach_points=g.approach_points, fingertips_on_table=g.fingertips_on_table,
-                                   top_down=g.top_down)
+    settings = grasp_settings(scenario)
     selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(
-        settings, station.table_z, background=hardware, fixed_grasps=fixed_grasps))
-    # The robot diagram is built now, not during the planning (where, on hardware, pydrake would hold
-    # Python's lock for its 0.2 s and pause the command stream); each plan adds its obstacle.
+        settings, station.table_z, worker=worker, fixed_grasps=fixed_grasps))
+    # The robot diagram is built now, once (in the worker: when it is sent there), not for each plan;
+    # each plan adds its obstacle.
     planner = builder.AddNamedSystem("motion_planner", MotionPlannerSystem(
-        RobotPlantFactory(scenario, arm_name), t, seed=scenario.random_seed, background=hardware,
+        RobotPlantFactory(scenario, arm_name), t, seed=scenario.random_seed, worker=worker,
         judge=rollout_judge(scenario, station, hardware)))
     arm_source, hand_source, records = _add_command_sources(builder, scenario, arm_source, hand_source)
 
@@ -184,7 +197,7 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     diagram = builder.Build()
     diagram.set_name("usn_drake_trial")
     return TrialDiagram(diagram, station, completion, selector, planner, monitor, arm_source, hand_source,
-                        palm_logger, background=hardware, command_sources=records)
+                        palm_logger, worker=worker, command_sources=records)
 
 
 def build_hold_still(station, scenario: Scenario, arm_source: Callable | None = None,

@@ -305,11 +305,16 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     diagram = trial.diagram
     say(f"completing the shape ({scenario.completion.method}), ranking grasps, planning the motion")
     t = time.perf_counter()
-    deadline = context.get_time() + (PLAN_WAIT_BACKGROUND if trial.background else PLAN_WAIT)
+    background = trial.worker is not None
+    deadline = context.get_time() + (PLAN_WAIT_BACKGROUND if background else PLAN_WAIT)
     plan = None
-    while plan is None and context.get_time() < deadline:
-        simulator.AdvanceTo(context.get_time() + 0.01)
-        plan = diagram.GetOutputPort("plan").Eval(context)
+    try:
+        while plan is None and context.get_time() < deadline:
+            simulator.AdvanceTo(context.get_time() + 0.01)
+            plan = diagram.GetOutputPort("plan").Eval(context)
+    finally:
+        if background:     # the worker's part is done (or failed): its process goes
+            trial.worker.close()
     wall_planning = time.perf_counter() - t
     estimate, selection = _planning_results(trial, context)
     if plan is None:
@@ -321,7 +326,7 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
         timings["rollouts"] = plan.timings["rollouts"]
     # On hardware the drawing waits until after the motion: meanwhile no command would go out,
     # and the driver takes a command older than ~50 ms as expired.
-    draw_after = trial.background
+    draw_after = background
     if meshcat is not None and not draw_after:
         _draw_planning(meshcat, points_W, estimate, selection, plan)
     sim_seconds = 0.0

@@ -105,6 +105,8 @@ class RobotPlantFactory:
     def __init__(self, scenario: Scenario, arm_name: str = "panda"):
         from usn_drake.station.builder import make_parser, table_top_z
 
+        self._made_from = (scenario, arm_name)
+
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
         try:
@@ -121,6 +123,10 @@ class RobotPlantFactory:
                      for g in plant.GetCollisionGeometriesForBody(body)]
         self.robot = RobotPlant(diagram, plant, scene_graph, arm, hand, plant.GetFrameByName(PALM_FRAME, hand),
                                 GeometrySet(hand_ids), table_top_z(plant, scenario), GeometrySet(world_ids))
+
+    def __reduce__(self):
+        """Pickled as the scenario it is built from (the planning worker builds its own)."""
+        return RobotPlantFactory, self._made_from
 
     def __call__(self, obstacle_W: trimesh.Trimesh | None = None) -> RobotPlant:
         return self.robot.with_obstacle(obstacle_W)

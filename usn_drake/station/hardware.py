@@ -9,8 +9,9 @@ hardware=True)``: one entry, two twins). Behind the ports:
 - the Panda: Drake's ``lcmt_panda_command`` (position mode) out on
   ``PANDA_COMMAND`` and ``lcmt_panda_status`` in on ``PANDA_STATUS``, through
   ``pydrake.manipulation``'s PandaCommandSender / PandaStatusReceiver;
-- the Barrett: Drake's Allegro message pair on ``BARRETT_COMMAND`` /
-  ``BARRETT_STATUS`` (layout in ``usn_drake.systems.barrett_lcm``);
+- the Barrett: its own ``lcmt_barrett_command`` / ``lcmt_barrett_status`` on
+  ``BARRETT_COMMAND`` / ``BARRETT_STATUS`` (``usn_drake/lcmtypes``; the
+  systems in ``usn_drake.systems.barrett_lcm``);
 - each camera: Drake's ``lcmt_image_array`` on
   ``DRAKE_RGBD_CAMERA_IMAGES_<camera>`` (what Drake's ApplyCameraConfig
   publishes: RGBA8 colour and 16-bit millimetre depth, zlib), decoded by
@@ -43,7 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
-from drake import lcmt_allegro_command, lcmt_allegro_status, lcmt_image_array, lcmt_panda_command, lcmt_panda_status
+from drake import lcmt_image_array, lcmt_panda_command, lcmt_panda_status
 from pydrake.geometry import Meshcat
 from pydrake.lcm import DrakeLcmInterface, DrakeLcmParams
 from pydrake.manipulation import PandaCommandSender, PandaControlMode, PandaStatusReceiver
@@ -57,6 +58,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U, LcmImageArrayToI
 from usn_drake.station import ports
 from usn_drake.station.builder import (Station, _add_models, _add_perception, build_station, camera_pose_in_world,
                                        table_top_z)
+from usn_drake.lcmtypes import lcmt_barrett_command, lcmt_barrett_status
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
 from usn_drake.systems.barrett_lcm import (BARRETT_COMMAND_CHANNEL, BARRETT_STATUS_CHANNEL, BarrettCommandSender,
                                            BarrettStatusReceiver)
@@ -187,19 +189,19 @@ def _apply_driver_configs_interface(builder: DiagramBuilder, plant: MultibodyPla
             builder.ExportOutput(receiver.get_position_measured_output_port(), names.position_measured)
             builder.ExportOutput(state.get_output_port(), names.state_estimated)
         elif isinstance(driver, BarrettDriver):
-            sender = builder.AddNamedSystem(f"{instance_name}.command_sender", BarrettCommandSender())
+            sender = builder.AddNamedSystem(f"{instance_name}.command_sender", BarrettCommandSender(driver.grip_torque))
             publisher = builder.AddNamedSystem(f"{instance_name}.command_publisher", LcmPublisherSystem.Make(
-                channel=ch.command, lcm_type=lcmt_allegro_command, lcm=lcm, publish_period=period))
+                channel=ch.command, lcm_type=lcmt_barrett_command, lcm=lcm, publish_period=period))
             builder.Connect(sender.get_output_port(), publisher.get_input_port())
             builder.ExportInput(sender.get_input_port(), names.command)
             subscriber = builder.AddNamedSystem(f"{instance_name}.status_subscriber", LcmSubscriberSystem.Make(
-                channel=ch.status, lcm_type=lcmt_allegro_status, lcm=lcm,
+                channel=ch.status, lcm_type=lcmt_barrett_status, lcm=lcm,
                 wait_for_message_on_initialization_timeout=timeout))
             joints = plant.GetPositionNames(instance, add_model_instance_prefix=False, always_add_suffix=False)
             receiver = builder.AddNamedSystem(f"{instance_name}.status_receiver",
                                               BarrettStatusReceiver(joints, channel=ch.status))
             builder.Connect(subscriber.get_output_port(), receiver.get_input_port())
-            builder.ExportOutput(receiver.get_output_port(), names.state_measured)
+            builder.ExportOutput(receiver.GetOutputPort("state_measured"), names.state_measured)
         else:
             raise ScenarioError(f"{key}: no hardware interface for driver {type(driver).__name__}")
 

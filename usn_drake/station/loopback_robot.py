@@ -33,14 +33,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from drake import (lcmt_allegro_command, lcmt_allegro_status, lcmt_header, lcmt_image, lcmt_image_array,
-                   lcmt_panda_command, lcmt_panda_status)
+from drake import lcmt_header, lcmt_image, lcmt_image_array, lcmt_panda_command, lcmt_panda_status
 from pydrake.lcm import DrakeLcm, DrakeLcmParams
 from pydrake.manipulation import PandaControlMode
 
+from usn_drake.lcmtypes import lcmt_barrett_command
 from usn_drake.robots.barrett import coupled_distal
 from usn_drake.station.hardware import CAMERA_CHANNEL_PREFIX, default_channels
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario
+from usn_drake.systems.barrett_lcm import BARRETT_NUM_MOTORS, barrett_status_message
 
 STATUS_PERIOD = 0.005     # s between status messages (the interface commands at the same rate)
 IMAGE_PERIOD = 0.1        # s between camera messages (the interface keeps the latest)
@@ -169,8 +170,10 @@ class LoopbackRobot:
 
     def _on_hand(self, name: str, data: bytes) -> None:
         self.hand_commands += 1
-        motors = np.asarray(lcmt_allegro_command.decode(data).joint_position, float)
-        if motors.shape == (4,):
+        msg = lcmt_barrett_command.decode(data)
+        motors = np.asarray(msg.position, float)
+        # as a driver would, anything but a whole position command is refused
+        if msg.control_mode == lcmt_barrett_command.MODE_POSITION and motors.shape == (BARRETT_NUM_MOTORS,):
             self._hand_motors[name] = motors
 
     def _arm_status(self, name: str) -> bytes:
@@ -189,12 +192,8 @@ class LoopbackRobot:
         spread, *proximal = self._hand_motors[name]
         distal = [float(coupled_distal(p)) for p in proximal]
         q = [spread, proximal[0], distal[0], spread, proximal[1], distal[1], proximal[2], distal[2]]
-        msg = lcmt_allegro_status()
-        msg.utime = int(time.monotonic() * 1e6)
-        msg.num_joints = len(q)
-        msg.joint_position_measured = msg.joint_position_commanded = [float(x) for x in q]
-        msg.joint_velocity_estimated = msg.joint_torque_commanded = [0.0] * len(q)
-        return msg.encode()
+        return barrett_status_message(q, [0.0] * len(q), self._hand_motors[name], [0.0] * BARRETT_NUM_MOTORS,
+                                      int(time.monotonic() * 1e6)).encode()
 
     def run(self, duration: float = float("inf"), ready=None) -> None:
         """Publish and listen until ``duration`` (s) has passed or SIGINT / SIGTERM comes;

@@ -1,50 +1,121 @@
-"""Work done off the simulator's thread, for a diagram that drives real hardware.
+"""Work done off the command path, for a diagram that drives real hardware.
 
 The completion, the grasp ranking and the motion planning take seconds. Run
 inside the simulator's events, they stop it, and with it the command stream
 that a robot's driver expects every few milliseconds (Drake's Franka driver
 takes a command older than its ``expire_sec``, 50 ms in its example, as
-expired). With ``background`` each of those systems hands its job to a worker
-thread of its own and looks at it at every check, while the diagram keeps
-stepping and publishing. In simulation the job runs in the event itself, as
-before, so a trial's outcome does not depend on how fast the machine is.
+expired). A thread beside the simulator is not enough: the planning is Python
+and holds Python's lock for tens of milliseconds at a time.
 
-Two things to know with threads beside a running simulator (pydrake 1.51.1):
+So on hardware the three jobs run in one ``PlanningWorker``: a process of its
+own (spawned, at a lower scheduling priority than the diagram's), which is sent
+each system's service object once, when the trial is built. A job's request
+and its result cross the process boundary as plain pickled data (Drake's
+configuration structs and trajectories as ``systems.pickling`` writes them);
+the diagram's systems only look whether a job is done at each check. In
+simulation (no worker) the job runs in the event itself, so a trial's outcome
+does not depend on how fast the machine is, and the worker's job gives the
+same result, to the bit, as the inline one.
+
 ``Simulator.AdvanceTo`` releases Python's lock, and Drake then calls Python
-handlers subscribed on the bus (``DrakeLcm.Subscribe``) in a way that corrupted
-memory while a worker ran (4 of 10 loopback runs crashed, 0 of 12 without such a
-handler): listen with ``LcmSubscriberSystem`` or from another process. And the
-workers are ordinary threads, so a run stopped mid-job (Ctrl-C) exits once the
-job in hand is done, seconds later.
+handlers subscribed on the bus (``DrakeLcm.Subscribe``) in a way that can
+corrupt memory beside another Python thread: listen with
+``LcmSubscriberSystem`` or from another process.
 """
 
 from __future__ import annotations
 
-from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Callable, Hashable
+import itertools
+import multiprocessing
+import os
+import pickle
+from concurrent.futures import Future, ProcessPoolExecutor
+from typing import Hashable
+
+import usn_drake.systems.pickling  # noqa: F401  (Drake values made picklable, in this process)
+
+WORKER_NICENESS = 10      # the worker yields the cores to the diagram and the robot's drivers
+
+_services: dict[str, object] = {}      # the worker process's installed services
+
+
+def _start_worker() -> None:
+    import usn_drake.systems.pickling  # noqa: F401  (and in the worker)
+
+    try:
+        os.nice(WORKER_NICENESS)
+    except OSError:
+        pass
+
+
+def _install(key: str, payload: bytes) -> None:
+    _services[key] = pickle.loads(payload)
+
+
+def _call(key: str, method: str, args: tuple):
+    return getattr(_services[key], method)(*args)
+
+
+class PlanningWorker:
+    """One worker process for a trial's heavy jobs, run one at a time in the order given."""
+
+    _keys = itertools.count()
+
+    def __init__(self):
+        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_start_worker)
+        self._installs: list[Future] = []
+
+    def install(self, name: str, service) -> str:
+        """Send ``service`` to the worker (pickled here and now, so an object that cannot cross
+        fails at once, naming itself); returns the key its jobs are called by."""
+        try:
+            payload = pickle.dumps(service)
+        except Exception as exc:
+            raise TypeError(f"the {name} service ({type(service).__name__}) cannot be sent to the planning "
+                            f"worker: {exc}") from exc
+        key = f"{name}-{next(self._keys)}"
+        self._installs.append(self._pool.submit(_install, key, payload))
+        return key
+
+    def submit(self, key: str, method: str, args: tuple) -> Future:
+        return self._pool.submit(_call, key, method, args)
+
+    def close(self) -> None:
+        """Stop the worker; a job still running is abandoned."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        processes = getattr(self._pool, "_processes", None) or {}
+        for process in list(processes.values()):
+            process.terminate()
 
 
 class BackgroundJob:
-    """At most one job at a time, known by a key (e.g. the request it serves). With
-    ``background`` False (simulation) ``poll`` runs the job in the caller, at once."""
+    """At most one job at a time for ``service``, known by a key (e.g. the request it serves).
+    Without a worker (simulation) ``poll`` runs the job in the caller, at once."""
 
-    def __init__(self, name: str, background: bool = True):
+    def __init__(self, name: str, service, worker: PlanningWorker | None = None):
         self._name = name
-        self.background = background
-        self._pool: ThreadPoolExecutor | None = None
+        self.service = service
+        self._worker = worker
+        self._service_key = None if worker is None else worker.install(name, service)
         self._key: Hashable = None
         self._future: Future | None = None
 
-    def poll(self, key: Hashable, start: Callable[[], Callable[[], object]]) -> tuple[bool, object]:
+    @property
+    def background(self) -> bool:
+        return self._worker is not None
+
+    def poll(self, key: Hashable, start) -> tuple[bool, object]:
         """(done, result) of the job ``key``. The first call for a key calls ``start()`` on this
-        thread (it reads the inputs, e.g. from a Drake context) and runs the function it returns
-        on the worker; later calls only look. The job's exception is raised here when it ends."""
-        if not self.background:
-            return True, start()()
+        thread (it reads the inputs, e.g. from a Drake context) and returns ``(method, args)``:
+        the service's method to run on them; later calls only look. The job's exception is
+        raised here when it ends."""
+        if self._worker is None:
+            method, args = start()
+            return True, getattr(self.service, method)(*args)
         if self._key != key or self._future is None:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(1, thread_name_prefix=self._name)
-            self._key, self._future = key, self._pool.submit(start())
+            method, args = start()
+            self._key, self._future = key, self._worker.submit(self._service_key, method, args)
         if not self._future.done():
             return False, None
         future, self._key, self._future = self._future, None, None

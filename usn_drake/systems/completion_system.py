@@ -25,6 +25,38 @@ from usn_drake.systems.records import ShapeEstimate
 CHECK_PERIOD = 0.01   # s between checks for a new request (the event does nothing in between)
 
 
+class CompletionService:
+    """The completion as plain data and code: a network (or, for the oracle, the true mesh) and
+    how many samples to draw with which seed. Runs in the simulator's event or in the planning
+    worker (``systems.background``)."""
+
+    def __init__(self, completer=None, true_mesh_W: trimesh.Trimesh | None = None, samples: int = 20,
+                 seed: int = 0):
+        if (completer is None) == (true_mesh_W is None):
+            raise ValueError("give exactly one of completer (a network) or true_mesh_W (oracle)")
+        self.completer = completer
+        self.true_mesh = true_mesh_W
+        self.samples = int(samples)
+        self.seed = int(seed)
+        self.method = "oracle" if completer is None else completer.method
+
+    def complete(self, points_W: np.ndarray, X_WC: RigidTransform, request: int = 1) -> ShapeEstimate:
+        t0 = time.perf_counter()
+        if self.completer is None:
+            return ShapeEstimate(request, "oracle", points_W, self.true_mesh, (),
+                                 timings={"completion": time.perf_counter() - t0})
+        from usn_drake.completion.sampler import completion_meshes
+
+        completion = self.completer.complete(points_W, X_WC.rotation().matrix(), n_samples=self.samples,
+                                             seed=self.seed + request - 1)
+        t_net = time.perf_counter() - t0
+        mean_mesh, sample_meshes = completion_meshes(completion, points_W, per_sample=True)
+        timings = {"network": t_net, "meshing": completion.timings["meshing"],
+                   "completion": time.perf_counter() - t0}
+        return ShapeEstimate(request, self.method, points_W, mean_mesh, tuple(sample_meshes), completion.frame,
+                             completion.samples, timings)
+
+
 class ShapeCompletionSystem(LeafSystem):
     """Inputs ``object_cloud`` (PointCloud, world) and ``camera_pose`` (RigidTransform X_WC);
     outputs ``shape_estimate`` (``ShapeEstimate`` or None before the first request is served)
@@ -34,17 +66,14 @@ class ShapeCompletionSystem(LeafSystem):
     ``oracle`` method pass ``true_mesh_W`` instead and the true shape is returned."""
 
     def __init__(self, completer=None, samples: int = 20, seed: int = 0, request_time: float = 0.05,
-                 true_mesh_W: trimesh.Trimesh | None = None, min_points: int = 50, background: bool = False):
+                 true_mesh_W: trimesh.Trimesh | None = None, min_points: int = 50, worker=None):
+        """``worker``: a ``systems.background.PlanningWorker`` to complete in (hardware), or None to
+        complete inside the simulator's event."""
         super().__init__()
-        self._job = BackgroundJob("completion", background)   # on hardware: on a worker thread
-        if (completer is None) == (true_mesh_W is None):
-            raise ValueError("give exactly one of completer (a network) or true_mesh_W (oracle)")
-        self._completer = completer
-        self._true_mesh = true_mesh_W
-        self._samples = int(samples)
-        self._seed = int(seed)
+        self._service = CompletionService(completer, true_mesh_W, samples, seed)
+        self._job = BackgroundJob("completion", self._service, worker)
         self._min_points = int(min_points)
-        self.method = "oracle" if completer is None else completer.method
+        self.method = self._service.method
         self._cloud = self.DeclareAbstractInputPort("object_cloud", AbstractValue.Make(PointCloud()))
         self._pose = self.DeclareAbstractInputPort("camera_pose", AbstractValue.Make(RigidTransform()))
         self._estimate = self.DeclareAbstractState(AbstractValue.Make(None))
@@ -75,7 +104,7 @@ class ShapeCompletionSystem(LeafSystem):
                                       f"(need {self._min_points}); check where the object is (object.x, "
                                       "object.y), the camera pose and the workspace")
             X_WC = RigidTransform(self._pose.Eval(context))   # a copy: Eval returns Drake's cache entry
-            return lambda: self.complete(points_W, X_WC, int(asked))
+            return "complete", (points_W, X_WC, int(asked))
 
         done, estimate = self._job.poll(int(asked), start)
         if not done:
@@ -86,20 +115,7 @@ class ShapeCompletionSystem(LeafSystem):
 
     def complete(self, points_W: np.ndarray, X_WC: RigidTransform, request: int = 1) -> ShapeEstimate:
         """The completion itself (also callable without a simulator)."""
-        t0 = time.perf_counter()
-        if self._completer is None:
-            return ShapeEstimate(request, "oracle", points_W, self._true_mesh, (),
-                                 timings={"completion": time.perf_counter() - t0})
-        from usn_drake.completion.sampler import completion_meshes
-
-        completion = self._completer.complete(points_W, X_WC.rotation().matrix(), n_samples=self._samples,
-                                              seed=self._seed + request - 1)
-        t_net = time.perf_counter() - t0
-        mean_mesh, sample_meshes = completion_meshes(completion, points_W, per_sample=True)
-        timings = {"network": t_net, "meshing": completion.timings["meshing"],
-                   "completion": time.perf_counter() - t0}
-        return ShapeEstimate(request, self.method, points_W, mean_mesh, tuple(sample_meshes), completion.frame,
-                             completion.samples, timings)
+        return self._service.complete(points_W, X_WC, request)
 
     def _output_estimate(self, context, output) -> None:
         output.set_value(context.get_abstract_state(self._estimate).get_value())

@@ -28,49 +28,17 @@ CHECK_PERIOD = 0.01
 START_DELAY = 0.05     # s between the plan being made and the motion starting
 
 
-class MotionPlannerSystem(LeafSystem):
-    """Inputs ``grasps`` (``GraspSelection``), ``shape_estimate`` (for the obstacle) and
-    ``panda.position_measured`` (7: where the motion starts); output ``plan`` (``TrialPlan``
-    or None before there is one).
+class TrialMotionPlanning:
+    """The motion planning as plain data and code: the robot-only plant's factory, the trial's
+    settings and the rollout judge. Runs in the simulator's event or in the planning worker
+    (``systems.background``)."""
 
-    ``make_robot`` builds the robot-only plant from an obstacle mesh (world frame);
-    ``trial`` is the scenario's ``TrialConfig``."""
-
-    def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0, background: bool = False,
-                 judge=None):
-        """``judge``: a ``planning.rollout_ranking.RolloutJudge``, or None to execute the first
-        executable grasp as ranked."""
-        super().__init__()
+    def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0, judge=None):
         self._judge = judge
-        self._job = BackgroundJob("motion_planning", background)   # on hardware: on a worker thread
         self._make_robot = make_robot
         self._trial = trial
         self._max_attempts = max_attempts
         self._seed = seed
-        self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make(None))
-        self._shapes = self.DeclareAbstractInputPort("shape_estimate", AbstractValue.Make(None))
-        self._q = self.DeclareVectorInputPort("panda.position_measured", 7)
-        self._plan = self.DeclareAbstractState(AbstractValue.Make(None))
-        self.DeclareAbstractOutputPort("plan", lambda: AbstractValue.Make(None), self._output_plan)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(CHECK_PERIOD, 0.0, self._serve)
-
-    def _serve(self, context, state):
-        selection = self._grasps.Eval(context)
-        current = context.get_abstract_state(self._plan).get_value()
-        if selection is None or (current is not None and current.request == selection.request):
-            return EventStatus.DidNothing()
-        def start():
-            estimate, q = self._shapes.Eval(context), self._q.Eval(context).copy()
-            return lambda: self.plan(selection, estimate, q, 0.0)
-
-        done, plan = self._job.poll(selection.request, start)
-        if not done:
-            return EventStatus.DidNothing()
-        # The motion starts START_DELAY after the plan is taken (on hardware the diagram ran on
-        # while it was made, the arm holding still).
-        plan = dataclasses.replace(plan, start_time=context.get_time() + START_DELAY)
-        state.get_mutable_abstract_state(self._plan).set_value(plan)
-        return EventStatus.Succeeded()
 
     def plan(self, selection, estimate, q_start: np.ndarray, now: float) -> TrialPlan:
         """Try the ranked grasps in order (also callable without a simulator)."""
@@ -127,6 +95,52 @@ class MotionPlannerSystem(LeafSystem):
         return TrialPlan(selection.request, now + START_DELAY, motion, grasp, grasp.rank, tuple(rejected),
                          timings={"motion_planning": time.perf_counter() - t, "ik_solves": solves,
                                   **self._rollout_timings(rollouts)})
+
+
+class MotionPlannerSystem(LeafSystem):
+    """Inputs ``grasps`` (``GraspSelection``), ``shape_estimate`` (for the obstacle) and
+    ``panda.position_measured`` (7: where the motion starts); output ``plan`` (``TrialPlan``
+    or None before there is one).
+
+    ``make_robot`` builds the robot-only plant from an obstacle mesh (world frame);
+    ``trial`` is the scenario's ``TrialConfig``."""
+
+    def __init__(self, make_robot, trial, max_attempts: int | None = None, seed: int = 0, worker=None,
+                 judge=None):
+        """``judge``: a ``planning.rollout_ranking.RolloutJudge``, or None to execute the first
+        executable grasp as ranked. ``worker``: a ``systems.background.PlanningWorker`` to plan in
+        (hardware), or None: in the event."""
+        super().__init__()
+        self._service = TrialMotionPlanning(make_robot, trial, max_attempts, seed, judge)
+        self._job = BackgroundJob("motion_planning", self._service, worker)
+        self._grasps = self.DeclareAbstractInputPort("grasps", AbstractValue.Make(None))
+        self._shapes = self.DeclareAbstractInputPort("shape_estimate", AbstractValue.Make(None))
+        self._q = self.DeclareVectorInputPort("panda.position_measured", 7)
+        self._plan = self.DeclareAbstractState(AbstractValue.Make(None))
+        self.DeclareAbstractOutputPort("plan", lambda: AbstractValue.Make(None), self._output_plan)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(CHECK_PERIOD, 0.0, self._serve)
+
+    def _serve(self, context, state):
+        selection = self._grasps.Eval(context)
+        current = context.get_abstract_state(self._plan).get_value()
+        if selection is None or (current is not None and current.request == selection.request):
+            return EventStatus.DidNothing()
+        def start():
+            estimate, q = self._shapes.Eval(context), self._q.Eval(context).copy()
+            return "plan", (selection, estimate, q, 0.0)
+
+        done, plan = self._job.poll(selection.request, start)
+        if not done:
+            return EventStatus.DidNothing()
+        # The motion starts START_DELAY after the plan is taken (on hardware the diagram ran on
+        # while it was made, the arm holding still).
+        plan = dataclasses.replace(plan, start_time=context.get_time() + START_DELAY)
+        state.get_mutable_abstract_state(self._plan).set_value(plan)
+        return EventStatus.Succeeded()
+
+    def plan(self, selection, estimate, q_start: np.ndarray, now: float) -> TrialPlan:
+        """Try the ranked grasps in order (also callable without a simulator)."""
+        return self._service.plan(selection, estimate, q_start, now)
 
     def _output_plan(self, context, output) -> None:
         output.set_value(context.get_abstract_state(self._plan).get_value())
