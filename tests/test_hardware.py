@@ -37,7 +37,8 @@ Q_PANDA = np.array([0.1234567, -0.7654321, 0.0312, -2.3456789, 0.0987, 1.5678901
 V_PANDA = np.array([0.011, -0.022, 0.033, -0.044, 0.055, -0.066, 0.077])
 Q_HAND = np.array([0.31, 0.92, 1.03, 0.31, 0.94, 1.05, 0.96, 1.07])
 V_HAND = np.array([-0.1, 0.2, -0.3, -0.1, 0.5, -0.6, 0.7, -0.8])
-Q_PANDA_COMMAND = np.array([0.2, -0.5, 0.1, -2.0, 0.05, 1.7, 0.6])
+# within one limiter step of Q_PANDA (systems.hardware_guards.CommandLimiter): it goes out as it is
+Q_PANDA_COMMAND = np.array([0.2, -0.7, 0.1, -2.3, 0.05, 1.6, 0.7])
 BARRETT_COMMAND = np.array([0.6, 0.9, 1.1, 1.3])
 
 
@@ -372,6 +373,7 @@ def test_the_arm_is_first_commanded_to_stay_where_it_is(default_scenario, statio
         np.testing.assert_array_equal(msg.joint_position, Q_PANDA)
 
     depth, color, _ = rendered
+    default_scenario = _patient(default_scenario)
     lcm = DrakeLcm("memq://arm_stays_perception")
     fake = FakeRobot(lcm, build_hardware_interface(default_scenario, lcm))
     fake.publish_panda(Q_PANDA, V_PANDA)
@@ -405,6 +407,12 @@ def test_images_of_another_size_than_the_scenario_camera_are_refused(default_sce
         hw.diagram.GetOutputPort(f"{cam}.color_image").Eval(context)
 
 
+def _patient(scenario):
+    """``scenario`` with drivers that wait for ever for a new status: the fake robot publishes once."""
+    drivers = {k: dataclasses.replace(d, status_timeout=1e9) for k, d in scenario.model_drivers.items()}
+    return dataclasses.replace(scenario, model_drivers=drivers)
+
+
 def test_on_hardware_the_commands_keep_flowing_while_the_trial_plans(default_scenario, rendered, tmp_path):
     """Completion, ranking and motion planning take seconds: on hardware they run beside the
     diagram, which keeps stepping (and commanding the arm to hold) in real time meanwhile; the
@@ -412,13 +420,13 @@ def test_on_hardware_the_commands_keep_flowing_while_the_trial_plans(default_sce
     time would not move and no command would go out until the plan was made.)
 
     The commands are counted by Drake's LcmSubscriberSystem, not by a Python handler on the bus:
-    Drake calls those from inside AdvanceTo with Python's lock released, and with the planning
-    threads running that corrupted memory (4 of 10 runs crashed; 0 of 12 without such a handler)."""
+    Drake calls those from inside AdvanceTo with Python's lock released."""
     from pydrake.systems.lcm import LcmSubscriberSystem
 
     from usn_drake.app.trial_run import run_scenario
 
     depth, color, _ = rendered
+    default_scenario = _patient(default_scenario)
     lcm = DrakeLcm("memq://keeps_flowing")
     hw = build_hardware_interface(default_scenario, lcm)
     fake = FakeRobot(lcm, hw, record_commands=False)

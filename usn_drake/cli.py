@@ -13,7 +13,8 @@ from pathlib import Path
 from usn_drake.app.kernel_cache import note_kernel_compile
 from usn_drake.arg_types import (increasing_positive_floats, non_negative_int, positive_float, positive_int,
                                  positive_int_list, seed_value, torsion_radius)
-from usn_drake.errors import CheckpointError, GraspFileError, PerceptionError, RequestError, UsnDrakeError
+from usn_drake.errors import (CheckpointError, GraspFileError, HardwareFault, PerceptionError, RequestError,
+                              UsnDrakeError)
 from usn_drake.fileio import check_output_file, check_output_folder
 from usn_drake.grasping.candidates import APPROACH_POINTS, DEFAULT_APPROACH_POINTS, DEFAULT_CANDIDATES, candidate_budget
 
@@ -27,10 +28,11 @@ EXIT_OK = 0               # success; also a hardware run that executed, and --un
 EXIT_ERROR = 1            # the system refused (disk full, read-only, ...)
 EXIT_USER_ERROR = 2       # a bad command line or input file, named in the message
 EXIT_TRIAL_FAILED = 3     # the trial ran and failed: no executable plan, or the object was not held
+EXIT_HARDWARE_FAULT = 4   # --hardware: the robot stopped answering or reported joints that are not finite
 EXIT_STATUSES = (f"exit status: {EXIT_OK} success (a --hardware run: executed; --until: stopped as asked), "
                  f"{EXIT_TRIAL_FAILED} the trial ran and failed (result.json says why), "
                  f"{EXIT_USER_ERROR} a bad command line or input file, {EXIT_ERROR} the system refused, "
-                 "130 interrupted")
+                 f"{EXIT_HARDWARE_FAULT} the robot faulted (--hardware: silent, or not finite), 130 interrupted")
 
 
 def friction_coefficient(text: str) -> float:
@@ -183,8 +185,14 @@ def trial_report_lines(r: dict) -> list[str]:
 
 
 def _cmd_loopback_robot(args: argparse.Namespace) -> int:
-    from usn_drake.station.loopback_robot import LoopbackRobot, rendered_images, write_report
+    from usn_drake.station.loopback_robot import LoopbackFaults, LoopbackRobot, rendered_images, write_report
     from usn_drake.station.scenario import load_scenario
+
+    try:
+        faults = LoopbackFaults(drop_status=args.drop_status, status_delay=args.status_delay,
+                                silent_after=args.silent_after, nan_after=args.nan_after)
+    except ValueError as exc:
+        raise UserError(f"loopback-robot: --{exc.args[0].replace('_', '-', 1)}") from None
 
     if args.bus and args.bus.startswith("memq:"):
         raise UserError(f"--bus {args.bus}: a memq:// bus lives inside one process and cannot reach the "
@@ -195,7 +203,7 @@ def _cmd_loopback_robot(args: argparse.Namespace) -> int:
         check_output_file(args.report, ".json", "--report", inputs=[scenario_path, *args.overlays])
     say = (lambda message: None) if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
     say("rendering the cameras' images from the simulated station ...")
-    robot = LoopbackRobot(scenario, rendered_images(scenario, scenario_path), lcm_url=args.bus)
+    robot = LoopbackRobot(scenario, rendered_images(scenario, scenario_path), lcm_url=args.bus, faults=faults)
     # stdout's one line tells a parent process (``bench hardware``) that the robot is on the bus
     robot.run(args.duration or float("inf"), ready=lambda: print("ready", flush=True))
     report = robot.report()
@@ -596,6 +604,13 @@ def build_parser() -> argparse.ArgumentParser:
                       help="stop after S seconds (default: at Ctrl+C or SIGTERM)")
     loop.add_argument("--report", help="write the arm commands' arrival gaps (wall clock) as JSON here at the end")
     loop.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    faults = loop.add_argument_group("faults", "rehearse a robot that misbehaves (times from its first arm command)")
+    faults.add_argument("--drop-status", type=float, default=0.0, metavar="F",
+                        help="never send this fraction of status messages, at random (e.g. 0.05)")
+    faults.add_argument("--status-delay", type=float, default=0.0, metavar="S",
+                        help="send each status message S seconds late (e.g. 0.03)")
+    faults.add_argument("--silent-after", type=float, metavar="S", help="send no status at all after S seconds")
+    faults.add_argument("--nan-after", type=float, metavar="S", help="report the joints as NaN after S seconds")
     loop.set_defaults(func=_cmd_loopback_robot)
 
     objects = sub.add_parser("objects", help="list the YCB objects a scenario can name")
@@ -806,6 +821,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
+    except HardwareFault as exc:
+        print(f"usn-drake: the robot faulted: {exc}", file=sys.stderr)
+        return EXIT_HARDWARE_FAULT
     except UsnDrakeError as exc:
         print(f"usn-drake: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR

@@ -40,3 +40,10 @@ class RequestError(UsnDrakeError, ValueError):
 class PerceptionError(UsnDrakeError, RuntimeError):
     """The camera sees too few of the object's points to go on (``app.trial_run``,
     ``systems.completion_system``): the scene, not the code, is at fault."""
+
+
+class HardwareFault(Exception):
+    """The robot on the bus stopped answering, or reported a state that is not finite
+    (``systems.hardware_guards``): the run stops, and with it the commands, so the robot's own
+    driver holds it. Not a ``RuntimeError``: a failed physics step is one, and must not be
+    taken for this."""

@@ -372,11 +372,12 @@ def _first_line(stream, timeout: float) -> str | None:
     return stream.readline().strip()
 
 
-def bench_hardware(scenario: Path, until: str | None = None, timeout: float = 180.0) -> dict:
+def bench_hardware(scenario: Path, until: str | None = None, timeout: float = 180.0, faults=None) -> dict:
     """``run --hardware`` against the stand-in robot (``station.loopback_robot``) in a process of
     its own, over a UDP multicast bus on this machine: the real-time side of a hardware run, which
     simulation cannot show. The figure is the robot's view of the arm commands: their wall-clock
-    gaps against the 50 ms after which Drake's Franka driver takes a command as expired."""
+    gaps against the 50 ms after which Drake's Franka driver takes a command as expired.
+    ``faults``: a ``station.loopback_robot.LoopbackFaults`` for the robot to play."""
     import random
     import tempfile
 
@@ -391,7 +392,7 @@ def bench_hardware(scenario: Path, until: str | None = None, timeout: float = 18
         report, errors = Path(tmp) / "robot.json", Path(tmp) / "robot.err"
         with open(errors, "w") as err, subprocess.Popen(
                 [sys.executable, "-m", "usn_drake.cli", "loopback-robot", str(scenario), "--bus", url,
-                 "--report", str(report), "--duration", str(timeout), "--quiet"],
+                 "--report", str(report), "--duration", str(timeout), "--quiet", *_fault_flags(faults)],
                 stdout=subprocess.PIPE, stderr=err, text=True) as robot:
             try:
                 ready = _first_line(robot.stdout, READY_TIMEOUT)
@@ -430,8 +431,21 @@ def bench_hardware(scenario: Path, until: str | None = None, timeout: float = 18
             "perception_points": run.summary["perception"]["point_count"],
             "timings": timings, "arm_commands": arm, "hand_commands": commands["hand_commands"],
             "last_arm_position": commands["last_arm_position"], "last_hand_command": commands["last_hand_command"],
+            "max_arm_step_rad": commands["max_arm_step_rad"], "status_sent": commands["status_sent"],
+            "status_dropped": commands["status_dropped"], "faults": commands["faults"],
             "target": f"no gap between arm commands over {arm['expiry_s']} s",
             "meets_target": arm["gaps_over_expiry"] == 0, "machine": machine_info()}
+
+
+def _fault_flags(faults) -> list[str]:
+    """``loopback-robot``'s flags for ``faults`` (None: none)."""
+    if faults is None:
+        return []
+    flags = ["--drop-status", str(faults.drop_status), "--status-delay", str(faults.status_delay)]
+    for flag, value in (("--silent-after", faults.silent_after), ("--nan-after", faults.nan_after)):
+        if value is not None:
+            flags += [flag, str(value)]
+    return flags
 
 
 def bench_hardware_trials(scenario: Path, trials: int = 1, progress=None) -> dict:

@@ -62,6 +62,7 @@ from usn_drake.lcmtypes import lcmt_barrett_command, lcmt_barrett_status
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
 from usn_drake.systems.barrett_lcm import (BARRETT_COMMAND_CHANNEL, BARRETT_STATUS_CHANNEL, BarrettCommandSender,
                                            BarrettStatusReceiver)
+from usn_drake.systems.hardware_guards import CommandLimiter, StatusWatch
 from usn_drake.systems.perception import ImageSizeCheck
 
 PANDA_COMMAND_CHANNEL = "PANDA_COMMAND"
@@ -158,7 +159,9 @@ class _Buses:
 def _apply_driver_configs_interface(builder: DiagramBuilder, plant: MultibodyPlant, scenario: Scenario,
                                     buses: _Buses, channels: dict[str, DriverChannels], timeout: float,
                                     period: float) -> None:
-    """Each driven model's command publisher and status subscriber, exported under the station's port names."""
+    """Each driven model's command publisher and status subscriber, exported under the station's port
+    names; every status watched (``systems.hardware_guards``), every arm command limited."""
+    watch = builder.AddNamedSystem("status_watch", StatusWatch(period))
     for instance_name, driver in scenario.model_drivers.items():
         key = f"model_drivers.{instance_name}"
         if not plant.HasModelInstanceNamed(instance_name):
@@ -177,12 +180,23 @@ def _apply_driver_configs_interface(builder: DiagramBuilder, plant: MultibodyPla
                 channel=ch.command, lcm_type=lcmt_panda_command, lcm=lcm, publish_period=period,
                 use_cpp_serializer=True))
             builder.Connect(sender.get_output_port(), publisher.get_input_port())
-            builder.ExportInput(sender.get_position_input_port(), names.command)
+            limiter = builder.AddNamedSystem(f"{instance_name}.command_limiter",
+                                             CommandLimiter(plant.GetVelocitiesFromArray(
+                                                 instance, plant.GetVelocityUpperLimits())))
+            builder.Connect(limiter.GetOutputPort("limited"), sender.get_position_input_port())
+            builder.ExportInput(limiter.GetInputPort("command"), names.command)
             subscriber = builder.AddNamedSystem(f"{instance_name}.status_subscriber", LcmSubscriberSystem.Make(
                 channel=ch.status, lcm_type=lcmt_panda_status, lcm=lcm, use_cpp_serializer=True,
                 wait_for_message_on_initialization_timeout=timeout))
             receiver = builder.AddNamedSystem(f"{instance_name}.status_receiver", PandaStatusReceiver(n))
             builder.Connect(subscriber.get_output_port(), receiver.get_input_port())
+            builder.Connect(receiver.get_position_measured_output_port(), limiter.GetInputPort("measured"))
+            # The C++ message is not readable from Python: the watch has a subscriber of its own.
+            watched = builder.AddNamedSystem(f"{instance_name}.status_watch_subscriber", LcmSubscriberSystem.Make(
+                channel=ch.status, lcm_type=lcmt_panda_status, lcm=lcm))
+            builder.Connect(watched.get_output_port(),
+                            watch.watch(ch.status, lcmt_panda_status, lambda msg: msg.joint_position,
+                                        driver.status_timeout))
             state = builder.AddNamedSystem(f"{instance_name}.state_mux", Multiplexer([n, n]))
             builder.Connect(receiver.get_position_measured_output_port(), state.get_input_port(0))
             builder.Connect(receiver.get_velocity_measured_output_port(), state.get_input_port(1))
@@ -202,6 +216,9 @@ def _apply_driver_configs_interface(builder: DiagramBuilder, plant: MultibodyPla
                                               BarrettStatusReceiver(joints, channel=ch.status))
             builder.Connect(subscriber.get_output_port(), receiver.get_input_port())
             builder.ExportOutput(receiver.GetOutputPort("state_measured"), names.state_measured)
+            builder.Connect(subscriber.get_output_port(),
+                            watch.watch(ch.status, lcmt_barrett_status, lambda msg: msg.joint_position,
+                                        driver.status_timeout))
         else:
             raise ScenarioError(f"{key}: no hardware interface for driver {type(driver).__name__}")
 

@@ -42,10 +42,13 @@ class PandaDriver:
     In simulation the plant's own implicit PD controllers track the command
     (stable at any gain with SAP). ``lcm_bus`` names the bus in ``lcm_buses``
     that the hardware interface's messages travel on (unused in simulation).
+    ``status_timeout``: on hardware, seconds without a new status (its ``utime``
+    standing still) after which the robot counts as stopped and the run stops.
     """
 
     hand_model_name: str = "barrett"
     lcm_bus: str = "default"
+    status_timeout: float = 0.25
     kp: typing.List[float] = dc.field(default_factory=lambda: [2000.0, 2000.0, 2000.0, 2000.0, 500.0, 500.0, 500.0])
     kd: typing.List[float] = dc.field(default_factory=lambda: [120.0, 120.0, 120.0, 120.0, 30.0, 30.0, 30.0])
     initial_position: typing.List[float] = dc.field(
@@ -63,6 +66,7 @@ class BarrettDriver:
     """
 
     lcm_bus: str = "default"
+    status_timeout: float = 0.25      # s without a new status on hardware: the hand has stopped (as the Panda's)
     kp_spread: float = 20.0
     kd_spread: float = 1.0
     kp_finger: float = 10.0
@@ -433,6 +437,7 @@ def validate_scenario(s: Scenario, path: "Path | KeyOrigins") -> None:
     _in_range(path, "object.hydroelastic_modulus", o.hydroelastic_modulus, *OBJECT_MODULUS_RANGE)
     for name, driver in s.model_drivers.items():
         key = f"model_drivers.{name}"
+        _in_range(path, f"{key}.status_timeout", driver.status_timeout, lo=0.0, lo_open=True)
         if driver.lcm_bus != "default" and driver.lcm_bus not in s.lcm_buses:
             _bad(path, f"{key}.lcm_bus", f"no LCM bus named {driver.lcm_bus!r} in lcm_buses")
         if isinstance(driver, PandaDriver):
