@@ -449,3 +449,30 @@ def test_on_hardware_the_commands_keep_flowing_while_the_trial_plans(default_sce
     assert count >= 0.9 * motion_start / COMMAND_PERIOD     # 200 a second all along, planning included
     assert last.get_value().utime >= int((motion_start - 0.1) * 1e6)    # the run stops as the plan is ready
     np.testing.assert_array_equal(last.get_value().joint_position, Q_PANDA)    # holding still
+
+def test_a_plan_later_than_its_timeout_fails_the_trial_with_the_arm_held(default_scenario, rendered, tmp_path):
+    """The watchdog: planning that takes longer than ``trial.plan_timeout`` ends the hardware trial
+    as a failure (``plan_late``) with its files written; the arm was told to hold all along."""
+    from pydrake.systems.lcm import LcmSubscriberSystem
+
+    from usn_drake.app.trial_run import run_scenario
+
+    depth, color, _ = rendered
+    scenario = _patient(default_scenario)
+    scenario = dataclasses.replace(scenario, trial=dataclasses.replace(scenario.trial, plan_timeout=0.2))
+    lcm = DrakeLcm("memq://plan_late")
+    hw = build_hardware_interface(scenario, lcm)
+    fake = FakeRobot(lcm, hw, record_commands=False)
+    commands = LcmSubscriberSystem.Make(hw.channels["panda"].command, lcmt_panda_command, lcm)
+    fake.publish_panda(Q_PANDA, V_PANDA)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    fake.publish_images(depth, color, camera=scenario.perception.camera)
+    run = run_scenario(scenario, DEFAULT_SCENARIO, tmp_path / "run", hardware=True, lcm=lcm)
+    lcm.HandleSubscriptions(0)
+    result = run.result
+    assert result["status"] == "failure" and result["reason"] == "plan_late" and result["stage"] == "planning"
+    assert "trial.plan_timeout = 0.2 s" in result["plan_failure"] and result["planning_wall_s"] < 5.0
+    assert (tmp_path / "run" / "result.json").exists()
+    last = AbstractValue.Make(lcmt_panda_command())
+    assert commands.WaitForMessage(0, last, timeout=1.0) > 0
+    np.testing.assert_array_equal(last.get_value().joint_position, Q_PANDA)    # held where it stood

@@ -159,6 +159,8 @@ def trial_report_lines(r: dict) -> list[str]:
         verdict = f"FAILURE: {r['reason']}" + (f" (during {r['stage']})" if r["stage"] else "")
     if r["plan_failure"]:
         verdict += f"; {r['plan_failure']}"
+    if r["reason"] == "plan_late":    # hardware: no plan in time, so nothing ranked or chosen to tell
+        return [verdict]
     chosen = r["chosen_grasp"]
     why = ", ".join(f"{k} {v}" for k, v in r["rejected"]["by_reason"].items())
     if r.get("grasps_given"):

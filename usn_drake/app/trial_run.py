@@ -36,7 +36,6 @@ from usn_drake.station.scenario import Scenario, object_display_name
 
 STAGES = ("perception", "completion", "grasp_selection", "motion_planning", "execution")
 PLAN_WAIT = 1.0          # s of simulated time allowed for the three planning events to run
-PLAN_WAIT_BACKGROUND = 600.0   # ... on hardware, where they run beside the diagram (real time)
 
 
 @dataclass
@@ -306,7 +305,8 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     say(f"completing the shape ({scenario.completion.method}), ranking grasps, planning the motion")
     t = time.perf_counter()
     background = trial.worker is not None
-    deadline = context.get_time() + (PLAN_WAIT_BACKGROUND if background else PLAN_WAIT)
+    # on hardware the diagram runs in real time: its clock is the wall clock
+    deadline = context.get_time() + (scenario.trial.plan_timeout if background else PLAN_WAIT)
     plan = None
     try:
         while plan is None and context.get_time() < deadline:
@@ -317,6 +317,8 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
             trial.worker.close()
     wall_planning = time.perf_counter() - t
     estimate, selection = _planning_results(trial, context)
+    if plan is None and background:   # the watchdog: the arm was held all along; nothing moves now
+        return _late_plan_result(trial, scenario, estimate, selection, wall_planning)
     if plan is None:
         raise RuntimeError("the planning events did not produce a plan (see the log above)")
     timings["completion"] = estimate.timings["completion"]
@@ -400,6 +402,19 @@ def _run_trial(trial, simulator, scenario: Scenario, timings: dict, meshcat, poi
     }
 
 
+def _late_plan_result(trial, scenario: Scenario, estimate, selection, wall_planning: float) -> dict:
+    """result.json for a hardware trial whose plan did not come within ``trial.plan_timeout``."""
+    reached = "planning" if selection is not None else "grasp ranking" if estimate is not None else "completion"
+    return {
+        "status": "failure", "reason": "plan_late", "stage": "planning", "success": False,
+        "method": scenario.completion.method, "object": _object_name(trial.station, scenario),
+        "plan_failure": f"no plan within trial.plan_timeout = {scenario.trial.plan_timeout:g} s (still in the "
+                        f"{reached}); the arm was held where it stood, and nothing was executed",
+        "chosen_grasp": None, "rejected": {"count": 0, "by_reason": {}, "grasps": []}, "stages": [],
+        "planning_wall_s": round(wall_planning, 4), "simulated_motion_s": 0.0,
+    }
+
+
 def _grasps_tried(offered: list, chosen_rank: int | None) -> int:
     """How many of the offered grasps (best first) the motion planner worked on: up to and
     including the chosen one, or all when none could be planned."""
@@ -431,8 +446,10 @@ def _planning_results(trial, context):
 def _trial_files(out_dir: Path, trial, context, scenario: Scenario, result: dict, executed: bool = True) -> dict:
     from usn_drake.app.trial_plots import save_trial_figure
 
-    files = {}
+    files = {"result": "result.json"}
     estimate, selection = _planning_results(trial, context)
+    if estimate is None or selection is None:   # a plan too late (hardware): nothing more was made
+        return files
     write_atomically(out_dir / "mean.obj", estimate.mean_mesh.export(file_type="obj"))
     files["mean_mesh"] = "mean.obj"
     write_json(out_dir / "grasps.json", {

@@ -205,6 +205,9 @@ class TrialConfig:
         drop_distance: farther than this from its grasped place, it has left the hand.
         min_clearance: IK keeps the robot this far from the table and from the
             estimated shape (except where the hand is meant to touch it).
+        plan_timeout: on hardware, wall-clock seconds the completion, ranking and
+            planning may take; a plan later than that ends the trial as a failure
+            (``plan_late``), the arm held where it stood all along.
     """
 
     pregrasp_distance: float = _GRASP_DEFAULTS.pregrasp_distance
@@ -220,6 +223,7 @@ class TrialConfig:
     slip_tolerance: float = 0.03
     drop_distance: float = 0.08
     min_clearance: float = 0.005
+    plan_timeout: float = 120.0
 
 
 @dc.dataclass
@@ -503,5 +507,6 @@ def _validate_pipeline(s: Scenario, path: Path) -> None:
              f"object that left the hand has slipped first; got {t.drop_distance}")
     _in_range(path, "trial.drop_distance", t.drop_distance, t.slip_tolerance, 1.0, lo_open=True)
     _in_range(path, "trial.min_clearance", t.min_clearance, 0.0, 0.1)
+    _in_range(path, "trial.plan_timeout", t.plan_timeout, 0.0, 3600.0, lo_open=True)
     if "::" not in s.table_frame:
         _bad(path, "table_frame", f"must be 'model::frame', got {s.table_frame!r}")
