@@ -179,7 +179,7 @@ def test_a_holding_grasp_scores_high_and_a_pushing_one_low(box_object, scene):
 
     judge = GraspRollouts(box_object, scene.table_z, scene.plant_config, scene.driver, scene.trial)
     held = judge.run(HOLDING_X_WP, HOLDING_SPREAD)
-    assert held.held and held.score == 1.0 and held.max_shift < 0.01
+    assert held.held and held.score > 0.5 and held.max_shift < 0.01
     pushed = judge.run(pushing_pose(), HOLDING_SPREAD)
     assert not pushed.held and pushed.score < 0.5
     assert pushed.pushed > 0.02 > held.pushed      # the lone fingers shove the box before it drops
@@ -204,7 +204,7 @@ def test_the_motion_planner_passes_over_a_grasp_drake_drops(default_scenario, bo
     plan = planner.plan(GraspSelection(1, grasps, 2, 2), estimate, q0, 0.0)
     assert plan.ok and plan.chosen_rank == 1
     assert (0, "dropped_in_rollout") in plan.rejected
-    assert plan.grasp.rollout.tolist() == [1.0]
+    assert len(plan.grasp.rollout) == 1 and plan.grasp.rollout[0] > 0.5    # held
     assert plan.timings["rollouts_run"] == 2
     # Without a judge the first executable grasp is executed, as before.
     plain = MotionPlannerSystem(RobotPlantFactory(default_scenario), default_scenario.trial)
@@ -239,7 +239,7 @@ def test_an_estimate_is_never_rolled_out_on_the_true_object(scene, box_object, t
             assert rollouts.shapes == 1 and all(o.sdf_path.name == "object.sdf" for o in rollouts.objects)
             assert all("sample_" in str(o.sdf_path) for o in rollouts.objects)
             scores.append(rollouts.score(grasp).tolist())
-    assert scores[0] == scores[1] == scores[2] == [1.0]   # held on the sampled box, whatever the truth
+    assert scores[0] == scores[1] == scores[2] and len(scores[0]) == 1 and scores[0][0] > 0.5   # held, whatever the truth
     oracle = ShapeEstimate(1, "oracle", np.zeros((0, 3)), box_mesh())
     with pytest.raises(ValueError, match="true object"):
         RolloutJudge(scene, ranking, None).for_estimate(oracle)
@@ -430,6 +430,21 @@ def test_a_rollout_drake_cannot_finish_counts_as_a_drop(box_object, scene, monke
     assert not result.held and result.failed_stage == "simulation_failed" and result.score == 0.0
 
 
+def test_the_rollout_score_falls_with_the_shift_and_a_hold_scores_above_any_drop():
+    from usn_drake.cli import HELD_SCORE as cli_held_score
+    from usn_drake.planning.grasp_rollout import HELD_SCORE, RolloutResult, held_score
+
+    def result(shift, held):
+        return RolloutResult(held, None if held else "lift", shift, 0.0, 1.0, 1.0, slip_tolerance=0.015,
+                             drop_distance=0.08)
+
+    held = [result(s, True).score for s in (0.0, 0.003, 0.0075, 0.015)]
+    dropped = [result(s, False).score for s in (0.015, 0.04, 0.08, 0.2)]
+    assert held == pytest.approx([1.0, 0.9, 0.75, 0.5]) and dropped == pytest.approx([0.5, 0.5 * 40 / 65, 0.0, 0.0])
+    assert all(held_score(s) for s in held[:3]) and not any(held_score(s) for s in dropped)
+    assert cli_held_score == HELD_SCORE
+
+
 def test_auroc_counts_ties_half_and_needs_both_outcomes():
     from usn_drake.app.rollout_grading import auroc
 
@@ -448,4 +463,4 @@ def test_grading_scores_an_offered_grasp_and_runs_its_trial():
     (row,) = graded["rows"]
     assert row["object"] == "007_tuna_fish_can" and row["graded"]
     assert row["trial_status"] in ("success", "failure") and 0.0 <= row["rollout_score"] <= 1.0
-    assert row["rollout_held"] == (row["rollout_score"] == 1.0)
+    assert row["rollout_held"] == (row["rollout_score"] > 0.5)

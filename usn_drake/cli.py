@@ -146,6 +146,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_TRIAL_FAILED if failed else EXIT_OK
 
 
+HELD_SCORE = 0.5   # planning.grasp_rollout.HELD_SCORE (not imported: the command line starts light)
+
+
 def trial_report_lines(r: dict) -> list[str]:
     """What `run` prints about a trial's ``result.json``: the ranking, the grasp chosen and why
     better ones were not, a warning when even that one has no force closure, the verdict."""
@@ -177,8 +180,8 @@ def trial_report_lines(r: dict) -> list[str]:
         rollout = chosen.get("rollout")
         if rollout:
             lines.append(f"tried in Drake first on {len(rollout)} shape(s): rollout score {chosen['mean_rollout']:.2f}"
-                         + ("" if min(rollout) >= 1.0 else " (none tried held; the best-scoring one)"))
-        if not chosen["mean_epsilon"] > 0 and not (rollout and min(rollout) >= 1.0):
+                         + ("" if min(rollout) > HELD_SCORE else " (none tried held; the best-scoring one)"))
+        if not chosen["mean_epsilon"] > 0 and not (rollout and min(rollout) > HELD_SCORE):
             lines.append("warning: no grasp the robot can execute is in force closure on the estimated shape "
                          "(mean epsilon 0); this one is the best left and is likely to fail")
     else:

@@ -58,6 +58,7 @@ GRAVITY = 9.81
 HOLD_MARGIN = 0.5           # held: within this fraction of the trial's slip tolerance
 LOAD_STEP = 0.1             # g: a planned path's loads closer than this to the last one kept are merged
 PALM_PATH_HOLD = 0.1        # s each kept load of a planned path is held
+HELD_SCORE = 0.5            # a held rollout scores above this, any other at most this
 
 
 @dataclass(frozen=True)
@@ -82,12 +83,20 @@ class RolloutResult:
 
     @property
     def score(self) -> float:
-        """1 when held; otherwise at most 0.5, falling to 0 as the shift grows from the allowed
-        slip to the drop distance (a slip ranks above a drop)."""
+        """How firmly the shape stayed, from its largest shift alone: above ``HELD_SCORE`` when
+        held, from 1 (it never moved) down to it at the allowed slip; at most that otherwise,
+        falling to 0 as the shift grows to the drop distance (a slip ranks above a drop). Graded
+        rather than 1 for every hold: among held grasps, the ones that moved more fail the trial
+        more often (docs/FIDELITY.md)."""
         if self.held:
-            return 1.0
-        return 0.5 * float(np.clip(1.0 - (self.max_shift - self.slip_tolerance)
-                                   / max(self.drop_distance - self.slip_tolerance, 1e-9), 0.0, 1.0))
+            return 1.0 - (1.0 - HELD_SCORE) * float(np.clip(self.max_shift / max(self.slip_tolerance, 1e-9), 0.0, 1.0))
+        return HELD_SCORE * float(np.clip(1.0 - (self.max_shift - self.slip_tolerance)
+                                          / max(self.drop_distance - self.slip_tolerance, 1e-9), 0.0, 1.0))
+
+
+def held_score(score: float) -> bool:
+    """Whether a rollout score is a hold's."""
+    return score > HELD_SCORE
 
 
 class GraspRollouts:

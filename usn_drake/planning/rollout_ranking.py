@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usn_drake.planning.grasp_rollout import GraspRollouts, RolloutObject
+from usn_drake.planning.grasp_rollout import GraspRollouts, RolloutObject, held_score
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,7 @@ def order(grasps) -> list:
 
 
 def held_on_every_shape(scores: np.ndarray, shapes: int) -> bool:
-    return len(scores) == shapes and shapes > 0 and float(np.min(scores)) >= 1.0
+    return len(scores) == shapes and shapes > 0 and held_score(float(np.min(scores)))
 
 
 class ShapeRollouts:
@@ -111,7 +111,7 @@ class ShapeRollouts:
             result = self._judges[i].run(grasp.X_WP, grasp.spread, palm_path, grasp.joints)
             self.runs += 1
             scores.append(result.score)
-            if result.score < 1.0:
+            if not result.held:
                 break
         self.seconds += time.perf_counter() - t
         return np.array(scores)
