@@ -96,7 +96,7 @@ def set_test_dropout(model: torch.nn.Module, rate: float | None) -> None:
 
 
 @torch.no_grad()
-def _forward(model, grid: np.ndarray, samples: int, seed: int) -> np.ndarray:
+def network_forward(model, grid: np.ndarray, samples: int, seed: int) -> np.ndarray:
     """samples x n^3 probabilities (MC-dropout when samples > 0, else one deterministic pass)."""
     set_mc_dropout(model, samples > 0)
     x = torch.from_numpy(grid.astype(np.float32))[None, None]
@@ -135,7 +135,7 @@ def evaluate_holdout_models(data: Path, models: dict[str, tuple[torch.nn.Module,
         if meshes:
             rec["hull_mesh_jaccard"] = mesh_jaccard(visible_hull_mesh(ex.points_W), truth)
         for label, (model, n) in models.items():
-            probs = _forward(model, stored, n, seed + int(i))
+            probs = network_forward(model, stored, n, seed + int(i))
             mean = probs.mean(axis=0)
             rec[f"{label}_grid_jaccard"] = grid_jaccard(mean, target)
             if meshes:

@@ -21,7 +21,7 @@ METHODS = ("va", "sn", "usn")
 
 
 def jaccard_item(params: dict[str, Any]) -> dict[str, Any]:
-    from usn_drake.app.completion_eval import _forward, object_family, object_group
+    from usn_drake.app.completion_eval import network_forward, object_family, object_group
     from usn_drake.geometry.shape_metrics import completion_mesh, grid_jaccard, mesh_jaccard, visible_hull_mesh
 
     cfg = params["config"]
@@ -33,7 +33,7 @@ def jaccard_item(params: dict[str, Any]) -> dict[str, Any]:
     models = {"va": (network("va", cfg["va_checkpoint"]), 0), "sn": (network("usn", cfg["usn_checkpoint"]), 0),
               "usn": (network("usn", cfg["usn_checkpoint"]), cfg["samples"])}
     for label, (model, n) in models.items():
-        mean = _forward(model, ex.inputs, n, params["dropout_seed"]).mean(axis=0)
+        mean = network_forward(model, ex.inputs, n, params["dropout_seed"]).mean(axis=0)
         row[f"{label}_grid_jaccard"] = grid_jaccard(mean, ex.targets)
         row[f"{label}_mesh_jaccard"] = mesh_jaccard(completion_mesh(mean, ex.frame, ex.points_W), truth)
     return row

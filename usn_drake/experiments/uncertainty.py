@@ -23,12 +23,12 @@ PROBABILITY_BINS = np.linspace(0.0, 1.0, 11)
 
 
 def uncertainty_item(params: dict[str, Any]) -> dict[str, Any]:
-    from usn_drake.app.completion_eval import _forward, object_group
+    from usn_drake.app.completion_eval import network_forward, object_group
     from usn_drake.geometry.shape_metrics import grid_jaccard, near_shape_mask, variance_error_auroc
 
     cfg = params["config"]
     _, ex = render(params)
-    probs = _forward(network("usn", cfg["usn_checkpoint"]), ex.inputs, cfg["samples"], params["dropout_seed"])
+    probs = network_forward(network("usn", cfg["usn_checkpoint"]), ex.inputs, cfg["samples"], params["dropout_seed"])
     mean, var = probs.mean(axis=0), probs.var(axis=0)
     wrong = (mean >= 0.5) != ex.targets
     near = near_shape_mask(mean, ex.targets)

@@ -16,11 +16,10 @@ import trimesh
 from pydrake.geometry import (CollisionFilterDeclaration, Convex, GeometryInstance, GeometrySet,
                               MakePhongIllustrationProperties, ProximityProperties, SceneGraph)
 from pydrake.math import RigidTransform
-from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
-from usn_drake.station.scenario import Scenario, ScenarioError
+from usn_drake.station.scenario import Scenario
 
 PALM_FRAME = "bh_palm"
 
@@ -98,21 +97,16 @@ class RobotPlantFactory:
     """``factory(obstacle_W)`` -> the robot plant with that obstacle; the robot diagram itself is
     built once, here.
 
-    Building it (parsing the models, finalising) takes about 0.2 s in pydrake, which holds
-    Python's lock meanwhile: on hardware, done during the planning it would pause the
-    drivers' command stream (``systems.background``), so the trial builds it beforehand."""
+    Building it (parsing the models, finalising) takes about 0.2 s, so it is done once, not
+    for each plan (on hardware: once in the planning worker, ``systems.background``)."""
 
     def __init__(self, scenario: Scenario, arm_name: str = "panda"):
-        from usn_drake.station.builder import make_parser, table_top_z
+        from usn_drake.station.builder import add_directive_models, table_top_z
 
         self._made_from = (scenario, arm_name)
-
         builder = DiagramBuilder()
-        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-        try:
-            ProcessModelDirectives(ModelDirectives(directives=scenario.directives), make_parser(plant))
-        except Exception as exc:
-            raise ScenarioError(f"directives: {exc}") from None
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)   # kinematics only
+        add_directive_models(plant, scenario)
         arm = plant.GetModelInstanceByName(arm_name)
         hand = plant.GetModelInstanceByName(scenario.model_drivers[arm_name].hand_model_name)
         plant.Finalize()

@@ -115,15 +115,30 @@ def configure_barrett(plant: MultibodyPlant, instance, driver: BarrettDriver) ->
     return joints
 
 
-def _add_models(builder: DiagramBuilder, scenario: Scenario):
-    """The plant, its scene graph, and the directives' models (robot, hand, table)."""
-    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+def add_directive_models(plant: MultibodyPlant, scenario: Scenario) -> Parser:
+    """The scenario's directives' models (robot, hand, table) into ``plant``: the one place a
+    scenario's directives become models (the station, the hardware twin's plant and the motion
+    planner's robot plant all come here). Returns the parser, for more models."""
     parser = make_parser(plant)
     try:
         ProcessModelDirectives(ModelDirectives(directives=scenario.directives), parser)
     except Exception as exc:
         raise ScenarioError(f"directives: {exc}") from None
-    return plant, scene_graph, parser
+    return parser
+
+
+def add_scenario_plant(builder: DiagramBuilder, scenario: Scenario):
+    """The plant (``scenario.plant_config``), its scene graph and the directives' models."""
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    return plant, scene_graph, add_directive_models(plant, scenario)
+
+
+def directives_plant(scenario: Scenario) -> MultibodyPlant:
+    """The directives' models alone (no object), finalised: the table's height and the joints'
+    names where there is no simulated station (the hardware twin)."""
+    plant, _, _ = add_scenario_plant(DiagramBuilder(), scenario)
+    plant.Finalize()
+    return plant
 
 
 def make_parser(plant: MultibodyPlant) -> Parser:
@@ -273,7 +288,7 @@ def camera_pose_in_world(cam_name: str, cam) -> RigidTransform:
     return cam.X_PB.GetDeterministicValue() @ cam.X_BD.GetDeterministicValue()
 
 
-def _add_perception(builder: DiagramBuilder, scenario: Scenario, X_WC: dict, table_z: float,
+def add_perception(builder: DiagramBuilder, scenario: Scenario, X_WC: dict, table_z: float,
                     depth_image) -> None:
     """Depth image -> world-frame cloud -> the object's points (``object_cloud``), and the
     perception camera's pose (``camera_pose``). ``depth_image`` is the perception camera's
@@ -297,7 +312,7 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
                   meshcat: Meshcat | None = None) -> Station:
     """The simulated station, one stage per helper (Drake's hardware_sim order)."""
     builder = DiagramBuilder()
-    plant, scene_graph, parser = _add_models(builder, scenario)
+    plant, scene_graph, parser = add_scenario_plant(builder, scenario)
     model, mesh, object_body = _add_object(plant, parser, scenario, scenario_path)
     instances = _apply_prefinalize_driver_configs(plant, scenario)
     plant.Finalize()
@@ -310,7 +325,7 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
     _apply_driver_configs_sim(builder, plant, scenario, instances)
     X_WC = _apply_camera_configs(builder, plant, scene_graph, scenario, _camera_buses(builder, scenario, lcm_buses))
     sensor = builder.GetSubsystemByName(f"rgbd_sensor_{scenario.perception.camera}")
-    _add_perception(builder, scenario, X_WC, table_z, sensor.GetOutputPort("depth_image_32f"))
+    add_perception(builder, scenario, X_WC, table_z, sensor.GetOutputPort("depth_image_32f"))
 
     # Export "cheat" ports: ground truth that only a simulation has (no hardware twin).
     builder.ExportOutput(plant.get_state_output_port(), ports.SIM_ONLY_PLANT_STATE)

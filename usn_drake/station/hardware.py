@@ -56,7 +56,7 @@ from pydrake.systems.primitives import Multiplexer
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U, LcmImageArrayToImages
 
 from usn_drake.station import ports
-from usn_drake.station.builder import (Station, _add_models, _add_perception, build_station, camera_pose_in_world,
+from usn_drake.station.builder import (Station, add_perception, build_station, camera_pose_in_world, directives_plant,
                                        table_top_z)
 from usn_drake.lcmtypes import lcmt_barrett_command, lcmt_barrett_status
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
@@ -118,13 +118,6 @@ class HardwareInterface:
     camera_channels: dict[str, str] = field(default_factory=dict)
     lcm: DrakeLcmInterface | None = None
     meshcat: Meshcat | None = None
-
-
-def _robot_plant(scenario: Scenario) -> MultibodyPlant:
-    """The directives' models alone (no object), finalised: for the table height and joint names."""
-    plant, _, _ = _add_models(DiagramBuilder(), scenario)
-    plant.Finalize()
-    return plant
 
 
 class _Buses:
@@ -280,14 +273,14 @@ def build_hardware_interface(scenario: Scenario, lcm: DrakeLcmInterface | None =
     resolved = {name: (channels or {}).get(name) or default_channels(driver)
                 for name, driver in scenario.model_drivers.items()}
 
-    plant = _robot_plant(scenario)
+    plant = directives_plant(scenario)
     table_z = table_top_z(plant, scenario)
     builder = DiagramBuilder()
     buses = _Buses(builder, scenario, lcm)
     _apply_driver_configs_interface(builder, plant, scenario, buses, resolved, first_message_timeout, command_period)
     X_WC, camera_channels, depth_ports = _apply_camera_configs_interface(builder, scenario, buses,
                                                                          first_message_timeout)
-    _add_perception(builder, scenario, X_WC, table_z, depth_ports[scenario.perception.camera])
+    add_perception(builder, scenario, X_WC, table_z, depth_ports[scenario.perception.camera])
     diagram = builder.Build()
     diagram.set_name("usn_drake_hardware_interface")
     return HardwareInterface(diagram=diagram, plant=plant, scenario=scenario, table_z=table_z, X_WC=X_WC,
