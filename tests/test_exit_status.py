@@ -67,6 +67,6 @@ def test_every_user_error_kind_is_a_usn_drake_error_and_exits_2(monkeypatch, cap
     for kind in kinds:
         def fail(args, kind=kind):
             raise kind(f"{kind.__name__} at fault")
-        monkeypatch.setattr(cli, "_cmd_objects", fail)
+        monkeypatch.setattr("usn_drake.commands.objects._cmd_objects", fail)
         assert main(["objects"]) == EXIT_USER_ERROR
         assert capsys.readouterr().err == f"usn-drake: error: {kind.__name__} at fault\n"

@@ -156,13 +156,13 @@ def test_ctrl_c_inside_a_compiled_kernel_is_still_an_interrupt(monkeypatch, caps
         except KeyboardInterrupt:
             raise SystemError("CPUDispatcher(<function approach>) returned a result with an exception set")
 
-    monkeypatch.setattr(cli, "_cmd_objects", ranking_interrupted)
+    monkeypatch.setattr("usn_drake.commands.objects._cmd_objects", ranking_interrupted)
     assert cli.main(["objects"]) == 130
     assert capsys.readouterr().err.strip() == "usn-drake: interrupted"
 
     def broken(args):
         raise SystemError("a real one")
 
-    monkeypatch.setattr(cli, "_cmd_objects", broken)
+    monkeypatch.setattr("usn_drake.commands.objects._cmd_objects", broken)
     with pytest.raises(SystemError, match="a real one"):
         cli.main(["objects"])
