@@ -72,6 +72,46 @@ def test_wilcoxon_and_mcnemar_match_scipy_and_hand_counts():
     assert r.ci_low < 0.59 < r.ci_high and r.ci_high - r.ci_low == pytest.approx(0.19, abs=0.01)
 
 
+def test_power_of_paired_trials_against_the_known_value():
+    """Connor's approximation: 30 % of the pairs disagreeing, a 10-point difference needs 233
+    pairs for 80 % power at alpha 0.05 (two-sided); and 233 pairs detect those 10 points back."""
+    from usn_drake.experiments.stats import (mcnemar_detectable_difference, mcnemar_pairs_needed,
+                                             power_analysis)
+
+    # (1.959964 sqrt(0.3) + 0.841621 sqrt(0.29))^2 / 0.01, by hand
+    assert mcnemar_pairs_needed(0.3, 0.10) == pytest.approx(233.09, abs=0.01)
+    assert mcnemar_detectable_difference(233, 0.3) == pytest.approx(0.0999, abs=0.0005)
+    # 120 pairs: d = 0.1387, as (1.0735 + 0.8416 sqrt(0.3 - 0.01924))^2 / 0.01924 = 120.0
+    assert mcnemar_detectable_difference(120, 0.3) == pytest.approx(0.1387, abs=0.0005)
+    with pytest.raises(ValueError, match="difference"):
+        mcnemar_pairs_needed(0.01, 0.2)            # a difference can be no larger than the discordance allows
+    a = np.array([1, 1, 0, 1, 0, 1, 1, 0, 1, 1], bool)
+    b = np.array([1, 0, 0, 1, 1, 1, 0, 0, 1, 1], bool)
+    out = power_analysis(a, b)
+    assert out["pairs"] == 10 and out["discordant_fraction"] == pytest.approx(0.3)
+    assert out["pairs_needed_for_difference"] == 234
+
+
+def test_the_object_stratified_test_against_a_hand_computed_cmh():
+    """Two objects, each a 2 x 2 table (method x success). By hand, without continuity correction:
+    object 1 [[8, 2], [5, 5]]: E = 10 * 13 / 20 = 6.5, V = 10 * 10 * 13 * 7 / (400 * 19) = 1.19737;
+    object 2 [[6, 4], [3, 7]]: E = 10 * 9 / 20 = 4.5, V = 10 * 10 * 9 * 11 / (400 * 19) = 1.30263;
+    CMH = ((8 - 6.5) + (6 - 4.5))^2 / (1.19737 + 1.30263) = 9 / 2.5 = 3.6, p = 0.0578 (chi2, 1 dof).
+    An object where both methods always succeed says nothing and is left out."""
+    from usn_drake.experiments.stats import stratified_test
+
+    def outcomes(successes, n=10):
+        return [True] * successes + [False] * (n - successes)
+
+    a = outcomes(8) + outcomes(6) + outcomes(10)
+    b = outcomes(5) + outcomes(3) + outcomes(10)
+    strata = ["one"] * 10 + ["two"] * 10 + ["easy"] * 10
+    out = stratified_test(np.array(a), np.array(b), strata)
+    assert out["statistic"] == pytest.approx(3.6, abs=1e-9) and out["p"] == pytest.approx(0.05778, abs=1e-4)
+    assert out["strata"] == 3 and out["informative_strata"] == 2 and out["pooled_odds_ratio"] > 1
+    assert stratified_test(np.ones(4, bool), np.ones(4, bool), ["x"] * 4)["p"] is None
+
+
 def test_grasp_sim_end_to_end_resumes_and_rows_rerun_alone(tmp_path, capsys):
     from usn_drake.cli import main
     from usn_drake.experiments import grasp_sim

@@ -188,7 +188,7 @@ def trial_item(params: dict[str, Any]) -> dict[str, Any]:
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     from collections import Counter
 
-    from usn_drake.experiments.stats import mcnemar_exact, success_rate
+    from usn_drake.experiments.stats import mcnemar_exact, power_analysis, stratified_test, success_rate
 
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
     table = {}
@@ -206,9 +206,12 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     if "usn" in methods:
         for m in methods:
             if m != "usn":
-                pairs = [v for v in by_trial.values() if "usn" in v and m in v]
-                tests.append({"a": "usn", "b": m, **mcnemar_exact(np.array([p["usn"] for p in pairs], bool),
-                                                                  np.array([p[m] for p in pairs], bool))})
+                keys = [k for k, v in by_trial.items() if "usn" in v and m in v]
+                a = np.array([by_trial[k]["usn"] for k in keys], bool)
+                b = np.array([by_trial[k][m] for k in keys], bool)
+                tests.append({"a": "usn", "b": m, **mcnemar_exact(a, b),
+                              "stratified_by_object": stratified_test(a, b, [k[0] for k in keys]),
+                              "power": power_analysis(a, b)})
     objects = list(dict.fromkeys(r["object"] for r in rows))
     per_object = {o: {m: _mean(float(r["success"]) for r in rows if r["object"] == o and r["method"] == m)
                       for m in methods} for o in objects}
@@ -240,10 +243,20 @@ def write_outputs(out: Path, rows: list[dict[str, Any]], summary: dict[str, Any]
                            t[m]["mean_completion_s"], t[m]["mean_grasp_evaluation_s"], t[m]["mean_total_s"]]
                           for m in summary["methods"]], digits=2), ""]
     if summary["paired_tests"]:
-        md += ["Paired exact McNemar tests (same object, viewpoint, yaw):", "",
-               markdown_table(["test", "pairs", "usn only", "other only", "p"],
-                              [[f"usn vs {x['b']}", x["pairs"], x["a_only"], x["b_only"], x["p"]]
-                               for x in summary["paired_tests"]]), ""]
+        def detectable(x):
+            d = x["power"]["detectable_difference"]
+            return "–" if d is None else f"{d:.0%}"
+
+        md += ["Paired exact McNemar tests (same object, viewpoint, yaw), the Cochran-Mantel-Haenszel test "
+               "stratified by object, and the success-rate difference the pairs detect with 80 % power "
+               "(two-sided, alpha 0.05, at the observed discordance):", "",
+               markdown_table(["test", "pairs", "usn only", "other only", "McNemar p", "CMH p",
+                               "pooled odds ratio", "discordant", "detectable", "pairs for 10 points"],
+                              [[f"usn vs {x['b']}", x["pairs"], x["a_only"], x["b_only"], x["p"],
+                                x["stratified_by_object"]["p"], x["stratified_by_object"]["pooled_odds_ratio"],
+                                f"{x['power']['discordant_fraction']:.0%}", detectable(x),
+                                x["power"]["pairs_needed_for_difference"] or "–"]
+                               for x in summary["paired_tests"]], digits=3), ""]
     write_atomically(out / "table.md", "\n".join(md) + "\n")
     files.append("table.md")
     objs = list(summary["per_object_success"])
