@@ -25,6 +25,19 @@ class Echo:
         return a / b
 
 
+class Maker:
+    """A service whose result a later job takes back."""
+
+    made = None     # in the class: each job's service is a copy of its own in the worker
+
+    def make(self, size: int):
+        Maker.made = np.arange(size, dtype=float)
+        return Maker.made
+
+    def is_mine(self, x) -> bool:
+        return x is Maker.made
+
+
 def _wait(job, key, start, timeout=60.0):
     deadline = time.monotonic() + timeout
     while (out := job.poll(key, start))[0] is False and time.monotonic() < deadline:
@@ -54,6 +67,22 @@ def test_a_job_starts_once_runs_in_the_worker_process_and_hands_back_its_result_
     assert pid != os.getpid()                             # the work ran in another
     with pytest.raises(ZeroDivisionError):
         _wait(job, 2, lambda: ("divide", (1, 0)))
+
+
+def test_a_kept_result_goes_back_to_the_worker_as_a_reference_not_as_itself(worker):
+    """The shape estimate's way: made in the worker, looked at here, taken by the next job there
+    without being pickled back (the worker's own object arrives, not a copy)."""
+    maker = Maker()
+    made = BackgroundJob("maker", maker, worker, keep=True)
+    checker = BackgroundJob("checker", maker, worker)
+    done, ours = _wait(made, 1, lambda: ("make", (1000,)))
+    assert done and ours[-1] == 999.0
+    assert _wait(checker, 1, lambda: ("is_mine", (ours,)))[1] is True       # its reference went
+    copy = ours.copy()
+    assert _wait(checker, 2, lambda: ("is_mine", (copy,)))[1] is False      # an equal array is sent as itself
+    done, newer = _wait(made, 2, lambda: ("make", (10,)))
+    assert _wait(checker, 3, lambda: ("is_mine", (newer,)))[1] is True
+    assert _wait(checker, 4, lambda: ("is_mine", (ours,)))[1] is False      # only the newest is kept
 
 
 def test_without_a_worker_the_job_runs_in_the_caller():
@@ -132,8 +161,8 @@ def test_the_completion_in_the_worker_gives_what_it_gives_inline(worker):
 
 def _plan_in(worker, services, points_W, X_WC, q0):
     """Completion, ranking and motion plan of the default trial, through BackgroundJobs."""
-    completion, ranking, planning = (BackgroundJob(name, s, worker) for name, s in
-                                     zip(("completion", "ranking", "planning"), services))
+    completion = BackgroundJob("completion", services[0], worker, keep=True)   # as the completion system's
+    ranking, planning = BackgroundJob("ranking", services[1], worker), BackgroundJob("planning", services[2], worker)
     estimate = _wait(completion, 1, lambda: ("complete", (points_W, X_WC, 1)), 300)[1]
     selection = _wait(ranking, 1, lambda: ("select", (estimate,)), 300)[1]
     plan = _wait(planning, 1, lambda: ("plan", (selection, estimate, q0, 0.0)), 300)[1]

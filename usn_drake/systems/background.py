@@ -12,7 +12,10 @@ own (spawned, at a lower scheduling priority than the diagram's), which is sent
 each system's service object once, when the trial is built. A job's request
 and its result cross the process boundary as plain pickled data (Drake's
 configuration structs and trajectories as ``systems.pickling`` writes them);
-the diagram's systems only look whether a job is done at each check. In
+the diagram's systems only look whether a job is done at each check. A result
+the next jobs take as input (the shape estimate: 50 MB of sampled grids, whose
+pickling alone held Python's lock for 60-85 ms) stays in the worker too, and
+goes back there as a ``WorkerResult`` reference, not as itself. In
 simulation (no worker) the job runs in the event itself, so a trial's outcome
 does not depend on how fast the machine is, and the worker's job gives the
 same result, to the bit, as the inline one.
@@ -30,13 +33,26 @@ import multiprocessing
 import os
 import pickle
 from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
 from typing import Hashable
 
 import usn_drake.systems.pickling  # noqa: F401  (Drake values made picklable, in this process)
 
 WORKER_NICENESS = 10      # the worker yields the cores to the diagram and the robot's drivers
+# The modules of the results' classes, imported before the diagram starts: unpickling a result
+# would import them otherwise (1.6 s for the grasps' in a fresh process, Python's lock held).
+RESULT_MODULES = ("usn_drake.systems.records", "usn_drake.grasping.grasp", "usn_drake.planning.grasp_motion")
 
 _services: dict[str, object] = {}      # the worker process's installed services
+_results: dict = {}                    # the worker process's kept results, by WorkerResult
+
+
+@dataclass(frozen=True)
+class WorkerResult:
+    """A job's result kept in the worker: sent in its place when a later job takes it."""
+
+    job: str
+    key: Hashable
 
 
 def _start_worker() -> None:
@@ -52,8 +68,14 @@ def _install(key: str, payload: bytes) -> None:
     _services[key] = pickle.loads(payload)
 
 
-def _call(key: str, method: str, args: tuple):
-    return getattr(_services[key], method)(*args)
+def _call(key: str, method: str, args: tuple, keep: WorkerResult | None = None):
+    args = tuple(_results[a] if isinstance(a, WorkerResult) else a for a in args)
+    result = getattr(_services[key], method)(*args)
+    if keep is not None:     # only the job's newest result is kept
+        for old in [k for k in _results if k.job == keep.job]:
+            del _results[old]
+        _results[keep] = result
+    return result
 
 
 class PlanningWorker:
@@ -62,9 +84,14 @@ class PlanningWorker:
     _keys = itertools.count()
 
     def __init__(self):
+        import importlib
+
+        for module in RESULT_MODULES:
+            importlib.import_module(module)
         self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
                                          initializer=_start_worker)
         self._installs: list[Future] = []
+        self._kept: dict[int, tuple[object, WorkerResult]] = {}    # id(our copy) -> (it, its reference)
 
     def install(self, name: str, service) -> str:
         """Send ``service`` to the worker (pickled here and now, so an object that cannot cross
@@ -78,8 +105,17 @@ class PlanningWorker:
         self._installs.append(self._pool.submit(_install, key, payload))
         return key
 
-    def submit(self, key: str, method: str, args: tuple) -> Future:
-        return self._pool.submit(_call, key, method, args)
+    def submit(self, key: str, method: str, args: tuple, keep: WorkerResult | None = None) -> Future:
+        """Run ``method`` of the service ``key`` on ``args``; a result the worker kept goes as
+        its reference. ``keep``: keep this job's result there under that reference."""
+        sent = tuple(self._kept[id(a)][1] if id(a) in self._kept and self._kept[id(a)][0] is a else a for a in args)
+        return self._pool.submit(_call, key, method, sent, keep)
+
+    def kept(self, result, reference: WorkerResult) -> None:
+        """``result`` (this process's copy) is kept in the worker under ``reference``."""
+        for old in [i for i, (_, ref) in self._kept.items() if ref.job == reference.job]:
+            del self._kept[old]
+        self._kept[id(result)] = (result, reference)
 
     def close(self) -> None:
         """Stop the worker; a job still running is abandoned."""
@@ -93,10 +129,12 @@ class BackgroundJob:
     """At most one job at a time for ``service``, known by a key (e.g. the request it serves).
     Without a worker (simulation) ``poll`` runs the job in the caller, at once."""
 
-    def __init__(self, name: str, service, worker: PlanningWorker | None = None):
+    def __init__(self, name: str, service, worker: PlanningWorker | None = None, keep: bool = False):
+        """``keep``: the worker keeps each result, for later jobs that take it as input."""
         self._name = name
         self.service = service
         self._worker = worker
+        self._keep = keep
         self._service_key = None if worker is None else worker.install(name, service)
         self._key: Hashable = None
         self._future: Future | None = None
@@ -115,11 +153,15 @@ class BackgroundJob:
             return True, getattr(self.service, method)(*args)
         if self._key != key or self._future is None:
             method, args = start()
-            self._key, self._future = key, self._worker.submit(self._service_key, method, args)
+            keep = WorkerResult(self._name, key) if self._keep else None
+            self._key, self._future = key, self._worker.submit(self._service_key, method, args, keep)
         if not self._future.done():
             return False, None
         future, self._key, self._future = self._future, None, None
-        return True, future.result()
+        result = future.result()
+        if self._keep:
+            self._worker.kept(result, WorkerResult(self._name, key))
+        return True, result
 
     @property
     def running(self) -> bool:

@@ -71,7 +71,7 @@ class ShapeCompletionSystem(LeafSystem):
         complete inside the simulator's event."""
         super().__init__()
         self._service = CompletionService(completer, true_mesh_W, samples, seed)
-        self._job = BackgroundJob("completion", self._service, worker)
+        self._job = BackgroundJob("completion", self._service, worker, keep=True)   # ranking and planning take it
         self._min_points = int(min_points)
         self.method = self._service.method
         self._cloud = self.DeclareAbstractInputPort("object_cloud", AbstractValue.Make(PointCloud()))
