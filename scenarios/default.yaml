@@ -86,5 +86,6 @@ perception:
   camera: camera_left
 
 visualization:
-  publish_contacts: true
+  publish_period: 0.03125    # 32 frames a second in a saved page (Drake's default 64 doubles its size)
+  publish_contacts: true     # drawn at 1000 N a metre (station.builder.add_visualization)
   publish_proximity: false

@@ -254,3 +254,40 @@ def test_station_page_from_the_cli_is_drawn(tmp_path, caplog):
     drawn, m = scene_is_drawn(png)
     assert drawn, m
     assert m["solid_fraction"] > 10 * m["min_fraction"], m  # measured 1.26e-2 against 5e-4
+
+
+def test_sampled_shapes_are_drawn_decimated_and_the_mean_whole():
+    import trimesh
+
+    from usn_drake.app.meshcat_views import SAMPLE_DISPLAY_FACES, display_mesh
+
+    fine = trimesh.creation.icosphere(subdivisions=5, radius=0.05)       # 20,480 faces
+    coarse = display_mesh(fine)
+    assert len(fine.faces) > 4 * SAMPLE_DISPLAY_FACES and 0.8 * SAMPLE_DISPLAY_FACES <= len(coarse.faces) \
+        <= SAMPLE_DISPLAY_FACES
+    np.testing.assert_allclose(coarse.bounds, fine.bounds, atol=0.003)  # the same shape, fewer faces
+    small = trimesh.creation.box([0.1, 0.1, 0.1])
+    assert display_mesh(small) is small
+
+
+def test_the_station_draws_contact_forces_once_at_the_grasp_scale(meshcat_factory, default_scenario):
+    """Drake's own contact visualizer (10 N a metre) is replaced by one at 1000 N a metre, not
+    added beside it; without publish_contacts there is none."""
+    import copy
+    import dataclasses
+
+    from pydrake.multibody.meshcat import ContactVisualizer
+
+    from usn_drake.station.builder import CONTACT_NEWTONS_PER_METRE, build_station
+
+    from conftest import DEFAULT_SCENARIO
+
+    def contact_visualizers(scenario):
+        station = build_station(scenario, DEFAULT_SCENARIO, meshcat=meshcat_factory())
+        return [s for s in station.diagram.GetSystems() if isinstance(s, ContactVisualizer)]
+
+    assert CONTACT_NEWTONS_PER_METRE == 1000.0
+    assert len(contact_visualizers(default_scenario)) == 1
+    quiet = copy.copy(default_scenario.visualization)
+    quiet.publish_contacts = False
+    assert contact_visualizers(dataclasses.replace(default_scenario, visualization=quiet)) == []

@@ -76,9 +76,22 @@ def _set_mesh(meshcat, path: str, mesh, rgba) -> None:
     meshcat.SetTriangleMesh(path, np.asfortranarray(vertices), np.asfortranarray(faces), _rgba(rgba))
 
 
+# Faces each faint sampled shape is drawn with: at the completion's full resolution (about 19,000
+# faces) the 20 samples were half of a saved page's 20 MB, and no one can tell them apart faint.
+SAMPLE_DISPLAY_FACES = 3000
+
+
+def display_mesh(mesh, faces: int = SAMPLE_DISPLAY_FACES):
+    """``mesh`` with at most ``faces`` faces (quadric decimation), for drawing only."""
+    if len(mesh.faces) <= faces:
+        return mesh
+    return mesh.simplify_quadric_decimation(face_count=faces)
+
+
 def draw_shapes(meshcat, mean_mesh, sample_meshes, path: str = f"{PLANNING}/shapes", mean_rgba=MEAN_RGBA,
                 sample_rgba=SAMPLE_RGBA) -> list[str]:
-    """The completed mean shape (fairly opaque) and the sampled shapes (faint, one colour).
+    """The completed mean shape (fairly opaque) and the sampled shapes (faint, one colour; each
+    decimated to ``SAMPLE_DISPLAY_FACES``).
 
     Meshes (``trimesh.Trimesh``, world frame) go to ``<path>/mean`` and
     ``<path>/samples/NN``; whatever was under ``path`` before is removed first,
@@ -88,7 +101,7 @@ def draw_shapes(meshcat, mean_mesh, sample_meshes, path: str = f"{PLANNING}/shap
     paths = []
     for i, mesh in enumerate(sample_meshes):
         p = f"{path}/samples/{i:02d}"
-        _set_mesh(meshcat, p, mesh, sample_rgba)
+        _set_mesh(meshcat, p, display_mesh(mesh), sample_rgba)
         paths.append(p)
     if mean_mesh is not None:
         _set_mesh(meshcat, f"{path}/mean", mean_mesh, mean_rgba)

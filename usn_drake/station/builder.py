@@ -333,12 +333,41 @@ def build_station(scenario: Scenario, scenario_path: Path | None = None,
     builder.ExportOutput(scene_graph.get_query_output_port(), ports.SIM_ONLY_QUERY_OBJECT)
 
     if meshcat is not None:
-        ApplyVisualizationConfig(scenario.visualization, builder, lcm_buses=lcm_buses, plant=plant,
-                                 scene_graph=scene_graph, meshcat=meshcat)
+        add_visualization(builder, scenario, plant, scene_graph, meshcat, lcm_buses)
     diagram = builder.Build()
     diagram.set_name("usn_drake_station")
     return Station(diagram=diagram, plant=plant, scenario=scenario, object_model=model, object_mesh=mesh,
                    X_WO=X_WO, X_WC=X_WC, meshcat=meshcat, table_z=table_z, scene_graph=scene_graph)
+
+
+# Drake's contact arrows at its default scale (10 N a metre) run metres long at grasp forces and
+# streak across the scene; at this scale the fingers' 100 N squeeze is a 10 cm arrow. Forces under the
+# threshold (resting contacts, grazes) are not drawn.
+CONTACT_NEWTONS_PER_METRE = 1000.0
+CONTACT_NEWTON_METRES_PER_METRE = 100.0
+CONTACT_FORCE_THRESHOLD = 0.5     # N
+
+
+def add_visualization(builder: DiagramBuilder, scenario: Scenario, plant: MultibodyPlant, scene_graph, meshcat,
+                      lcm_buses=None) -> None:
+    """``scenario.visualization`` as Drake applies it, except the contact forces: drawn at a
+    scale where a grasp's forces stay beside the hand (``CONTACT_NEWTONS_PER_METRE``)."""
+    import copy
+
+    from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
+
+    config = scenario.visualization
+    without_contacts = copy.copy(config)
+    without_contacts.publish_contacts = False
+    ApplyVisualizationConfig(without_contacts, builder, lcm_buses=lcm_buses, plant=plant, scene_graph=scene_graph,
+                             meshcat=meshcat)
+    if config.publish_contacts:
+        params = ContactVisualizerParams(publish_period=max(config.publish_period, 1.0 / 32.0),
+                                         newtons_per_meter=CONTACT_NEWTONS_PER_METRE,
+                                         newton_meters_per_meter=CONTACT_NEWTON_METRES_PER_METRE,
+                                         force_threshold=CONTACT_FORCE_THRESHOLD,
+                                         moment_threshold=CONTACT_FORCE_THRESHOLD / 10.0)
+        ContactVisualizer.AddToBuilder(builder, plant, meshcat, params)
 
 
 def points_in_object_frame(station: Station, points_W: np.ndarray) -> np.ndarray:
