@@ -5,8 +5,8 @@ Importing the package first turns off NumPy's transparent-huge-page advice
 kernels whose THP ``defrag`` mode compacts memory on a fault for advised
 regions (``madvise``, the Debian and Ubuntu default), a fresh 160 MB array
 took 0.9-1.1 s to touch instead of 75 ms, which made the 20 signed-distance
-grids of Algorithm 1 4.0 s instead of 1.0 s (measured 2026-12-15, this
-project's 2-core machine). NumPy reads that switch when it is imported; if a script imported
+grids of Algorithm 1 4.0 s instead of 1.0 s (on this project's 2-core
+machine). NumPy reads that switch when it is imported; if a script imported
 NumPy first, the same setting is made through NumPy's own runtime switch instead.
 """
 

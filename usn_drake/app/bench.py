@@ -262,8 +262,8 @@ def bench_grasping(candidates: int = DEFAULT_CANDIDATES, samples: int = 20, chec
 def _algorithm1_end_to_end(completer, points_W, X_WC, samples: int, candidates: int, repeats: int = 1) -> dict:
     """Algorithm 1 from the cloud ``repeats`` times, with the kernels and the network already
     loaded (what every grasp after the first costs in a process): completion, signed distances of
-    the mean and the samples, closure on both, epsilon, volumes of the kept grasps. Target 2 s
-    (issue 10); the first call in a fresh process adds numba's start, about 0.3 s (``usn-drake
+    the mean and the samples, closure on both, epsilon, volumes of the kept grasps. Target 2 s;
+    the first call in a fresh process adds numba's start, about 0.3 s (``usn-drake
     grasp``). Reports the median run (its parts, and whether it meets the target) and every run's
     total: on a shared machine one run says little."""
     runs = sorted((_algorithm1_once(completer, points_W, X_WC, samples, candidates) for _ in range(repeats)),

@@ -19,7 +19,7 @@ import numpy as np
 from usn_drake.errors import RequestError
 from usn_drake.fileio import OutputError, ResultFolder, write_atomically, write_json, write_with
 
-# Peak memory, measured with ru_maxrss on the CPU (2026-12, usn.pt, a 3 k-point can cloud):
+# Peak memory, measured with ru_maxrss on the CPU (usn.pt, a 3 k-point can cloud):
 # `complete` 375 MB at 1 sample, 516 MB at 32 (~4.5 MB a sample, meshes made one by one);
 # `grasp` 474 MB at 1 sample and 50 candidates, 813 MB at 16 (~23 MB a sample: the 80^3
 # signed-distance volume and its gradient), 600 MB at 4 samples x 600 candidates (~25 kB a pair).

@@ -69,7 +69,7 @@ FIRST_TOUCH_EVERY = 0.01     # s: contact checks while closing, for the angles a
 PUSHED_AWAY = 0.01           # m: the object moving more than this while the fingers close is "pushed away"
 CONTACT_FORCE_MIN = 1e-3     # N: a Drake contact lighter than this is no touch
 SINK_REPORTED = 0.001        # m: a hand part this deep in the object at the planned pose is named
-# Targets of issue 10 (item 4).
+# What the planner's closure should match in Drake.
 TARGET_JOINT_ERROR_DEG = 3.0
 TARGET_LINK_AGREEMENT = 0.90
 TARGET_CLOSURE_AGREEMENT = 0.85

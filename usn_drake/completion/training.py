@@ -61,7 +61,7 @@ def learning_rate(config: TrainConfig, epoch: int, step: int, steps_per_epoch: i
     """The step's learning rate; a function of the position alone, so a resumed run continues the curve.
 
     Cosine decay over the whole run lets a long fine-tune settle instead of hovering at the
-    starting rate (the constant-rate fine-tune of issue 11 was still noisy after 4 epochs).
+    starting rate (a constant-rate fine-tune was still noisy after 4 epochs).
     """
     if config.lr_schedule == "constant":
         return config.lr

@@ -12,7 +12,7 @@ model is never seen in training, in any view.
   including the families seen only there (``procedural.HOLDOUT_FAMILIES``:
   ``spray_bottle``, ``bracket``, ``t_profile``, ``shampoo``).
 
-Adding families (issue 11) grows both lists but moves no object across the
+Adding families grows both lists but moves no object across the
 split: a name's side depends only on its family and seed.
 """
 

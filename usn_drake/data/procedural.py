@@ -7,7 +7,7 @@ real boolean union (manifold3d), so they stay watertight. Each mesh is
 re-centred on its footprint (x-y centre at the origin, bottom at z = 0).
 
 The families cover what the station meets and a compact-shape network gets
-wrong (issue 11): thin plates and flat boxes, long tubes (hollow) and sticks,
+wrong: thin plates and flat boxes, long tubes (hollow) and sticks,
 wedges, L and T profiles, cups, bowls and boxes with real walls and openings,
 mugs with handles, random unions of primitives, flattened bottles. Walls are
 at least 4 mm thick: thinner ones fall between the voxel centres of a 40^3 grid
@@ -304,7 +304,7 @@ FAMILIES: dict[str, Callable[[np.random.Generator], trimesh.Trimesh]] = {
     "box": box, "can": can, "bottle": bottle, "mug": mug, "bowl": bowl, "cone": cone,
     "ellipsoid": ellipsoid, "torus": torus, "capsule": capsule, "superquadric": superquadric,
     "hammer": hammer, "spray_bottle": spray_bottle, "bracket": bracket,
-    # Issue 11: thin, long, angular and hollow shapes (appended: see the module docstring).
+    # Thin, long, angular and hollow shapes (appended: see the module docstring).
     "plate": plate, "flat_box": flat_box, "tube": tube, "stick": stick, "wedge": wedge, "l_profile": l_profile,
     "t_profile": t_profile, "cup": cup, "open_box": open_box, "mug_round": mug_round, "union_blob": union_blob,
     "shampoo": shampoo,

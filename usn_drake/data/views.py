@@ -7,7 +7,7 @@ z, as in Drake's depth images. An optional sensor model adds depth-dependent
 axial noise and missing pixels.
 
 ``ViewAugmentation`` varies what a fixed camera model would repeat in every
-training view (issue 11): the sensor's noise level and pixel loss, a part of
+training view: the sensor's noise level and pixel loss, a part of
 the object hidden behind something nearer the camera, the camera's distance,
 elevation, aim and roll about its axis, and the object's scale. It is applied
 while rendering, not to the finished grids, because each of these changes the

@@ -4,7 +4,7 @@ Per example: the 40^3 grid Jaccard in the completion's frame, and the paper's
 mesh-level Jaccard (the completion meshed with the observed points merged in,
 against the true mesh, voxelized together at 40^3), plus the trivial baseline,
 the convex hull of the visible points. USN is the mean of its MC-dropout
-samples. The metrics are ``usn_drake.geometry.shape_metrics``'s (issue 11).
+samples. The metrics are ``usn_drake.geometry.shape_metrics``'s.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ is then inside the mesh or within half its cell's diagonal of the surface.
 
 The merge is done on the upsampled grid, not on the network's 40^3 voxels: a
 coarse voxel that holds a surface point straddles the surface, and filling it
-swells the whole visible side by up to a voxel. Measured on the issue-11
+swells the whole visible side by up to a voxel. Measured on the dataset's
 holdout models, that swelling cost the true shape's own grid 0.14 of mesh
 Jaccard (0.749 against 0.885 unmerged, 12 YCB views) and the shipped USN 0.09.
 """

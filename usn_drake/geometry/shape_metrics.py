@@ -2,7 +2,7 @@
 and how well the samples' spread flags the mean's errors.
 
 These are the numbers of the model card and of the paper's Jaccard experiment
-(issue 13 imports them): keep the names and signatures stable.
+(other experiments import them): keep the names and signatures stable.
 
 - ``grid_jaccard``: the 40^3 grid metric, in the completion's own frame.
 - ``completion_mesh``: the paper's mesh of a completion, with the observed
