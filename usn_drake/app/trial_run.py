@@ -226,7 +226,7 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
 
 def _object_pose(station, context) -> np.ndarray | None:
     """The object's pose in the world now (4 x 4); None on hardware, which has no ground truth."""
-    if getattr(station, "object_model", None) is None:
+    if not station.simulated:
         return None
     plant = station.plant
     return plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context), plant.GetBodyByName("object")).GetAsMatrix4()
@@ -262,13 +262,12 @@ def _inside(path: Path, folder: Path) -> Path | None:
 
 
 def _object_name(station, scenario: Scenario) -> str:
-    model = getattr(station, "object_model", None)   # the hardware twin has no object model
-    return model.name if model is not None else object_display_name(scenario)
+    return station.object_model.name if station.simulated else object_display_name(scenario)
 
 
 def _object_summary(station, scenario: Scenario, context) -> dict:
     """What the run knows of the object: everything in simulation, only the name on hardware."""
-    if getattr(station, "object_model", None) is None:
+    if not station.simulated:
         return {"source": scenario.object.source, "name": _object_name(station, scenario)}
     plant = station.plant
     X_WO_final = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context),

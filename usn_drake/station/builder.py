@@ -59,6 +59,7 @@ class Station:
     meshcat: Meshcat | None = None
     table_z: float = 0.0                  # world height of the table top (from scenario.table_frame)
     scene_graph: object = None
+    simulated = True                      # the ground truth (object, its pose) is known
 
     def object_mesh_in_world(self) -> trimesh.Trimesh:
         out = self.object_mesh.copy()

@@ -118,6 +118,7 @@ class HardwareInterface:
     camera_channels: dict[str, str] = field(default_factory=dict)
     lcm: DrakeLcmInterface | None = None
     meshcat: Meshcat | None = None
+    simulated = False                     # the real robot: nothing here knows the object
 
 
 class _Buses:
