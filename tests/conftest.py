@@ -6,6 +6,8 @@ from pathlib import Path
 
 import usn_drake  # noqa: F401  (first: its NumPy memory setting must precede the NumPy import)
 
+# isort: split
+
 import numpy as np
 import pytest
 import trimesh

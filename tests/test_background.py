@@ -96,10 +96,10 @@ def test_a_service_that_cannot_cross_is_refused_at_once_naming_itself(worker):
 
 
 def test_drake_configs_and_trajectories_cross_as_the_same_values():
-    import usn_drake.systems.pickling  # noqa: F401
     from pydrake.common.yaml import yaml_dump_typed
     from pydrake.trajectories import PiecewisePolynomial
 
+    import usn_drake.systems.pickling  # noqa: F401
     from usn_drake.station.scenario import load_scenario
 
     from conftest import DEFAULT_SCENARIO

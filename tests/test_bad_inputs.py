@@ -651,8 +651,9 @@ def test_quality_summary_shows_grasps_that_missed_the_mesh(workspace: Path, tmp_
     ("quality", "--show"), ("data show", "--split"), ("data show", "--index"), ("data make", "--procedural"),
     ("data make", "--views"), ("experiment jaccard", "--limit")])
 def test_options_say_what_they_do_and_their_default(command: str, option: str):
-    from usn_drake.cli import build_parser
     import argparse
+
+    from usn_drake.cli import build_parser
 
     parser = build_parser()
     for name in command.split():

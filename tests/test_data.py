@@ -3,8 +3,8 @@
 import json
 
 import numpy as np
-import trimesh
 import pytest
+import trimesh
 
 from usn_drake.data import catalog, procedural
 from usn_drake.data.dataset import DatasetError, DatasetSpec, build_dataset, jobs_for, load_split, make_example
@@ -165,8 +165,9 @@ def test_partial_view_matches_station_camera(default_scenario):
     """The fast ray-cast view agrees with Drake's VTK depth camera to a few mm."""
     from scipy.spatial import cKDTree
 
-    from conftest import DEFAULT_SCENARIO, fixed_context
     from usn_drake.station.builder import build_station
+
+    from conftest import DEFAULT_SCENARIO, fixed_context
 
     station = build_station(default_scenario, DEFAULT_SCENARIO)
     cloud = station.diagram.GetOutputPort("object_cloud").Eval(fixed_context(station)).xyzs().T
@@ -238,7 +239,7 @@ def test_new_families_did_not_change_older_ones():
     mesh = procedural.make_procedural("spray_bottle", 3)
     rng = np.random.default_rng([3, 11])  # spray_bottle is family 11
     assert list(procedural.FAMILIES).index("spray_bottle") == 11
-    r, h = rng.uniform(0.03, 0.045), rng.uniform(0.14, 0.2)
+    _r, h = rng.uniform(0.03, 0.045), rng.uniform(0.14, 0.2)  # r drawn first, as the family does
     assert mesh.bounds[1][2] == pytest.approx(h + 0.012 + 0.0175, abs=1e-7)  # manifold3d rounds to ~1e-8 m
 
 

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from conftest import DEFAULT_SCENARIO
 from usn_drake.cli import EXIT_OK, EXIT_TRIAL_FAILED, EXIT_USER_ERROR, build_parser, main
+
+from conftest import DEFAULT_SCENARIO
 
 # A top-down grasp on a 5 x 7 x 10 cm box centred at (0.55, 0): the palm on its top, spread 90 deg.
 BOX_GRASP = {"X_WP": [[1.0, 0.0, 0.0, 0.55], [0.0, -1.0, 0.0, 0.01175], [0.0, 0.0, -1.0, 0.110725],

@@ -75,8 +75,7 @@ def test_wilcoxon_and_mcnemar_match_scipy_and_hand_counts():
 def test_power_of_paired_trials_against_the_known_value():
     """Connor's approximation: 30 % of the pairs disagreeing, a 10-point difference needs 233
     pairs for 80 % power at alpha 0.05 (two-sided); and 233 pairs detect those 10 points back."""
-    from usn_drake.experiments.stats import (mcnemar_detectable_difference, mcnemar_pairs_needed,
-                                             power_analysis)
+    from usn_drake.experiments.stats import mcnemar_detectable_difference, mcnemar_pairs_needed, power_analysis
 
     # (1.959964 sqrt(0.3) + 0.841621 sqrt(0.29))^2 / 0.01, by hand
     assert mcnemar_pairs_needed(0.3, 0.10) == pytest.approx(233.09, abs=0.01)
@@ -515,9 +514,9 @@ def test_where_candidates_start_is_part_of_each_experiments_settings(tmp_path):
     """Folders made with the authors' approach points (the default, and every folder made before
     the option) keep their settings; a radial run has other settings, so the store refuses to
     resume one into the other instead of mixing them."""
-    from conftest import DEFAULT_SCENARIO
-
     from usn_drake.experiments import grasp_sim, trials
+
+    from conftest import DEFAULT_SCENARIO
 
     assert "approach_points" not in trials.TrialsConfig().as_json()
     radial = tmp_path / "radial.yaml"
@@ -533,9 +532,9 @@ def test_where_candidates_start_is_part_of_each_experiments_settings(tmp_path):
 def test_how_the_hand_closes_is_part_of_the_trials_settings(tmp_path):
     """Rows closed with the fingers timed together, or another grip, are not mixed with rows
     closed at the defaults (every folder made before the options)."""
-    from conftest import DEFAULT_SCENARIO
-
     from usn_drake.experiments import trials
+
+    from conftest import DEFAULT_SCENARIO
 
     default = trials.TrialsConfig().as_json()
     assert "finger_timing" not in default and "grip_torque" not in default

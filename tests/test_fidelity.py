@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
 from usn_drake.grasping.candidates import palm_pose
+from usn_drake.grasping.closure import LINKS, ClosureResult, close_hand
 from usn_drake.grasping.sdf import ShapeStats, sdf_from_mesh
 
 BOX = (0.06, 0.08, 0.12)

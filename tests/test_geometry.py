@@ -5,8 +5,14 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from usn_drake.geometry.grids import (CloudError, GridFrame, check_cloud, occupancy_from_points, solid_voxelize,
-                                      varley_fit)
+from usn_drake.geometry.grids import (
+    CloudError,
+    GridFrame,
+    check_cloud,
+    occupancy_from_points,
+    solid_voxelize,
+    varley_fit,
+)
 from usn_drake.geometry.jaccard import jaccard_grids, jaccard_meshes
 from usn_drake.geometry.meshing import grid_to_mesh, upsample2_linear
 

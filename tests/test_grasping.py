@@ -194,7 +194,7 @@ def test_ranking_is_by_mean_with_deterministic_ties():
 def test_probability_grid_shapes(cylinder):
     """Distances on shapes known only through a 40^3 grid (4.7 mm voxels here): right to within
     one of those voxels (measured 3.5 mm at the centre, where the staircase is worst)."""
-    from usn_drake.geometry.grids import varley_fit, solid_voxelize
+    from usn_drake.geometry.grids import solid_voxelize, varley_fit
 
     mesh, _ = cylinder
     frame = varley_fit(mesh.vertices, np.eye(3))

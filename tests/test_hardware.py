@@ -19,10 +19,15 @@ from pydrake.systems.analysis import Simulator
 from usn_drake.lcmtypes import lcmt_barrett_command, lcmt_barrett_status
 from usn_drake.station import ports
 from usn_drake.station.builder import Station, build_station
-from usn_drake.station.hardware import (COMMAND_PERIOD, DriverChannels, HardwareInterface, build_hardware_interface,
-                                        make_station)
-from usn_drake.station.scenario import ScenarioError, validate_scenario
+from usn_drake.station.hardware import (
+    COMMAND_PERIOD,
+    DriverChannels,
+    HardwareInterface,
+    build_hardware_interface,
+    make_station,
+)
 from usn_drake.station.loopback_robot import depth_in_millimetres, image_array_message
+from usn_drake.station.scenario import ScenarioError, validate_scenario
 from usn_drake.systems.barrett_lcm import BarrettStatusReceiver
 from usn_drake.systems.perception import ImageSizeCheck, ImageSizeMismatch
 

@@ -12,8 +12,12 @@ import pytest
 
 import usn_drake.lcmtypes as lcmtypes
 from usn_drake.lcmtypes import lcmt_barrett_command, lcmt_barrett_status
-from usn_drake.systems.barrett_lcm import (BarrettCommandSender, BarrettStatusReceiver, barrett_command_message,
-                                           barrett_status_message)
+from usn_drake.systems.barrett_lcm import (
+    BarrettCommandSender,
+    BarrettStatusReceiver,
+    barrett_command_message,
+    barrett_status_message,
+)
 
 TYPES_DIR = Path(lcmtypes.__file__).parent
 LCM_FILES = sorted(TYPES_DIR.glob("*.lcm"))

@@ -105,9 +105,10 @@ def test_shipped_checkpoints_complete_holdout_objects_as_published(kind, holdout
 
 @pytest.mark.slow
 def test_complete_cli_on_a_station_view(tmp_path, station_cloud):
+    import trimesh
+
     from usn_drake.cli import main
     from usn_drake.geometry.jaccard import jaccard_meshes
-    import trimesh
 
     folder, view, truth = station_cloud
     out = tmp_path / "c"

@@ -215,14 +215,13 @@ def test_an_estimate_is_never_rolled_out_on_the_true_object(scene, box_object, t
     """usn's scores come from its own sampled shapes: swapping the true object changes nothing,
     and an oracle estimate without the true object is refused."""
     from usn_drake.data.object_model import ObjectModelOptions, write_pieces_model
+    from usn_drake.geometry.grids import GridFrame
     from usn_drake.grasping.grasp import Grasp
     from usn_drake.planning.grasp_rollout import RolloutObject
     from usn_drake.planning.rollout_ranking import RolloutJudge, RolloutRanking
     from usn_drake.systems.records import ShapeEstimate
 
     # The box itself as the sampled shape: 5 mm voxels, the grid's corner 2 cm off the box's.
-    from usn_drake.geometry.grids import GridFrame
-
     lo = np.asarray(BOX_CENTRE) - np.asarray(BOX_SIZE) / 2
     frame = GridFrame(lo - [0.02, 0.02, 0.0], np.eye(3), 0.005, 40)
     grid = np.zeros((40,) * 3)

@@ -5,8 +5,14 @@ import pytest
 import trimesh
 
 from usn_drake.geometry.grids import varley_fit
-from usn_drake.geometry.shape_metrics import (completion_mesh, grid_jaccard, mesh_jaccard, near_shape_mask,
-                                              variance_error_auroc, visible_hull_mesh)
+from usn_drake.geometry.shape_metrics import (
+    completion_mesh,
+    grid_jaccard,
+    mesh_jaccard,
+    near_shape_mask,
+    variance_error_auroc,
+    visible_hull_mesh,
+)
 
 
 def test_grid_jaccard_known_answer():

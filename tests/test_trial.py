@@ -175,10 +175,10 @@ def test_grasp_placed_in_the_air_fails_as_never_grasped(default_scenario, tmp_pa
     closes on air, lifts, and the box stays on the table."""
     import dataclasses
 
+    from pydrake.common.value import AbstractValue
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantValueSource
-    from pydrake.common.value import AbstractValue
 
     from usn_drake.grasping.grasp import Grasp
     from usn_drake.planning.robot_plant import PALM_FRAME, make_robot_plant

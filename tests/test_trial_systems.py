@@ -342,8 +342,13 @@ def test_stand_off_grasps_rank_after_every_grasp_with_the_palm_on_the_object():
     import trimesh
 
     from usn_drake.grasping.planner import default_candidates
-    from usn_drake.grasping.robust import (CANDIDATE_FLOOR, RobustGraspSettings, rank_executable_grasps,
-                                           sdfs_from_mesh, standoff_travel)
+    from usn_drake.grasping.robust import (
+        CANDIDATE_FLOOR,
+        RobustGraspSettings,
+        rank_executable_grasps,
+        sdfs_from_mesh,
+        standoff_travel,
+    )
     from usn_drake.grasping.sdf import occupied_bounds
 
     cube = trimesh.creation.box(extents=(0.10, 0.10, 0.10)).apply_translation([0.55, 0.0, 0.05])
@@ -367,8 +372,13 @@ def test_only_hands_below_the_clearance_get_a_stand_off():
     from usn_drake.grasping.clearance import hand_lowest_height, open_hand_joints
     from usn_drake.grasping.closure import close_hand
     from usn_drake.grasping.planner import default_candidates
-    from usn_drake.grasping.robust import (CANDIDATE_FLOOR, STANDOFF_MARGIN, STANDOFF_MIN_DESCENT, RobustGraspSettings,
-                                           standoff_travel)
+    from usn_drake.grasping.robust import (
+        CANDIDATE_FLOOR,
+        STANDOFF_MARGIN,
+        STANDOFF_MIN_DESCENT,
+        RobustGraspSettings,
+        standoff_travel,
+    )
     from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh
 
     cube = trimesh.creation.box(extents=(0.10, 0.10, 0.10)).apply_translation([0.55, 0.0, 0.05])

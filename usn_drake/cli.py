@@ -8,8 +8,15 @@ import os
 import sys
 
 from usn_drake.commands import bench, data, evaluate, loopback, objects, run, shapes, train
-from usn_drake.commands.common import (EXIT_ERROR, EXIT_HARDWARE_FAULT, EXIT_OK, EXIT_STATUSES, EXIT_TRIAL_FAILED,
-                                       EXIT_USER_ERROR, UserError)
+from usn_drake.commands.common import (
+    EXIT_ERROR,
+    EXIT_HARDWARE_FAULT,
+    EXIT_OK,
+    EXIT_STATUSES,
+    EXIT_TRIAL_FAILED,
+    EXIT_USER_ERROR,
+    UserError,
+)
 from usn_drake.commands.run_report import HELD_SCORE, trial_report_lines
 from usn_drake.commands.shapes import friction_coefficient
 from usn_drake.errors import HardwareFault, UsnDrakeError

@@ -193,8 +193,13 @@ def bench_grasping(candidates: int = DEFAULT_CANDIDATES, samples: int = 20, chec
     from usn_drake.data import catalog
     from usn_drake.data.views import look_at, render_partial_view
     from usn_drake.grasping.closure import close_hand
-    from usn_drake.grasping.planner import (DEFAULT_TOP, default_candidates, rank_candidates, score_closures,
-                                            wrench_volumes)
+    from usn_drake.grasping.planner import (
+        DEFAULT_TOP,
+        default_candidates,
+        rank_candidates,
+        score_closures,
+        wrench_volumes,
+    )
     from usn_drake.grasping.quality import grasp_quality
     from usn_drake.grasping.sdf import occupied_bounds, sdf_from_probability_grids
 

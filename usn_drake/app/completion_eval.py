@@ -28,10 +28,23 @@ from usn_drake.completion.checkpoints import load_checkpoint
 from usn_drake.completion.networks import set_mc_dropout
 from usn_drake.completion.training import evaluate_split
 from usn_drake.data import catalog
-from usn_drake.data.dataset import (DatasetError, DatasetSpec, check_mesh_files_unchanged, jobs_for, load_split,
-                                    make_example, read_manifest)
-from usn_drake.geometry.shape_metrics import (completion_mesh, grid_jaccard, mesh_jaccard, near_shape_mask,
-                                              variance_error_auroc, visible_hull_mesh)
+from usn_drake.data.dataset import (
+    DatasetError,
+    DatasetSpec,
+    check_mesh_files_unchanged,
+    jobs_for,
+    load_split,
+    make_example,
+    read_manifest,
+)
+from usn_drake.geometry.shape_metrics import (
+    completion_mesh,
+    grid_jaccard,
+    mesh_jaccard,
+    near_shape_mask,
+    variance_error_auroc,
+    visible_hull_mesh,
+)
 
 SPLIT_ORDER = ("train", "holdout_view", "holdout_model")
 GROUPS = ("ycb", "seen_family", "unseen_family", "own_mesh")

@@ -128,10 +128,9 @@ def choose_poses(closure: ClosureResult, epsilon: np.ndarray, count: int) -> np.
 def planner_poses(mesh: trimesh.Trimesh, count: int, mu: float = 1.0) -> tuple[PlannerPoses, object]:
     """The planner's 600 candidates around ``mesh`` closed on its signed distances; ``count`` of
     those that reach it (see ``choose_poses``). Returns the poses and the signed-distance grid."""
+    from usn_drake.grasping.mesh_contacts import contacts_on_mesh
     from usn_drake.grasping.planner import default_candidates, score_closures
     from usn_drake.grasping.sdf import sdf_from_mesh
-
-    from usn_drake.grasping.mesh_contacts import contacts_on_mesh
 
     sdf = sdf_from_mesh(mesh)
     cands = default_candidates(np.asarray(mesh.bounds))
@@ -760,8 +759,8 @@ def bench_fidelity(objects: tuple[str, ...] = DEFAULT_OBJECTS, poses: int = DEFA
         raise ValueError(f"object_motion must be free or still, not {object_motion!r}")
     from usn_drake.app.machine import machine_info
     from usn_drake.data import catalog
-    from usn_drake.data.ycb_masses import published_mass
     from usn_drake.data.object_model import OBJECT_HYDROELASTIC_MODULUS, ObjectModelOptions
+    from usn_drake.data.ycb_masses import published_mass
 
     object_modulus = float(OBJECT_HYDROELASTIC_MODULUS if object_modulus is None else object_modulus)
     check_object_modulus(object_modulus)

@@ -22,10 +22,9 @@ from usn_drake.errors import GraspFileError  # noqa: F401 (re-exported)
 from usn_drake.fileio import check_output_file, write_figure, write_json
 from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS, DEFAULT_CANDIDATES, Candidates, candidate_budget
 from usn_drake.grasping.closure import close_hand
-from usn_drake.grasping.mesh_contacts import contacts_on_mesh
 from usn_drake.grasping.grasp import Grasp
-from usn_drake.grasping.planner import (DEFAULT_TOP, anneal_candidates, default_candidates, plan_grasps,
-                                        score_closures)
+from usn_drake.grasping.mesh_contacts import contacts_on_mesh
+from usn_drake.grasping.planner import DEFAULT_TOP, anneal_candidates, default_candidates, plan_grasps, score_closures
 from usn_drake.grasping.robust import sdfs_from_samples
 from usn_drake.grasping.sdf import occupied_bounds, sdf_from_mesh
 

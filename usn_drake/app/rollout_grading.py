@@ -38,7 +38,7 @@ OFFERED = 60    # the plan's best table-cleared grasps looked through for execut
 
 def auroc(scores, positives) -> float:
     """P(a positive scores above a negative) + 0.5 P(equal); NaN without both kinds."""
-    from usn_drake.geometry.shape_metrics import variance_error_auroc   # the Mann-Whitney AUROC
+    from usn_drake.geometry.shape_metrics import variance_error_auroc  # the Mann-Whitney AUROC
 
     return float(variance_error_auroc(np.asarray(scores, float), np.asarray(positives, bool)))
 
@@ -59,12 +59,12 @@ def grade_object(name: str, grasps: int = DEFAULT_GRADED_GRASPS, progress=None) 
     """Rows (one per offered grasp) for ``name`` at the default scene, with both scores and the trial."""
     from usn_drake.app.grasp_files import read_grasps
     from usn_drake.app.trial_run import run_scenario
+    from usn_drake.planning.grasp_motion import GraspMotionPlanner, MotionPlanningError
     from usn_drake.planning.grasp_rollout import GraspRollouts, RolloutObject
-    from usn_drake.planning.rollout_ranking import RolloutScene
     from usn_drake.planning.robot_plant import RobotPlantFactory
+    from usn_drake.planning.rollout_ranking import RolloutScene
     from usn_drake.station.builder import build_station
     from usn_drake.station.scenario import PandaDriver
-    from usn_drake.planning.grasp_motion import GraspMotionPlanner, MotionPlanningError
 
     t0 = time.perf_counter()
     rows = []

@@ -146,7 +146,7 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     builder = DiagramBuilder()
     builder.AddNamedSystem("station", station.diagram)
     s = station.diagram
-    c, g, t = scenario.completion, scenario.grasping, scenario.trial
+    c, t = scenario.completion, scenario.trial
     if c.method == "oracle":
         completion = ShapeCompletionSystem(true_mesh_W=station.object_mesh_in_world(), seed=scenario.random_seed,
                                            request_time=scenario.perception.settle_time,

@@ -29,9 +29,16 @@ import trimesh
 from usn_drake.app.machine import machine_info
 from usn_drake.app.plots import save_perception_figure
 from usn_drake.errors import PerceptionError
+from usn_drake.fileio import (
+    OutputError,
+    ResultFolder,
+    check_output_file,
+    check_output_folder,
+    write_atomically,
+    write_json,
+    write_with,
+)
 from usn_drake.geometry.cloud_io import ply_with_frame
-from usn_drake.fileio import (OutputError, ResultFolder, check_output_file, check_output_folder, write_atomically,
-                              write_json, write_with)
 from usn_drake.station.scenario import Scenario, object_display_name
 
 STAGES = ("perception", "completion", "grasp_selection", "motion_planning", "execution")
@@ -124,9 +131,8 @@ def run_scenario(scenario: Scenario, scenario_path: Path | None, out_dir: Path, 
                             first_message_timeout=first_message_timeout, fixed_grasps=fixed_grasps)
         diagram, station = trial.diagram, trial.station
     else:
-        from usn_drake.station.hardware import make_station
-
         from usn_drake.app.trial import build_hold_still
+        from usn_drake.station.hardware import make_station
 
         trial, station = None, make_station(scenario, scenario_path, meshcat=meshcat, hardware=hardware,
                                             **({"lcm": lcm, "first_message_timeout": first_message_timeout}

@@ -83,7 +83,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_grasping(repeats=args.repeats)
     elif args.what == "fidelity":
         from usn_drake.app.fidelity import DEFAULT_OBJECTS, DEFAULT_POSES, bench_fidelity
-
         from usn_drake.data import catalog
 
         defaults = DEFAULT_OBJECTS

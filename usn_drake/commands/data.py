@@ -60,7 +60,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _cmd_data_make(args: argparse.Namespace) -> int:
     from usn_drake.data.dataset import SPLITS, DatasetSpec, build_dataset
-
     from usn_drake.data.user_meshes import find_mesh_files
 
     if args.augment_fraction is not None and not (args.augment and 0.0 <= args.augment_fraction <= 1.0):
@@ -95,8 +94,8 @@ def _cmd_data_make(args: argparse.Namespace) -> int:
 
 
 def _cmd_data_show(args: argparse.Namespace) -> int:
-    from usn_drake.data.dataset import load_split
     from usn_drake.app.plots import save_grid_pair_figure
+    from usn_drake.data.dataset import load_split
 
     default = Path("runs", "data_show", f"{Path(args.data).resolve().name}-{args.split}-{args.index}.png")
     out = check_output_file(args.out or default, ".png")

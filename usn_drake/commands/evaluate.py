@@ -29,8 +29,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from usn_drake.completion.sampler import DEFAULT_CHECKPOINTS
     from usn_drake.app.completion_eval import evaluate_completion, table_markdown
+    from usn_drake.completion.sampler import DEFAULT_CHECKPOINTS
     from usn_drake.data.dataset import read_manifest
     from usn_drake.fileio import write_json
 

@@ -24,8 +24,7 @@ import trimesh
 
 from usn_drake.data import catalog
 from usn_drake.data.user_meshes import absolute_path, file_digest, is_mesh_object, mesh_file_problem, mesh_object_name
-from usn_drake.data.views import (CameraIntrinsics, DepthNoise, ViewAugmentation, render_partial_view,
-                                  sample_viewpoint)
+from usn_drake.data.views import CameraIntrinsics, DepthNoise, ViewAugmentation, render_partial_view, sample_viewpoint
 from usn_drake.errors import DatasetError  # noqa: F401 (re-exported)
 from usn_drake.fileio import write_json, write_with
 from usn_drake.geometry.grids import GRID_SIZE, GridFrame, occupancy_from_points, solid_voxelize, varley_fit

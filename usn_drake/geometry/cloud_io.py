@@ -24,7 +24,6 @@ import numpy as np
 
 from usn_drake.geometry.grids import CloudError, check_cloud
 
-
 MIN_CLOUD_POINTS = 50      # distinct points; as the scenario's perception.min_points default
 MIN_EXTENT = 0.005         # m: the largest side of the cloud's box; smaller is a speck, not an object
 MAX_EXTENT = 0.5           # m: the BH8-282 spans ~0.3 m open; a larger cloud is a scene or in millimetres

@@ -13,7 +13,6 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-
 # How fast the queried distance can change per metre moved: trilinear interpolation of a
 # 1-Lipschitz sampled distance is at most sqrt(3)-Lipschitz, and outside the grid the lower
 # bound "border value less the way to the border" adds 1.

@@ -8,21 +8,20 @@ start at once. Run again after editing a kernel, or let the first call do it.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import trimesh
 
-
 KERNEL_MODULES = ("closure_kernels", "distance_kernels", "wrench_space")
 
 
-def stale_kernel_modules(here: "Path | None" = None) -> list[str]:
+def stale_kernel_modules(here: Path | None = None) -> list[str]:
     """The kernel modules numba will compile on their first call in this process: no cached
     index beside the source (in ``here``, default this package), or only ones older than it (the
     source was edited since). Empty when the cache folder cannot be written (numba then caches
     elsewhere: no telling)."""
     import os
-    from pathlib import Path
 
     here = Path(here) if here is not None else Path(__file__).resolve().parent
     cache = here / "__pycache__"

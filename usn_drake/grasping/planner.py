@@ -19,8 +19,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usn_drake.grasping import wrench_space
-from usn_drake.grasping.candidates import (DEFAULT_APPROACH_POINTS, DEFAULT_CANDIDATES, Candidates,
-                                          candidates_from_params, merged, top_down_candidates, uniform_candidates)
+from usn_drake.grasping.candidates import (
+    DEFAULT_APPROACH_POINTS,
+    DEFAULT_CANDIDATES,
+    Candidates,
+    candidates_from_params,
+    merged,
+    top_down_candidates,
+    uniform_candidates,
+)
 from usn_drake.grasping.closure import CONTACT_LINK, LINKS, ClosureResult, close_hand
 from usn_drake.grasping.grasp import UNIT_TOL, Contact, Grasp
 from usn_drake.grasping.quality import CONE_EDGES, Quality, contact_wrenches, hull_quality

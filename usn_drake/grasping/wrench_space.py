@@ -485,7 +485,6 @@ def _whole_hull(W, work):
                 arg = i
         if arg < 0:
             break
-        nf_old = nf
         nf, first, ok = _add_point(W, arg, outside[arg], beyond[arg], nf, it, work, interior, scale)
         if not ok:
             return 0.0, FAILED

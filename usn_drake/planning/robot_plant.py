@@ -13,8 +13,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from pydrake.geometry import (CollisionFilterDeclaration, Convex, GeometryInstance, GeometrySet,
-                              MakePhongIllustrationProperties, ProximityProperties, SceneGraph)
+from pydrake.geometry import (
+    CollisionFilterDeclaration,
+    Convex,
+    GeometryInstance,
+    GeometrySet,
+    MakePhongIllustrationProperties,
+    ProximityProperties,
+    SceneGraph,
+)
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder

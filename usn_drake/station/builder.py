@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
@@ -31,7 +32,6 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
 from pydrake.systems.primitives import ConstantValueSource, Demultiplexer, StateInterpolatorWithDiscreteDerivative
 from pydrake.systems.sensors import ApplyCameraConfig, PixelType
-from pydrake.common.value import AbstractValue
 from pydrake.visualization import ApplyVisualizationConfig
 
 from usn_drake.data.object_model import ObjectModel, ObjectModelOptions, build_object_model

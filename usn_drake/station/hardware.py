@@ -55,13 +55,23 @@ from pydrake.systems.lcm import ApplyLcmBusConfig, LcmInterfaceSystem, LcmPublis
 from pydrake.systems.primitives import Multiplexer
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U, LcmImageArrayToImages
 
-from usn_drake.station import ports
-from usn_drake.station.builder import (Station, add_perception, build_station, camera_pose_in_world, directives_plant,
-                                       table_top_z)
 from usn_drake.lcmtypes import lcmt_barrett_command, lcmt_barrett_status
+from usn_drake.station import ports
+from usn_drake.station.builder import (
+    Station,
+    add_perception,
+    build_station,
+    camera_pose_in_world,
+    directives_plant,
+    table_top_z,
+)
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError
-from usn_drake.systems.barrett_lcm import (BARRETT_COMMAND_CHANNEL, BARRETT_STATUS_CHANNEL, BarrettCommandSender,
-                                           BarrettStatusReceiver)
+from usn_drake.systems.barrett_lcm import (
+    BARRETT_COMMAND_CHANNEL,
+    BARRETT_STATUS_CHANNEL,
+    BarrettCommandSender,
+    BarrettStatusReceiver,
+)
 from usn_drake.systems.hardware_guards import CommandLimiter, StatusWatch
 from usn_drake.systems.perception import ImageSizeCheck
 

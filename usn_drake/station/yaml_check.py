@@ -19,7 +19,6 @@ import yaml
 
 from usn_drake.errors import UsnDrakeError
 
-
 _YAML_SPECIAL_FLOATS = {".nan": "nan", ".inf": "inf", "+.inf": "inf", "-.inf": "-inf"}
 
 

@@ -56,7 +56,7 @@ class WorkerResult:
 
 
 def _start_worker() -> None:
-    import usn_drake.systems.pickling  # noqa: F401  (and in the worker)
+    import usn_drake.systems.pickling  # noqa: F401, F811  (and in the worker; deliberate, as at the top)
 
     try:
         os.nice(WORKER_NICENESS)
