@@ -291,3 +291,29 @@ def test_the_station_draws_contact_forces_once_at_the_grasp_scale(meshcat_factor
     quiet = copy.copy(default_scenario.visualization)
     quiet.publish_contacts = False
     assert contact_visualizers(dataclasses.replace(default_scenario, visualization=quiet)) == []
+
+
+def test_the_mean_shape_is_coloured_where_the_samples_disagree(meshcat_factory):
+    """Two samples agree on a box's left half and split on its right: the right half's vertices
+    are the brighter, and the mean shape is drawn with those colours."""
+    import trimesh
+
+    from usn_drake.app.meshcat_views import disagreement_colours, draw_shapes, vertex_disagreement
+    from usn_drake.geometry.grids import GridFrame
+
+    frame = GridFrame(np.zeros(3), np.eye(3), 0.01, 20)
+    a = np.zeros((20, 20, 20))
+    a[4:16, 4:16, 4:16] = 1.0
+    b = a.copy()
+    b[10:16] = 0.0                                    # the second sample has no right half
+    box = trimesh.creation.box([0.10, 0.10, 0.10]).apply_translation([0.10, 0.10, 0.10])   # inside both
+    box = box.subdivide().subdivide()
+    d = vertex_disagreement(box.vertices, np.stack([a.reshape(-1), b.reshape(-1)]), frame)
+    right, left = box.vertices[:, 0] > 0.13, box.vertices[:, 0] < 0.09
+    assert d[right].min() > 0.2 and d[left].max() < 0.05
+    colours = disagreement_colours(d)
+    assert colours.shape == (len(box.vertices), 3)
+    assert colours[right].sum(axis=1).min() > colours[left].sum(axis=1).max()
+    meshcat = meshcat_factory()
+    paths = draw_shapes(meshcat, box, [], disagreement=d)
+    assert paths == ["planning/shapes/mean"] and meshcat.HasPath("planning/shapes/mean")

@@ -88,10 +88,37 @@ def display_mesh(mesh, faces: int = SAMPLE_DISPLAY_FACES):
     return mesh.simplify_quadric_decimation(face_count=faces)
 
 
+# The sampled shapes' standard deviation of occupancy drawn brightest on the mean shape: 0.25
+# (samples split about 3:1 on whether the point is inside); 0.5 is the most two outcomes can give.
+DISAGREEMENT_BRIGHTEST = 0.25
+
+
+def vertex_disagreement(vertices_W: np.ndarray, samples: np.ndarray, frame) -> np.ndarray:
+    """(V,) how much the MC-dropout samples disagree at each vertex: the standard deviation over
+    the samples of their occupancy probability there (trilinear in each sample's grid).
+    ``samples``: S x n^3 probabilities on ``frame`` (a ``geometry.grids.GridFrame``)."""
+    from scipy.ndimage import map_coordinates
+
+    n = frame.size
+    grids = np.asarray(samples, dtype=float).reshape(-1, n, n, n)
+    coords = (frame.to_index(np.asarray(vertices_W, float)) - 0.5).T     # voxel i's centre is at i + 0.5
+    values = np.stack([map_coordinates(g, coords, order=1, mode="nearest") for g in grids])
+    return values.std(axis=0)
+
+
+def disagreement_colours(disagreement: np.ndarray, cmap: str = "magma") -> np.ndarray:
+    """RGB (V x 3): dark where the samples agree, bright where they split (``DISAGREEMENT_BRIGHTEST``)."""
+    from matplotlib import colormaps
+
+    scale = np.clip(np.asarray(disagreement, float) / DISAGREEMENT_BRIGHTEST, 0.0, 1.0)
+    return colormaps[cmap](0.15 + 0.85 * scale)[:, :3]
+
+
 def draw_shapes(meshcat, mean_mesh, sample_meshes, path: str = f"{PLANNING}/shapes", mean_rgba=MEAN_RGBA,
-                sample_rgba=SAMPLE_RGBA) -> list[str]:
+                sample_rgba=SAMPLE_RGBA, disagreement: np.ndarray | None = None) -> list[str]:
     """The completed mean shape (fairly opaque) and the sampled shapes (faint, one colour; each
-    decimated to ``SAMPLE_DISPLAY_FACES``).
+    decimated to ``SAMPLE_DISPLAY_FACES``). With ``disagreement`` (one value per mean-shape vertex,
+    ``vertex_disagreement``) the mean shape is coloured by it instead: where the samples split.
 
     Meshes (``trimesh.Trimesh``, world frame) go to ``<path>/mean`` and
     ``<path>/samples/NN``; whatever was under ``path`` before is removed first,
@@ -104,7 +131,13 @@ def draw_shapes(meshcat, mean_mesh, sample_meshes, path: str = f"{PLANNING}/shap
         _set_mesh(meshcat, p, display_mesh(mesh), sample_rgba)
         paths.append(p)
     if mean_mesh is not None:
-        _set_mesh(meshcat, f"{path}/mean", mean_mesh, mean_rgba)
+        if disagreement is None:
+            _set_mesh(meshcat, f"{path}/mean", mean_mesh, mean_rgba)
+        else:
+            meshcat.SetTriangleColorMesh(
+                f"{path}/mean", np.asfortranarray(np.asarray(mean_mesh.vertices, dtype=np.float64).T),
+                np.asfortranarray(np.asarray(mean_mesh.faces, dtype=np.int32).T),
+                np.asfortranarray(disagreement_colours(disagreement).T))
         paths.append(f"{path}/mean")
     return paths
 

@@ -433,7 +433,9 @@ def _draw_planning(meshcat, points_W, estimate, selection, plan) -> None:
 
     views.draw_cloud(meshcat, points_W)
     views.frame_camera(meshcat, np.vstack([points_W, estimate.mean_mesh.vertices]), distance=1.2)
-    views.draw_shapes(meshcat, estimate.mean_mesh, list(estimate.sample_meshes))
+    disagreement = None if estimate.samples is None else \
+        views.vertex_disagreement(estimate.mean_mesh.vertices, estimate.samples, estimate.frame)
+    views.draw_shapes(meshcat, estimate.mean_mesh, list(estimate.sample_meshes), disagreement=disagreement)
     if selection.grasps:
         X = np.stack([g.X_WP for g in selection.grasps])
         scores = np.array([g.mean_epsilon for g in selection.grasps])
