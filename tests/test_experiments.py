@@ -252,6 +252,33 @@ def test_trial_items_load_as_the_named_scenario(tmp_path):
     assert its[0][1]["samples"] == 7 and p["samples"] == 1
 
 
+def test_ten_yaws_are_the_five_and_the_five_between_them(tmp_path):
+    """``--yaws 10``: 240 paired scenes on the 12 objects; the protocol's five headings keep their
+    shipped overlays and keys, the others go in the trial's own overlay; a count that does not
+    divide 360 degrees is refused; only a non-default count enters the folder's settings."""
+    from usn_drake.experiments import trials
+    from usn_drake.experiments.store import ExperimentError
+    from usn_drake.station.scenario import SCENARIO_DIR, load_scenario
+
+    assert trials.yaw_labels(5) == trials.YAWS
+    ten = trials.yaw_labels(10)
+    assert ten[::2] == trials.YAWS and ten[1] == "yaw_036"
+    config = trials.TrialsConfig(methods=("usn", "oracle"), yaws=10)
+    its = trials.items(config)
+    assert len(its) == 12 * 2 * 10 * 2 and len({k for k, _ in its}) == len(its)
+    params = dict(its)
+    between = params["025_mug/left/yaw_036/usn"]
+    overlay = tmp_path / "o.yaml"
+    overlay.write_text(trials.trial_overlay(between))
+    overlays = trials._yaw_overlays(SCENARIO_DIR / "overlays", "yaw_036")
+    s = load_scenario(between["scenario"], SCENARIO_DIR / "overlays" / "left.yaml", *overlays, overlay)
+    assert overlays == () and (s.object.name, s.object.yaw_deg) == ("025_mug", 36.0)
+    assert "yaw_deg" not in trials.trial_overlay(params["025_mug/left/yaw_072/usn"])
+    with pytest.raises(ExperimentError, match="--yaws 7"):
+        trials.items(trials.TrialsConfig(yaws=7))
+    assert "yaws" not in trials.TrialsConfig().as_json() and config.as_json()["yaws"] == 10
+
+
 def test_trials_summary_counts_rates_and_pairs():
     from usn_drake.experiments import trials
 

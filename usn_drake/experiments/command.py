@@ -112,6 +112,9 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
     tr.add_argument("--samples", type=positive_int, default=20, help="USN samples")
     tr.add_argument("--scenario", help="base scenario (default: scenarios/default.yaml)")
     tr.add_argument("--keep-files", action="store_true", help="keep every trial's result folder under --out")
+    tr.add_argument("--yaws", type=positive_int, default=5,
+                    help="object headings per object and viewpoint, evenly spaced from 0 (default 5, the paper's; "
+                         "10 gives 240 paired scenes on the 12 objects)")
     tr.set_defaults(experiment_func=_trials)
 
     for name, helptext, func in (

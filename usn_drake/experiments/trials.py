@@ -26,7 +26,19 @@ import numpy as np
 
 from usn_drake.data import catalog
 
-YAWS = ("yaw_000", "yaw_072", "yaw_144", "yaw_216", "yaw_288")
+YAWS = ("yaw_000", "yaw_072", "yaw_144", "yaw_216", "yaw_288")   # the shipped overlays: the protocol's five
+
+
+def yaw_labels(count: int) -> tuple[str, ...]:
+    """``count`` object headings evenly spaced from 0 degrees, as ``yaw_DDD`` (whole degrees: 360
+    must divide by ``count``). Five are the shipped overlays; ten add the five between them."""
+    if count < 1 or 360 % count:
+        raise ValueError(f"--yaws {count}: 360 degrees must divide into that many whole-degree headings")
+    return tuple(f"yaw_{d:03d}" for d in range(0, 360, 360 // count))
+
+
+def yaw_degrees(label: str) -> float:
+    return float(label.split("_", 1)[1])
 VIEWS = ("left", "across")
 METHODS = ("usn", "sn", "va", "oracle")
 TIMINGS = ("completion", "grasp_evaluation", "motion_planning", "simulation", "real_time_factor", "total")
@@ -46,6 +58,7 @@ class TrialsConfig:
         samples: USN's MC-dropout samples (the paper: 20).
         scenario: base scenario file (default: scenarios/default.yaml).
         keep_files: keep every trial's result folder under --out/trials/.
+        yaws: object headings per object and viewpoint, evenly spaced (the paper: 5).
     """
 
     objects: tuple[str, ...] = catalog.YCB_HOLDOUT
@@ -53,12 +66,13 @@ class TrialsConfig:
     samples: int = 20
     scenario: str = ""
     keep_files: bool = False
+    yaws: int = len(YAWS)
 
     @staticmethod
     def from_args(args) -> "TrialsConfig":
         return TrialsConfig(objects=tuple(args.objects or catalog.YCB_HOLDOUT), methods=tuple(args.methods),
                             samples=args.samples, scenario=str(Path(args.scenario).resolve()) if args.scenario else "",
-                            keep_files=args.keep_files)
+                            keep_files=args.keep_files, yaws=args.yaws)
 
     def base(self) -> Path:
         return Path(self.scenario) if self.scenario else _scenario_dir() / "default.yaml"
@@ -70,8 +84,10 @@ class TrialsConfig:
         # authors', which every folder made before the option used).
         from usn_drake.grasping.candidates import DEFAULT_APPROACH_POINTS
 
-        d = {**{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()},
+        d = {**{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items() if k != "yaws"},
              "object_masses": OBJECT_MASSES}
+        if self.yaws != len(YAWS):   # folders made before the option have the five
+            d["yaws"] = self.yaws
         # Nor rows ranked another way (grasping.metric, fingertips_on_table, top_down other than
         # the defaults every folder made before these options used).
         scenario = self._scenario()
@@ -121,8 +137,12 @@ def items(config: TrialsConfig, out: Path | None = None) -> list[tuple[str, dict
     from usn_drake.station.scenario import load_scenario
 
     seed = load_scenario(config.base()).random_seed
+    try:
+        yaws = yaw_labels(config.yaws)
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from None
     out_items = []
-    for yaw in YAWS:
+    for yaw in yaws:
         for view in VIEWS:
             for obj in config.objects:
                 for method in config.methods:
@@ -135,9 +155,17 @@ def items(config: TrialsConfig, out: Path | None = None) -> list[tuple[str, dict
 
 
 def trial_overlay(params: dict[str, Any]) -> str:
+    """The trial's own overlay: its object, method, samples and seed, and its heading when no
+    shipped yaw overlay has it."""
+    heading = "" if params["yaw"] in YAWS else f"  yaw_deg: {yaw_degrees(params['yaw'])}\n"
     return (f"# E3 trial overlay (written by usn-drake experiment trials)\nobject:\n  name: {params['object']}\n"
-            f"completion:\n  method: {params['method']}\n  samples: {params['samples']}\n"
+            f"{heading}completion:\n  method: {params['method']}\n  samples: {params['samples']}\n"
             f"random_seed: {params['random_seed']}\n")
+
+
+def _yaw_overlays(overlays: Path, yaw: str) -> tuple[Path, ...]:
+    """The shipped overlay of a protocol heading (none for the others: the trial's overlay has it)."""
+    return (overlays / f"{yaw}.yaml",) if yaw in YAWS else ()
 
 
 # Each trial's Drake diagram outlives it: pydrake 1.51 never frees a diagram that holds a Python
@@ -162,14 +190,14 @@ def trial_item(params: dict[str, Any]) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="usn_drake_e3_") as tmp:
         overlay = Path(tmp) / "trial.yaml"
         overlay.write_text(trial_overlay(params))
-        scenario = load_scenario(params["scenario"], overlays / f"{params['view']}.yaml",
-                                 overlays / f"{params['yaw']}.yaml", overlay)
+        shipped = (overlays / f"{params['view']}.yaml", *_yaw_overlays(overlays, params["yaw"]))
+        scenario = load_scenario(params["scenario"], *shipped, overlay)
         method = params["method"]
         if method != "oracle" and method not in _COMPLETERS:
             _COMPLETERS[method] = load_completer(scenario)
         out_dir = Path(params["files_dir"]) if params.get("files_dir") else Path(tmp) / "run"
         run = run_scenario(scenario, Path(params["scenario"]), out_dir, completer=_COMPLETERS.get(method),
-                           overlays=(overlays / f"{params['view']}.yaml", overlays / f"{params['yaw']}.yaml"),
+                           overlays=shipped,
                            changes=f"the trial's own object.name {params['object']}, completion.method {method}, "
                                    f"completion.samples {params['samples']} and random_seed {params['random_seed']}")
     r = run.result
@@ -234,7 +262,7 @@ def write_outputs(out: Path, rows: list[dict[str, Any]], summary: dict[str, Any]
         return files
     t = summary["table"]
     md = ["## E3: trials in Drake (Table III)", "",
-          f"{summary['trials']} trials (objects × 2 viewpoints × 5 yaws × methods, as far as run).", "",
+          f"{summary['trials']} trials (objects × 2 viewpoints × yaws × methods, as far as run).", "",
           markdown_table(["method", "successes", "rate", "95 % CI (Wilson)", "failures by stage",
                           "completion (s)", "grasp evaluation (s)", "trial total (s)"],
                          [[m, f"{t[m]['successes']}/{t[m]['trials']}", f"{t[m]['rate']:.0%}",
