@@ -418,6 +418,22 @@ def _patient(scenario):
     return dataclasses.replace(scenario, model_drivers=drivers)
 
 
+def _robot_that_answers_once(scenario, rendered, bus: str):
+    """An in-process bus where the fake robot has published its status and the rendered scene
+    once; returns the bus and a Drake subscriber counting the arm's commands."""
+    from pydrake.systems.lcm import LcmSubscriberSystem
+
+    depth, color, _ = rendered
+    lcm = DrakeLcm(f"memq://{bus}")
+    hw = build_hardware_interface(scenario, lcm)
+    fake = FakeRobot(lcm, hw, record_commands=False)
+    commands = LcmSubscriberSystem.Make(hw.channels["panda"].command, lcmt_panda_command, lcm)
+    fake.publish_panda(Q_PANDA, V_PANDA)
+    fake.publish_barrett(Q_HAND, V_HAND)
+    fake.publish_images(depth, color, camera=scenario.perception.camera)
+    return lcm, commands
+
+
 def test_on_hardware_the_commands_keep_flowing_while_the_trial_plans(default_scenario, rendered, tmp_path):
     """Completion, ranking and motion planning take seconds: on hardware they run beside the
     diagram, which keeps stepping (and commanding the arm to hold) in real time meanwhile; the
@@ -426,19 +442,11 @@ def test_on_hardware_the_commands_keep_flowing_while_the_trial_plans(default_sce
 
     The commands are counted by Drake's LcmSubscriberSystem, not by a Python handler on the bus:
     Drake calls those from inside AdvanceTo with Python's lock released."""
-    from pydrake.systems.lcm import LcmSubscriberSystem
 
     from usn_drake.app.trial_run import run_scenario
 
-    depth, color, _ = rendered
     default_scenario = _patient(default_scenario)
-    lcm = DrakeLcm("memq://keeps_flowing")
-    hw = build_hardware_interface(default_scenario, lcm)
-    fake = FakeRobot(lcm, hw, record_commands=False)
-    commands = LcmSubscriberSystem.Make(hw.channels["panda"].command, lcmt_panda_command, lcm)
-    fake.publish_panda(Q_PANDA, V_PANDA)
-    fake.publish_barrett(Q_HAND, V_HAND)
-    fake.publish_images(depth, color, camera=default_scenario.perception.camera)
+    lcm, commands = _robot_that_answers_once(default_scenario, rendered, "keeps_flowing")
     start = time.monotonic()
     run = run_scenario(default_scenario, DEFAULT_SCENARIO, tmp_path / "run", until="planning", hardware=True, lcm=lcm)
     wall = time.monotonic() - start
@@ -458,20 +466,12 @@ def test_on_hardware_the_commands_keep_flowing_while_the_trial_plans(default_sce
 def test_a_plan_later_than_its_timeout_fails_the_trial_with_the_arm_held(default_scenario, rendered, tmp_path):
     """The watchdog: planning that takes longer than ``trial.plan_timeout`` ends the hardware trial
     as a failure (``plan_late``) with its files written; the arm was told to hold all along."""
-    from pydrake.systems.lcm import LcmSubscriberSystem
 
     from usn_drake.app.trial_run import run_scenario
 
-    depth, color, _ = rendered
     scenario = _patient(default_scenario)
     scenario = dataclasses.replace(scenario, trial=dataclasses.replace(scenario.trial, plan_timeout=0.2))
-    lcm = DrakeLcm("memq://plan_late")
-    hw = build_hardware_interface(scenario, lcm)
-    fake = FakeRobot(lcm, hw, record_commands=False)
-    commands = LcmSubscriberSystem.Make(hw.channels["panda"].command, lcmt_panda_command, lcm)
-    fake.publish_panda(Q_PANDA, V_PANDA)
-    fake.publish_barrett(Q_HAND, V_HAND)
-    fake.publish_images(depth, color, camera=scenario.perception.camera)
+    lcm, commands = _robot_that_answers_once(scenario, rendered, "plan_late")
     run = run_scenario(scenario, DEFAULT_SCENARIO, tmp_path / "run", hardware=True, lcm=lcm)
     lcm.HandleSubscriptions(0)
     result = run.result
