@@ -139,6 +139,37 @@ def test_top_down_family_faces_straight_down_over_the_footprint():
     assert len(both) == 816 and np.array_equal(both.X_WP[600:], c.X_WP)
 
 
+def test_pinch_family_closes_across_a_handle_centred_over_it():
+    """A T of a thin handle (30 cm along x at y = 0) and a head (4 x 12 cm at the far end, off to
+    one side): the
+    first 30 pinch palms face down along the handle, over its slices or the head's, their fingers
+    closing across it (palm y along world y, within the rolls), aimed at the slice's top; the next
+    30 go along the head, closing along x."""
+    from usn_drake.grasping.candidates import PINCH_ROLLS, pinch_candidates
+    from usn_drake.grasping.planner import default_candidates
+
+    rng = np.random.default_rng(0)
+    handle = rng.uniform([0.40, -0.015, 0.0], [0.70, 0.015, 0.03], size=(3000, 3))
+    head = rng.uniform([0.66, -0.03, 0.0], [0.70, 0.09, 0.035], size=(2000, 3))
+    c = pinch_candidates(np.concatenate([handle, head]))
+    assert len(c) == 60
+    assert np.allclose(c.X_WP[:, :3, 2], [0.0, 0.0, -1.0])
+    p = c.X_WP[:30, :3, 3]
+    on_handle = p[:, 0] < 0.65
+    assert on_handle.sum() >= 24                      # all but the last station fall on the handle
+    assert np.abs(p[on_handle, 1]).max() < 0.01       # centred over it, not over the bounding box
+    assert np.allclose(p[on_handle, 2], 0.03, atol=2e-3)
+    limit = np.cos(max(np.abs(PINCH_ROLLS))) - 1e-3   # the rectangle of sampled points, a few mrad off
+    assert np.abs(c.X_WP[:30, 1, 1]).min() >= limit   # palm y's share of world y: closing across
+    assert np.abs(c.X_WP[30:, 0, 1]).min() >= limit   # along the head: closing along x
+    assert (c.X_WP[30:, 0, 3] > 0.65).sum() >= 12     # the outer stations over the head alone
+    bounds = np.array([[0.40, -0.015, 0.0], [0.70, 0.12, 0.035]])
+    merged = default_candidates(bounds, 600, top_down=True, footprint=np.concatenate([handle, head]))
+    assert len(merged) == 876 and np.array_equal(merged.X_WP[816:], c.X_WP)
+    with pytest.raises(ValueError, match="occupied points"):
+        pinch_candidates(np.zeros((2, 3)))
+
+
 def test_grasp_json_keeps_the_rollout_scores():
     from usn_drake.grasping.grasp import Grasp
 
@@ -394,7 +425,7 @@ def test_finger_timing_and_grip_torque_are_checked(tmp_path):
 @pytest.mark.slow
 def test_a_flat_bar_is_lifted_in_a_trial(tmp_path):
     """A bar 3 cm tall lying on the table (16 x 4 cm, 150 g): the oracle's plan with rollouts,
-    the top-down family and the fingers timed to touch together lifts it through the whole trial
+    the top-down and pinch families and the fingers timed to touch together lifts it through the whole trial
     (reach, close, lift, return, rotate) with a palm straight down."""
     from usn_drake.app.trial_run import run_scenario
     from usn_drake.station.scenario import SCENARIO_DIR, load_scenario

@@ -69,7 +69,7 @@ def test_scenario_and_core_agree_on_every_shared_default():
     core, scenario = RobustGraspSettings(), GraspingConfig()
     shared = _shared_fields()
     assert shared == ["candidates", "metric", "mu", "top", "table_clearance", "approach_points",
-                      "fingertips_on_table", "top_down"]
+                      "fingertips_on_table", "top_down", "pinch"]
     for name in shared:
         assert getattr(scenario, name) == getattr(core, name), name
     assert TrialConfig().pregrasp_distance == core.pregrasp_distance
@@ -95,7 +95,7 @@ def test_grasping_config_keeps_its_yaml_keys():
 
     assert [f.name for f in dataclasses.fields(GraspingConfig)] == [
         "candidates", "metric", "mu", "top", "table_clearance", "approach_points", "fingertips_on_table",
-        "top_down", "rollout_grasps", "rollout_samples"]
+        "top_down", "pinch", "rollout_grasps", "rollout_samples"]
 
 
 def test_the_grasping_core_loads_without_drake_torch_or_the_station():

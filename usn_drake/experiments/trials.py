@@ -99,7 +99,7 @@ class TrialsConfig:
             extra["metric"] = g.metric
             if g.metric == "rollout":
                 extra.update(rollout_grasps=g.rollout_grasps, rollout_samples=g.rollout_samples)
-        extra.update({k: True for k in ("fingertips_on_table", "top_down") if getattr(g, k)})
+        extra.update({k: True for k in ("fingertips_on_table", "top_down", "pinch") if getattr(g, k)})
         # Nor rows closed another way (the finger timing, the grip) than the defaults.
         from usn_drake.station.scenario import BarrettDriver, TrialConfig
 

@@ -167,6 +167,58 @@ def top_down_candidates(bounds: np.ndarray, up=(0.0, 0.0, 1.0), offsets=TOP_DOWN
     return Candidates(np.stack(poses), np.asarray(spread, float))
 
 
+PINCH_STATIONS = (0.15, 0.3, 0.5, 0.7, 0.85)   # fractions of the footprint's length along an axis
+PINCH_ROLLS = (-np.pi / 6, 0.0, np.pi / 6)       # about the approach, from closing across the long axis
+PINCH_SPREADS = (0.0, np.pi / 6)                  # fingers 1 and 2 together against the thumb, or splayed
+PINCH_SLAB = 0.01                                 # m: half width of the slice a station centres on
+
+
+def pinch_candidates(points_W: np.ndarray, up=(0.0, 0.0, 1.0), stations=PINCH_STATIONS, rolls=PINCH_ROLLS,
+                     spreads=PINCH_SPREADS) -> Candidates:
+    """Palms facing straight down along each axis of the footprint, closing across it: the pinch of
+    a handle, a bar or one leg of an L. The footprint is the shape's occupied points seen from
+    above, its axes those of the smallest rectangle around it (along a hammer's handle even where
+    its head would tilt a principal axis), the long one first. The stations are fractions of the
+    footprint's length along an axis; the palm is centred over the slice of the shape there (the handle, not the bounding box's
+    middle) and aimed at the slice's top. The fingers then close across the slice from wherever the
+    stand-off leaves the palm (``robust.standoff_travel``): from high enough up, the flexing
+    fingertips reach their deepest (60 degrees) beside the object and pinch it low, over the table,
+    rising as they close. ``2 x len(stations) x len(rolls) x len(spreads)`` (60) candidates."""
+    import trimesh
+
+    pts = np.asarray(points_W, float).reshape(-1, 3)
+    if len(pts) < 3:
+        raise ValueError("a pinch needs the shape's occupied points: fewer than 3 given")
+    basis = _up_basis(up)
+    flat = pts @ basis[:, :2]                       # footprint coordinates (e1, e2)
+    height = pts @ basis[:, 2]
+    to_box, sides = trimesh.bounds.oriented_bounds_2D(flat)
+    axes = to_box[:2, :2].T                         # columns: the rectangle's axes in (e1, e2)
+    if sides[1] > sides[0]:
+        axes = axes[:, ::-1]
+    centre = flat.mean(axis=0)
+    down = -basis[:, 2]
+    poses, spread = [], []
+    for along_axis, across_axis in ((axes[:, 0], axes[:, 1]), (axes[:, 1], axes[:, 0])):
+        along, across = (flat - centre) @ along_axis, (flat - centre) @ across_axis
+        slab = max(PINCH_SLAB, 0.02 * float(np.ptp(along)))
+        x_along = basis[:, :2] @ along_axis
+        for q in stations:
+            t = along.min() + q * float(np.ptp(along))
+            near = np.abs(along - t) <= slab
+            mid = (across[near].min() + across[near].max()) / 2
+            p = basis[:, :2] @ (centre + t * along_axis + mid * across_axis) + height[near].max() * basis[:, 2]
+            for roll in rolls:
+                x = np.cos(roll) * x_along + np.sin(roll) * np.cross(down, x_along)
+                X = np.eye(4)
+                X[:3, :3] = np.stack([x, np.cross(down, x), down], axis=1)
+                X[:3, 3] = p
+                for sp in spreads:
+                    poses.append(X)
+                    spread.append(sp)
+    return Candidates(np.stack(poses), np.asarray(spread, float))
+
+
 def merged(first: Candidates, second: Candidates) -> Candidates:
     """``first``, then the candidates of ``second`` that are not in it (the same spread and a palm
     pose within ``SAME_POINT``): the two placements' grids share the directions along the box's axes."""

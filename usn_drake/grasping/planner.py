@@ -25,6 +25,7 @@ from usn_drake.grasping.candidates import (
     Candidates,
     candidates_from_params,
     merged,
+    pinch_candidates,
     top_down_candidates,
     uniform_candidates,
 )
@@ -369,14 +370,18 @@ def anneal_candidates(mean_sdf: SignedDistanceBatch, bounds: np.ndarray, chains:
 
 def default_candidates(bounds: np.ndarray, count: int = DEFAULT_CANDIDATES, min_height: float | None = None,
                        up=(0.0, 0.0, 1.0), approach_points: str = DEFAULT_APPROACH_POINTS,
-                       top_down: bool = False) -> Candidates:
+                       top_down: bool = False, footprint: np.ndarray | None = None) -> Candidates:
     """About ``count`` candidates, by one rule for every count: the ``uniform_candidates`` grid
     (4 rolls x 3 spreads a direction) whose direction count is nearest ``count / 12``, as
     elevations even from 0 to 80 degrees (one: 30) x azimuths, cut to ``count`` where it comes
     out larger. For 600 that is the paper's grid (5 elevations x 10 azimuths), bit for bit, so
     every other count is the same family.
     ``approach_points``: see ``candidates`` ("both": about ``count`` of each placement);
-    ``top_down``: followed by ``candidates.top_down_candidates`` (216 more)."""
+    ``top_down``: followed by ``candidates.top_down_candidates`` (216 more); ``footprint`` (the
+    shape's occupied points): followed by ``candidates.pinch_candidates`` of them (60 more)."""
+    if footprint is not None:
+        return merged(default_candidates(bounds, count, min_height, up, approach_points, top_down),
+                      pinch_candidates(footprint, up=up))
     if top_down:
         return merged(default_candidates(bounds, count, min_height, up, approach_points),
                       top_down_candidates(bounds, up=up))

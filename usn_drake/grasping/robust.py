@@ -52,7 +52,8 @@ class RobustGraspSettings:
     pregrasp_distance: float = 0.20
     approach_points: str = DEFAULT_APPROACH_POINTS   # see ``candidates``
     fingertips_on_table: bool = False   # the closed hand's fingertips may land on the table (``clearance``)
-    top_down: bool = False              # the top-down pinch family joins the grid (``candidates``)
+    top_down: bool = False              # the top-down family joins the grid (``candidates``)
+    pinch: bool = False                 # the pinch along the footprint's long axis joins it too
 
 
 @dataclass
@@ -157,14 +158,15 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
     """Algorithm 1 on world-frame shapes standing on a table at height ``table_z``."""
     from usn_drake.grasping.clearance import check_table_clearance
     from usn_drake.grasping.planner import default_candidates, plan_grasps
-    from usn_drake.grasping.sdf import occupied_bounds
+    from usn_drake.grasping.sdf import occupied_bounds, occupied_points
 
     timings = {}
     t = time.perf_counter()
     bounds = occupied_bounds(mean_sdf)
     cands = default_candidates(bounds, settings.candidates, min_height=table_z + CANDIDATE_FLOOR,
                                up=(0.0, 0.0, 1.0), approach_points=settings.approach_points,
-                               top_down=settings.top_down)
+                               top_down=settings.top_down,
+                               footprint=occupied_points(mean_sdf) if settings.pinch else None)
     cands.stop_travel = standoff_travel(cands, mean_sdf, table_z, settings.table_clearance, settings.mu,
                                        settings.pregrasp_distance, settings.fingertips_on_table)
     timings["candidates"] = time.perf_counter() - t

@@ -210,6 +210,15 @@ def occupied_bounds(batch: SignedDistanceBatch, shape: int = 0) -> np.ndarray:
     return np.array([pts.min(0), pts.max(0)])
 
 
+def occupied_points(batch: SignedDistanceBatch, shape: int = 0) -> np.ndarray:
+    """World positions (N x 3) of one shape's inside voxel centres."""
+    sdf = batch.volume[shape, 0].numpy()
+    idx = np.argwhere(sdf < 0)
+    if len(idx) == 0:
+        raise ValueError("the shape is empty: nothing to grasp")
+    return batch.frame.to_world(idx + 0.5)
+
+
 def _stats_from_occupancy(occupied: np.ndarray, frame: GridFrame) -> ShapeStats:
     """Centroid of the occupied voxel centres and the largest centre-to-surface distance.
 

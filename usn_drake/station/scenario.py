@@ -152,8 +152,11 @@ class GraspingConfig:
             the table and slide along it, down to 2 cm below its top in the
             kinematic closure (a flat object is out of reach otherwise); the palm,
             knuckles, proximal links and the open hand keep table_clearance.
-        top_down: the top-down pinch family (216 palms facing straight down over
-            the footprint) joins the candidate grid.
+        top_down: the top-down family (216 palms facing straight down over
+            the footprint's bounding box) joins the candidate grid.
+        pinch: the pinch family (60 palms facing straight down along the
+            footprint's two axes, centred over its slices, closing across them: a
+            handle, a bar) joins it too.
         rollout_grasps, rollout_samples: with "rollout", how many executable
             grasps are tried before the best-scoring one tried is taken, and on how
             many sampled shapes each.
@@ -177,6 +180,7 @@ class GraspingConfig:
     approach_points: str = _GRASP_DEFAULTS.approach_points
     fingertips_on_table: bool = _GRASP_DEFAULTS.fingertips_on_table
     top_down: bool = _GRASP_DEFAULTS.top_down
+    pinch: bool = _GRASP_DEFAULTS.pinch
     rollout_grasps: int = 24
     rollout_samples: int = 2
 
