@@ -10,6 +10,10 @@ then do not fight over them. An item that raises comes back as an error row
 that leaks (a Drake trial leaves its diagram behind, see ``trials``); with it,
 even one worker runs in a child process.
 
+On Ray, an item whose worker process or node dies is run again elsewhere (``RAY_RETRIES``
+times, by Ray itself); one that dies more often than that comes back as an error row, as from
+a broken pool. Each item is yielded once.
+
 Stopping a pooled run stops its workers: Ctrl+C or SIGTERM in the parent ends
 the items in progress (the store keeps every finished row; the next run redoes
 the rest), and a worker whose parent has died (even by SIGKILL) exits within a
@@ -33,6 +37,7 @@ from typing import Any, Callable, Iterator
 Params = dict[str, Any]
 WorkFn = Callable[[Params], dict[str, Any]]
 LOCAL_RAY = "local"   # --ray without an address: start a Ray head in this process
+RAY_RETRIES = 3       # Ray re-runs an item whose worker or node died this many times, then it is an error row
 
 
 @dataclass(frozen=True)
@@ -187,6 +192,7 @@ def _in_pool(fn: WorkFn, items: list[tuple[str, Params]], workers: int, threads:
 
 def _on_ray(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterator[dict[str, Any]]:
     import ray
+    from ray.exceptions import RayError
 
     started_here = False
     if not ray.is_initialized():
@@ -196,15 +202,23 @@ def _on_ray(fn: WorkFn, items: list[tuple[str, Params]], how: FanOut) -> Iterato
             ray.init(address=how.ray_address, log_to_driver=False)
         started_here = True
     try:
-        options = {"num_cpus": how.threads_per_worker}
+        # Ray runs an item again, anywhere, when its worker process or node dies (max_retries); an
+        # exception in the item is already its error row (call_item), so none is retried.
+        options = {"num_cpus": how.threads_per_worker, "max_retries": RAY_RETRIES, "retry_exceptions": False}
         if how.items_per_worker is not None:
             options["max_calls"] = how.items_per_worker
         remote = ray.remote(**options)(call_item)
-        pending = [remote.remote(fn, key, params, how.threads_per_worker) for key, params in items]
+        item_of = {remote.remote(fn, key, params, how.threads_per_worker): (key, params) for key, params in items}
+        pending = list(item_of)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
-                yield ray.get(ref)
+                try:
+                    yield ray.get(ref)
+                except RayError as exc:   # it died more often than retried (or call_item could not start)
+                    key, params = item_of[ref]
+                    reason = (str(exc).strip().splitlines() or [""])[0]
+                    yield {"key": key, "error": f"ray task failed: {type(exc).__name__}: {reason}", "params": params}
     finally:
         if started_here:
             ray.shutdown()
