@@ -296,7 +296,10 @@ def test_trials_summary_counts_rates_and_pairs():
 
 
 def test_bench_with_no_name_runs_every_benchmark(monkeypatch):
-    from usn_drake.app import bench
+    from pathlib import Path
+
+    import usn_drake.benchmarks.fidelity as fidelity
+    from usn_drake.benchmarks import BENCHMARKS, suite
 
     called = []
     for name in ("station", "data", "meshing", "completion", "grasping", "trial", "hardware"):
@@ -305,12 +308,10 @@ def test_bench_with_no_name_runs_every_benchmark(monkeypatch):
             if _n == "data":
                 raise RuntimeError("disk full")
             return {"benchmark": _n}
-        monkeypatch.setattr(bench, f"bench_{name}", fake)
-    import usn_drake.app.fidelity as fidelity
-
+        monkeypatch.setattr(suite, f"bench_{name}", fake)
     monkeypatch.setattr(fidelity, "bench_fidelity", lambda *a, **k: called.append("fidelity") or {"ok": 1})
-    doc = bench.bench_all(bench.Path("x.yaml"))
-    assert called == list(bench.BENCHMARKS) and set(doc["results"]) == set(bench.BENCHMARKS)
+    doc = suite.bench_all(Path("x.yaml"))
+    assert called == list(BENCHMARKS) and set(doc["results"]) == set(BENCHMARKS)
     assert doc["results"]["data"]["error"] == "RuntimeError: disk full"
     assert doc["versions"]["drake"] and "load_average_1m" in doc["machine"]
 
@@ -517,7 +518,7 @@ def test_one_stored_row_reruns_alone_from_the_command_line(tmp_path, capsys):
 def test_benchmarks_end_to_end_algorithm1_is_the_planner_from_the_cloud():
     """``bench grasping``'s end-to-end entry runs the real completion, signed distances and
     planner on a real view, and its parts add up to no more than its total."""
-    from usn_drake.app.bench import _algorithm1_end_to_end
+    from usn_drake.benchmarks.grasping import _algorithm1_end_to_end
     from usn_drake.completion.sampler import ShapeCompleter
     from usn_drake.data import catalog
     from usn_drake.data.views import look_at, render_partial_view

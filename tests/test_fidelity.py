@@ -41,7 +41,7 @@ FINGER_LINKS = [l for l in LINKS if l != "palm"]
 
 @pytest.fixture(scope="module")
 def box_closures():
-    from usn_drake.app.fidelity import DrakeHandJudge
+    from usn_drake.benchmarks.fidelity import DrakeHandJudge
 
     mesh = trimesh.creation.box(extents=BOX)
     sdf = sdf_from_mesh(mesh)
@@ -79,7 +79,7 @@ def test_drake_fingers_first_touch_where_the_planner_stops(box_closures, pose):
                    "box, gravity off, moves 2 cm as the two fingers squeeze it against the thumb (even with the "
                    "fingers arriving together: docs/FIDELITY.md), so the closed angles part ways")
 def test_free_box_closes_as_planned(box_closures):
-    from usn_drake.app.fidelity import DrakeHandJudge
+    from usn_drake.benchmarks.fidelity import DrakeHandJudge
 
     judge = DrakeHandJudge("fidelity_box_6x8x12", box_closures.mesh, hold=False)
     d = judge.close(box_closures.planner.X_WP[0, 0], 0.0)
@@ -92,7 +92,7 @@ def test_still_object_is_locked_while_closing_and_freed_for_the_hold_test(box_cl
     """``bench fidelity --object-motion still``: the fingers close as on the welded box, the box
     does not move until it is freed, and then the hold test's load moves it a little (a joint
     left locked would give no shift at all) without dropping it."""
-    from usn_drake.app.fidelity import DrakeHandJudge
+    from usn_drake.benchmarks.fidelity import DrakeHandJudge
 
     d = DrakeHandJudge("fidelity_box_6x8x12", box_closures.mesh, object_motion="still").close(
         box_closures.planner.X_WP[0, 0], 0.0)
@@ -106,7 +106,7 @@ def test_still_object_is_locked_while_closing_and_freed_for_the_hold_test(box_cl
 def test_hold_ladder_goes_on_while_the_grasp_holds(box_closures):
     """``--hold-loads``: the box held at 1 g is tried at 1000 g (3 kN on a 0.3 kg box), which no
     grasp holds; ``held`` and the shifts stay the first load's, as with one load."""
-    from usn_drake.app.fidelity import DrakeHandJudge
+    from usn_drake.benchmarks.fidelity import DrakeHandJudge
 
     d = DrakeHandJudge("fidelity_box_6x8x12", box_closures.mesh, object_motion="still",
                        hold_loads=(1.0, 1000.0)).close(box_closures.planner.X_WP[0, 0], 0.0)
@@ -118,7 +118,7 @@ def test_hold_ladder_goes_on_while_the_grasp_holds(box_closures):
 @pytest.mark.parametrize("loads", [(), (1.0, 1.0), (2.0, 1.0), (0.0,), (-1.0,), (float("nan"),), (1.0, float("inf")),
                                    (1.0, 1.0000001)])
 def test_bad_hold_loads_are_refused(loads):
-    from usn_drake.app.fidelity import check_hold_loads
+    from usn_drake.benchmarks.fidelity import check_hold_loads
 
     with pytest.raises(ValueError, match="hold loads"):
         check_hold_loads(loads)
@@ -127,7 +127,7 @@ def test_bad_hold_loads_are_refused(loads):
 
 def test_hold_ladder_summary_has_known_answers():
     """Four grasps, epsilon 0 to 0.3, holding at most 1, 2, 4 and 4 g of the ladder 1, 2, 4."""
-    from usn_drake.app.fidelity import DrakeClosure, hold_ladder
+    from usn_drake.benchmarks.fidelity import DrakeClosure, hold_ladder
 
     def row(eps, held):
         drake = DrakeClosure(np.zeros(6), {}, {}, [], 0.0, np.eye(4), held[1.0], held_by_load=held)
@@ -149,7 +149,7 @@ def test_hold_ladder_summary_has_known_answers():
 
 
 def test_unknown_object_motion_is_refused():
-    from usn_drake.app.fidelity import DrakeHandJudge
+    from usn_drake.benchmarks.fidelity import DrakeHandJudge
 
     with pytest.raises(ValueError, match="object_motion"):
         DrakeHandJudge("fidelity_box_6x8x12", trimesh.creation.box(extents=BOX), object_motion="stuck")
@@ -159,7 +159,7 @@ def test_planned_palm_pose_puts_no_hand_part_inside_the_box(box_closures):
     """Items 1-2: the planner's hand has the knuckles and the thumb housing (1 cm proud of the palm),
     densely sampled: at its top-down contact pose the open hand rests on the box with no part more
     than 0.5 mm inside it, and the knuckles, not the palm face, are what touch."""
-    from usn_drake.app.fidelity import penetration
+    from usn_drake.benchmarks.fidelity import penetration
     from usn_drake.grasping.closure import CONTACT_TOL
     from usn_drake.grasping.hand_spheres import CONTACT_SAG
     from usn_drake.robots.barrett import DISTAL_COUPLING_OFFSET
@@ -265,7 +265,7 @@ def test_hold_prediction_from_the_planner_contacts():
     loads as point contacts; torsional friction only adds (a pose held at one radius is held at
     every larger one); and on a can some pose without force closure holds once its contacts resist
     twists."""
-    from usn_drake.app.fidelity import TORSION_RADII, planner_holds_with_torsion, planner_poses
+    from usn_drake.benchmarks.fidelity import TORSION_RADII, planner_holds_with_torsion, planner_poses
 
     mesh = trimesh.creation.cylinder(radius=0.035, height=0.12)
     planned, _ = planner_poses(mesh, 12)
@@ -284,7 +284,7 @@ def test_soft_finger_closure_of_the_planner_contacts():
     """``bench fidelity``'s force-closure verdict with soft fingers: 0 is the planner's own
     (epsilon > 0); torsion only adds; and on a can some pose without point-contact force closure
     has it once its contacts resist twists."""
-    from usn_drake.app.fidelity import TORSION_RADII, planner_closes_with_torsion, planner_poses
+    from usn_drake.benchmarks.fidelity import TORSION_RADII, planner_closes_with_torsion, planner_poses
 
     mesh = trimesh.creation.cylinder(radius=0.035, height=0.12)
     planned, sdf = planner_poses(mesh, 12)

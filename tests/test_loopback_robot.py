@@ -39,7 +39,7 @@ def test_run_on_hardware_against_the_loopback_robot_in_another_process(default_s
     """The robot (another process) renders the simulated scene for the cameras and follows the
     commands: the interface's cloud is the simulated camera's, the arm is held where the robot
     said it was, and both drivers were commanded about every 5 ms."""
-    from usn_drake.app.bench import bench_hardware
+    from usn_drake.benchmarks.hardware import bench_hardware
 
     if not _multicast_works("udpm://239.241.129.92:20184?ttl=0"):
         pytest.skip("no UDP multicast on this machine (LCM udpm, ttl=0)")
@@ -105,7 +105,7 @@ def test_the_loopback_robot_drops_delays_falls_silent_and_reports_nan_as_asked(d
 
 
 def _hardware_trial_or_skip(faults):
-    from usn_drake.app.bench import bench_hardware
+    from usn_drake.benchmarks.hardware import bench_hardware
 
     if not _multicast_works("udpm://239.241.129.92:20185?ttl=0"):
         pytest.skip("no UDP multicast on this machine (LCM udpm, ttl=0)")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from usn_drake.app import meshcat_views as mv
-from usn_drake.app import page_check
-from usn_drake.app.page_check import PageCheckError, chromium_path, scene_is_drawn, screenshot_page
+from usn_drake.benchmarks import page_check
+from usn_drake.benchmarks.page_check import PageCheckError, chromium_path, scene_is_drawn, screenshot_page
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -180,7 +180,7 @@ def test_screenshot_errors_are_clear(tmp_path, monkeypatch):
     if chromium_path() is not None:
         with pytest.raises(PageCheckError, match="no such page"):
             screenshot_page(tmp_path / "missing.html", tmp_path / "x.png")
-    monkeypatch.setattr("usn_drake.app.page_check.chromium_path", lambda: None)
+    monkeypatch.setattr("usn_drake.benchmarks.page_check.chromium_path", lambda: None)
     (tmp_path / "p.html").write_text("<html></html>")
     with pytest.raises(PageCheckError, match="setup.sh"):
         screenshot_page(tmp_path / "p.html", tmp_path / "x.png")

@@ -200,6 +200,13 @@ def test_rollout_metric_and_its_settings_are_checked(tmp_path, default_scenario)
         overlay("grasping:\n  metric: physics\n")
     with pytest.raises(ScenarioError, match="grasping.rollout_grasps"):
         overlay("grasping:\n  metric: rollout\n  rollout_grasps: 0\n")
+    with pytest.raises(ScenarioError, match="grasping.rollout_processes"):
+        overlay("grasping:\n  metric: rollout\n  rollout_processes: 0\n")
+    from usn_drake.app.trial import rollout_judge
+    from usn_drake.station.builder import build_station
+
+    two = overlay("grasping:\n  metric: rollout\n  rollout_processes: 2\n")
+    assert rollout_judge(two, build_station(two)).ranking.processes == 2
 
 
 # --------------------------------------------------------------------------- Drake
@@ -273,6 +280,25 @@ def test_an_estimate_is_never_rolled_out_on_the_true_object(scene, box_object, t
     oracle = ShapeEstimate(1, "oracle", np.zeros((0, 3)), box_mesh())
     with pytest.raises(ValueError, match="true object"):
         RolloutJudge(scene, ranking, None).for_estimate(oracle)
+
+
+def test_shapes_rolled_out_in_processes_of_their_own_score_as_in_turn(scene, box_object, tmp_path):
+    """Each shape in a process of its own, every shape at once: the same scores, to the bit, as
+    trying them in turn, cut as that is at the first shape the grasp is not held on."""
+    from usn_drake.data.object_model import ObjectModelOptions, write_pieces_model
+    from usn_drake.grasping.grasp import Grasp
+    from usn_drake.planning.grasp_rollout import RolloutObject
+    from usn_drake.planning.rollout_ranking import ShapeRollouts
+
+    heavy = RolloutObject(write_pieces_model(tmp_path, "heavy", [box_mesh()], 40.0, ObjectModelOptions(mass=40.0)),
+                          np.eye(4))
+    grasp = Grasp(0, 0, HOLDING_X_WP, HOLDING_SPREAD, HOLDING_JOINTS, epsilon=[0.0, 0.0], volume=[0.0, 0.0])
+    for shapes, held in (([box_object, box_object], 2), ([heavy, box_object], 0)):
+        with ShapeRollouts(shapes, scene) as in_turn, ShapeRollouts(shapes, scene, processes=2) as at_once:
+            expected, got = in_turn.score(grasp), at_once.score(grasp)
+        assert np.array_equal(expected, got), (expected, got)
+        assert len(got) == max(held, 1) and (got > 0.5).sum() == held
+        assert at_once.runs == 2 and in_turn.runs == len(expected)
 
 
 def test_the_trial_gives_the_true_object_to_the_oracle_only(default_scenario):
@@ -476,7 +502,7 @@ def test_the_rollout_score_falls_with_the_shift_and_a_hold_scores_above_any_drop
 
 
 def test_auroc_counts_ties_half_and_needs_both_outcomes():
-    from usn_drake.app.rollout_grading import auroc
+    from usn_drake.benchmarks.rollout_grading import auroc
 
     assert auroc([0.9, 0.8, 0.1], [True, True, False]) == 1.0
     assert auroc([1.0, 1.0, 1.0, 0.2], [True, False, True, False]) == pytest.approx(0.75)
@@ -487,7 +513,7 @@ def test_auroc_counts_ties_half_and_needs_both_outcomes():
 def test_grading_scores_an_offered_grasp_and_runs_its_trial():
     """One offered grasp of the tuna can (low and round: the top-down family's), rolled out and
     executed in a trial of its own with the rollout overlay's closing."""
-    from usn_drake.app.rollout_grading import grade_object
+    from usn_drake.benchmarks.rollout_grading import grade_object
 
     graded = grade_object("007_tuna_fish_can", grasps=1)
     (row,) = graded["rows"]

@@ -79,9 +79,9 @@ def test_scenario_and_core_agree_on_every_shared_default():
 
 def test_scenario_declares_no_shared_default_of_its_own():
     """A literal default in the scenario's config would be a second declaration, even one that agrees."""
-    from usn_drake.station import scenario
+    from usn_drake.scene import schema
 
-    tree = ast.parse(inspect.getsource(scenario))
+    tree = ast.parse(inspect.getsource(schema))
     classes = {node.name: node for node in tree.body if isinstance(node, ast.ClassDef)}
     mine = {"GraspingConfig": set(_shared_fields()), "TrialConfig": {"pregrasp_distance"}}
     for cls, names in mine.items():
@@ -95,7 +95,7 @@ def test_grasping_config_keeps_its_yaml_keys():
 
     assert [f.name for f in dataclasses.fields(GraspingConfig)] == [
         "candidates", "metric", "mu", "top", "table_clearance", "approach_points", "fingertips_on_table",
-        "top_down", "pinch", "rollout_grasps", "rollout_samples"]
+        "top_down", "pinch", "rollout_grasps", "rollout_samples", "rollout_processes"]
 
 
 def test_the_grasping_core_loads_without_drake_torch_or_the_station():

@@ -3,10 +3,9 @@
 Every one derives from ``UsnDrakeError``: the command line reports any of them
 as one line naming the file or value at fault, with exit status 2, instead of a
 traceback. Each is raised by the module named in its docstring; the errors of
-the scenario file (``ScenarioError``), of output paths (``OutputError``) and of
-the experiments (``ExperimentError``) live beside their checks and derive from
-it too. Each also keeps its builtin kind (``ValueError``), so code that caught
-that still does.
+output paths (``OutputError``) and of the experiments (``ExperimentError``)
+live beside their checks and derive from it too. Each also keeps its builtin
+kind (``ValueError``), so code that caught that still does.
 """
 
 from __future__ import annotations
@@ -14,6 +13,11 @@ from __future__ import annotations
 
 class UsnDrakeError(Exception):
     """A mistake in a command line or an input a user gave: the message says what and where."""
+
+
+class ScenarioError(UsnDrakeError, ValueError):
+    """A user mistake in a scenario file; the message names the file and key (``station.scenario``,
+    ``station.yaml_check``, and ``scene.models`` for the directives and the table frame)."""
 
 
 class CheckpointError(UsnDrakeError, ValueError):

@@ -87,6 +87,7 @@ def rollout_judge(scenario, station, hardware: bool = False):
         true_object = RolloutObject(station.object_model.sdf_path, station.X_WO.GetAsMatrix4())
     return RolloutJudge(RolloutScene.from_scenario(scenario, station.table_z),
                         RolloutRanking(grasps=g.rollout_grasps, samples=g.rollout_samples,
+                                       processes=g.rollout_processes,
                                        density=scenario.object.density),
                         true_object)
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from usn_drake.app.kernel_cache import note_kernel_compile
 from usn_drake.arg_types import increasing_positive_floats, positive_float, positive_int
+from usn_drake.benchmarks import BENCHMARKS
 from usn_drake.commands.common import UserError, no_first_message
 from usn_drake.fileio import check_output_file
 
@@ -18,8 +19,7 @@ DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "default.
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add `bench`: one benchmark by name, or all of them."""
     bench = subparsers.add_parser("bench", help="benchmarks, printed as JSON with the machine noted")
-    bench.add_argument("what", nargs="?", choices=["station", "data", "meshing", "completion", "grasping", "trial",
-                                                   "fidelity", "hardware"],
+    bench.add_argument("what", nargs="?", choices=list(BENCHMARKS),
                        help="which benchmark (none: all of them, one JSON); hardware: `run --hardware` against "
                             "the loopback robot in another process, the arm commands' wall-clock gaps")
     bench.add_argument("--scenario", default=str(DEFAULT_SCENARIO),
@@ -56,8 +56,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from usn_drake.app import bench
-
     if args.out:
         check_output_file(args.out, ".json", inputs=[args.scenario])
     if args.what in ("station", "trial", "hardware", None):
@@ -67,70 +65,51 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what in (None, "grasping", "trial", "fidelity", "hardware"):
         note_kernel_compile()
     if args.what is None:   # every benchmark, one JSON
-        result = bench.bench_all(Path(args.scenario), repeats=args.repeats, sweep=not args.no_sweep,
-                                 fidelity_objects=tuple(o for o in (args.objects or "").split(",") if o) or None,
-                                 fidelity_poses=args.poses, workers=args.workers or 1,
-                                 progress=None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True)))
+        from usn_drake.benchmarks.suite import bench_all
+
+        result = bench_all(Path(args.scenario), repeats=args.repeats, sweep=not args.no_sweep,
+                           fidelity_objects=tuple(o for o in (args.objects or "").split(",") if o) or None,
+                           fidelity_poses=args.poses, workers=args.workers or 1,
+                           progress=None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True)))
     elif args.what == "station":
-        result = bench.bench_station(Path(args.scenario), repeats=args.repeats)
+        from usn_drake.benchmarks.station import bench_station
+
+        result = bench_station(Path(args.scenario), repeats=args.repeats)
     elif args.what == "data":
-        result = bench.bench_data()
+        from usn_drake.benchmarks.data import bench_data
+
+        result = bench_data()
     elif args.what == "meshing":
-        result = bench.bench_meshing(repeats=args.repeats)
+        from usn_drake.benchmarks.meshing import bench_meshing
+
+        result = bench_meshing(repeats=args.repeats)
     elif args.what == "completion":
-        result = bench.bench_completion(repeats=args.repeats)
+        from usn_drake.benchmarks.completion import bench_completion
+
+        result = bench_completion(repeats=args.repeats)
     elif args.what == "grasping":
-        result = bench.bench_grasping(repeats=args.repeats)
+        from usn_drake.benchmarks.grasping import bench_grasping
+
+        result = bench_grasping(repeats=args.repeats)
     elif args.what == "fidelity":
-        from usn_drake.app.fidelity import DEFAULT_OBJECTS, DEFAULT_POSES, bench_fidelity
-        from usn_drake.data import catalog
-
-        defaults = DEFAULT_OBJECTS
-        if args.against == "trials":
-            from usn_drake.app.rollout_grading import DEFAULT_GRADED_OBJECTS as defaults
-        objects = tuple(o for o in (args.objects or ",".join(defaults)).split(",") if o)
-        for name in objects:
-            try:
-                catalog.load_object(name)
-            except (KeyError, ValueError) as exc:
-                raise UserError(f"--objects: {exc}") from None
-        if args.object_modulus is not None:
-            from usn_drake.app.fidelity import check_object_modulus
-
-            try:
-                check_object_modulus(args.object_modulus)
-            except ValueError as exc:
-                raise UserError(f"--object-modulus: {exc}") from None
-        from usn_drake.app.fidelity import HOLD_LOADS, check_hold_loads
-
-        try:   # the option's type checks each load; the set as a whole is checked here, before any work
-            hold_loads = check_hold_loads(args.hold_loads or HOLD_LOADS)
-        except ValueError as exc:
-            raise UserError(f"--hold-loads: {exc}") from None
-        progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
-        if args.against == "trials":
-            from usn_drake.app.rollout_grading import DEFAULT_GRADED_GRASPS, bench_against_trials
-
-            result = bench_against_trials(objects, grasps=args.poses or DEFAULT_GRADED_GRASPS,
-                                          workers=args.workers or 1, progress=progress,
-                                          rows_file=Path(args.out).with_suffix(".rows.jsonl") if args.out else None)
-        else:
-            result = bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
-                                    progress=progress, object_motion=args.object_motion,
-                                    object_modulus=args.object_modulus, hold_loads=hold_loads)
+        result = _bench_fidelity(args)
     elif args.what == "hardware":
+        from usn_drake.benchmarks.hardware import bench_hardware_trials
+
         try:
-            result = bench.bench_hardware_trials(Path(args.scenario), trials=args.trials,
-                                                 progress=None if args.quiet else
-                                                 (lambda message: print(message, file=sys.stderr, flush=True)))
+            result = bench_hardware_trials(Path(args.scenario), trials=args.trials,
+                                           progress=None if args.quiet else
+                                           (lambda message: print(message, file=sys.stderr, flush=True)))
         except RuntimeError as exc:
             if not no_first_message(exc):
                 raise
             raise UserError(f"bench hardware: {no_first_message(exc)}; the loopback robot publishes over UDP "
                             "multicast (LCM udpm, ttl=0): does this machine allow it?") from None
     elif args.what == "trial":
-        result = bench.bench_trial(Path(args.scenario), sweep=not args.no_sweep,
-                                   out_dir=Path(args.keep) if args.keep else None)
+        from usn_drake.benchmarks.trial import bench_trial
+
+        result = bench_trial(Path(args.scenario), sweep=not args.no_sweep,
+                             out_dir=Path(args.keep) if args.keep else None)
     else:  # argparse restricts the choices
         raise UserError(f"unknown benchmark {args.what!r}")
     text = json.dumps(result, indent=2)
@@ -140,3 +119,46 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         write_atomically(args.out, text + "\n")
     return 0
+
+
+def _bench_fidelity(args: argparse.Namespace) -> dict:
+    """``bench fidelity``: the objects, modulus and loads checked before any work, then the hold
+    test on the hand alone or (``--against trials``) the grading by whole trials."""
+    from usn_drake.benchmarks.fidelity import (
+        DEFAULT_OBJECTS,
+        DEFAULT_POSES,
+        HOLD_LOADS,
+        bench_fidelity,
+        check_hold_loads,
+        check_object_modulus,
+    )
+    from usn_drake.data import catalog
+
+    defaults = DEFAULT_OBJECTS
+    if args.against == "trials":
+        from usn_drake.benchmarks.rollout_grading import DEFAULT_GRADED_OBJECTS as defaults
+    objects = tuple(o for o in (args.objects or ",".join(defaults)).split(",") if o)
+    for name in objects:
+        try:
+            catalog.load_object(name)
+        except (KeyError, ValueError) as exc:
+            raise UserError(f"--objects: {exc}") from None
+    if args.object_modulus is not None:
+        try:
+            check_object_modulus(args.object_modulus)
+        except ValueError as exc:
+            raise UserError(f"--object-modulus: {exc}") from None
+    try:   # the option's type checks each load; the set as a whole is checked here, before any work
+        hold_loads = check_hold_loads(args.hold_loads or HOLD_LOADS)
+    except ValueError as exc:
+        raise UserError(f"--hold-loads: {exc}") from None
+    progress = None if args.quiet else (lambda message: print(message, file=sys.stderr, flush=True))
+    if args.against == "trials":
+        from usn_drake.benchmarks.rollout_grading import DEFAULT_GRADED_GRASPS, bench_against_trials
+
+        return bench_against_trials(objects, grasps=args.poses or DEFAULT_GRADED_GRASPS,
+                                    workers=args.workers or 1, progress=progress,
+                                    rows_file=Path(args.out).with_suffix(".rows.jsonl") if args.out else None)
+    return bench_fidelity(objects, poses=args.poses or DEFAULT_POSES, workers=args.workers or 1,
+                          progress=progress, object_motion=args.object_motion,
+                          object_modulus=args.object_modulus, hold_loads=hold_loads)

@@ -12,5 +12,6 @@ tables, tests and figures. Small modules, one job each:
 - ``report``: CSV, markdown tables and PNG figures;
 - ``grasp_sim`` (E2, Table II), ``trials`` (E3, Table III),
   ``jaccard`` (E1, Table I), ``uncertainty`` (beyond the paper);
-- ``command``: the ``experiment`` sub-command.
+- ``command``: the ``experiment`` sub-command; ``checkpoint_args``: its
+  ``--usn`` / ``--va`` options, which the experiments' configs read too.
 """

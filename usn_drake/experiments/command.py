@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from usn_drake.arg_types import non_negative_int, positive_int, seed_value
+from usn_drake.experiments.checkpoint_args import checkpoint_options
 from usn_drake.experiments.fanout import LOCAL_RAY, FanOut
 from usn_drake.experiments.store import ExperimentError
 
@@ -57,25 +58,6 @@ def _networks(p: argparse.ArgumentParser, va: bool = True) -> None:
                                                        "(default: the shipped models/completion/usn.pt)")
     if va:
         p.add_argument("--va", metavar="CHECKPOINT", help="VA weights (default: the shipped models/completion/va.pt)")
-
-
-def checkpoint_options(args: argparse.Namespace) -> dict[str, str]:
-    """``usn_checkpoint`` / ``va_checkpoint`` settings from ``--usn`` / ``--va``, each checked to
-    be a readable checkpoint of that kind before any work starts (absolute paths, so workers and
-    a resumed run find them)."""
-    from usn_drake.completion.checkpoints import load_checkpoint
-    from usn_drake.errors import CheckpointError
-
-    out = {}
-    for kind in ("usn", "va"):
-        path = getattr(args, kind, None)
-        if path:
-            try:
-                load_checkpoint(path, expect_kind=kind)
-            except CheckpointError as exc:
-                raise ExperimentError(f"--{kind}: {exc}") from None
-            out[f"{kind}_checkpoint"] = str(Path(path).resolve())
-    return out
 
 
 def add_experiment_parser(sub) -> argparse.ArgumentParser:

@@ -42,7 +42,7 @@ class CompletionItemsConfig:
 
     @classmethod
     def from_args(cls, args):
-        from usn_drake.experiments.command import checkpoint_options
+        from usn_drake.experiments.checkpoint_args import checkpoint_options
 
         return cls(data=str(Path(args.data).resolve()) if args.data else "", per_split=args.per_split,
                    samples=args.samples, splits=tuple(args.splits), **checkpoint_options(args))

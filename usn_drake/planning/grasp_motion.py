@@ -29,7 +29,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from usn_drake.planning.hand_closing import closing_knots, contact_motors, motors_at
 from usn_drake.planning.robot_plant import RobotPlant
 from usn_drake.robots.panda import PANDA_LIMITS
-from usn_drake.station.scenario import TrialConfig
+from usn_drake.scene.schema import TrialConfig
 
 POSITION_TOLERANCE = 1e-3                 # m: IK palm position bound (the plan test allows 5 mm)
 ORIENTATION_TOLERANCE = np.deg2rad(0.5)   # rad: IK palm orientation bound (the plan test allows 2 deg)

@@ -110,8 +110,8 @@ class GraspRollouts:
         from pydrake.multibody.plant import AddMultibodyPlant
         from pydrake.systems.framework import DiagramBuilder
 
-        from usn_drake.station.builder import MODELS_DIR, configure_barrett, make_parser
-        from usn_drake.systems.drivers import BarrettMotorsToDesiredState
+        from usn_drake.scene.barrett_motors import BarrettMotorsToDesiredState
+        from usn_drake.scene.models import MODELS_DIR, configure_barrett, make_parser
 
         self.trial = trial
         self.table_z = float(table_z)

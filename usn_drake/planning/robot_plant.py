@@ -26,7 +26,8 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
-from usn_drake.station.scenario import Scenario
+from usn_drake.scene.models import add_directive_models, table_top_z
+from usn_drake.scene.schema import Scenario
 
 PALM_FRAME = "bh_palm"
 
@@ -108,8 +109,6 @@ class RobotPlantFactory:
     for each plan (on hardware: once in the planning worker, ``systems.background``)."""
 
     def __init__(self, scenario: Scenario, arm_name: str = "panda"):
-        from usn_drake.station.builder import add_directive_models, table_top_z
-
         self._made_from = (scenario, arm_name)
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)   # kinematics only

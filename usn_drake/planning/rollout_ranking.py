@@ -37,6 +37,7 @@ class RolloutRanking:
     samples: int = 2         # sampled shapes each is tried on (all of them when fewer)
     density: float = 500.0   # kg/m^3: an estimated shape's mass is its volume times this
     max_pieces: int = 8      # convex pieces of a sampled shape
+    processes: int = 1       # >1: each shape's rollouts in a process of its own, all shapes at once
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ class RolloutScene:
 
     @staticmethod
     def from_scenario(scenario, table_z: float) -> "RolloutScene":
-        from usn_drake.station.scenario import BarrettDriver
+        from usn_drake.scene.schema import BarrettDriver
 
         driver = next(d for d in scenario.model_drivers.values() if isinstance(d, BarrettDriver))
         return RolloutScene(scenario.plant_config, driver, scenario.trial, float(table_z))
@@ -85,14 +86,51 @@ def held_on_every_shape(scores: np.ndarray, shapes: int) -> bool:
     return len(scores) == shapes and shapes > 0 and held_score(float(np.min(scores)))
 
 
+_shape_judge: GraspRollouts | None = None   # in a shape's own process: its reduced plant
+
+
+def _start_shape_process(obj: RolloutObject, table_z: float, plant_config_yaml: str, driver, trial) -> None:
+    """A shape process's plant, built once (the plant config crosses as its YAML: Drake's structs
+    do not pickle)."""
+    global _shape_judge
+    from pydrake.common.yaml import yaml_load_typed
+    from pydrake.multibody.plant import MultibodyPlantConfig
+
+    config = yaml_load_typed(schema=MultibodyPlantConfig, data=plant_config_yaml)
+    _shape_judge = GraspRollouts(obj, table_z, config, driver, trial)
+
+
+def _run_in_shape_process(X_WP, spread, palm_path, joints):
+    return _shape_judge.run(X_WP, spread, palm_path, joints)
+
+
 class ShapeRollouts:
     """The rollouts of one shape estimate: one reduced plant per shape, built when first needed.
-    Use as a context manager: the sampled shapes' model files live until it closes."""
+    Use as a context manager: the sampled shapes' model files live until it closes.
 
-    def __init__(self, objects: list[RolloutObject], scene: RolloutScene, folder: Path | None = None):
+    With ``processes`` > 1 each shape has a process of its own (started at once, so that its
+    plant is built while the arm's plan is worked out) and a grasp is tried on every shape at the
+    same time; the scores are those of trying the shapes in turn, which stops at the first shape
+    the grasp is not held on (the rollouts are deterministic)."""
+
+    def __init__(self, objects: list[RolloutObject], scene: RolloutScene, folder: Path | None = None,
+                 processes: int = 1):
         self.objects, self.scene, self._folder = list(objects), scene, folder
         self._judges: list[GraspRollouts | None] = [None] * len(self.objects)
         self.runs, self.seconds = 0, 0.0
+        self._pools = self._start_processes() if processes > 1 and len(self.objects) > 1 else None
+
+    def _start_processes(self) -> list:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        from pydrake.common.yaml import yaml_dump_typed
+
+        s = self.scene
+        config = yaml_dump_typed(s.plant_config)
+        context = multiprocessing.get_context("spawn")   # a fresh interpreter: no forked Drake state
+        return [ProcessPoolExecutor(1, mp_context=context, initializer=_start_shape_process,
+                                    initargs=(obj, s.table_z, config, s.driver, s.trial)) for obj in self.objects]
 
     @property
     def shapes(self) -> int:
@@ -103,13 +141,23 @@ class ShapeRollouts:
         on (the grasp cannot be held on every shape then; the rest would not change its place).
         ``palm_path``: the planned motion's palm orientations (``GraspRollouts.run``)."""
         t = time.perf_counter()
+        if self._pools is not None:
+            futures = [pool.submit(_run_in_shape_process, grasp.X_WP, grasp.spread, palm_path, grasp.joints)
+                       for pool in self._pools]
+            results = [f.result() for f in futures]
+            self.runs += len(results)
+        else:
+            results = []
+            for i, obj in enumerate(self.objects):
+                if self._judges[i] is None:
+                    s = self.scene
+                    self._judges[i] = GraspRollouts(obj, s.table_z, s.plant_config, s.driver, s.trial)
+                results.append(self._judges[i].run(grasp.X_WP, grasp.spread, palm_path, grasp.joints))
+                self.runs += 1
+                if not results[-1].held:
+                    break
         scores = []
-        for i, obj in enumerate(self.objects):
-            if self._judges[i] is None:
-                s = self.scene
-                self._judges[i] = GraspRollouts(obj, s.table_z, s.plant_config, s.driver, s.trial)
-            result = self._judges[i].run(grasp.X_WP, grasp.spread, palm_path, grasp.joints)
-            self.runs += 1
+        for result in results:
             scores.append(result.score)
             if not result.held:
                 break
@@ -118,6 +166,9 @@ class ShapeRollouts:
 
     def close(self) -> None:
         self._judges = [None] * len(self.objects)
+        for pool in self._pools or ():
+            pool.shutdown(cancel_futures=True)
+        self._pools = None
         if self._folder is not None:
             shutil.rmtree(self._folder, ignore_errors=True)
             self._folder = None
@@ -151,4 +202,4 @@ class RolloutJudge:
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
             raise
-        return ShapeRollouts(objects, self.scene, folder)
+        return ShapeRollouts(objects, self.scene, folder, self.ranking.processes)

@@ -24,9 +24,8 @@ import trimesh
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
-from pydrake.multibody.tree import JointActuatorIndex, PdControllerGains
 from pydrake.perception import DepthImageToPointCloud
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
@@ -38,12 +37,20 @@ from usn_drake.data.object_model import ObjectModel, ObjectModelOptions, build_o
 from usn_drake.data.ycb import load_ycb
 from usn_drake.data.ycb_masses import published_mass
 from usn_drake.geometry.clouds import transform_points
+from usn_drake.scene.models import (  # noqa: F401 (re-exported)
+    MODELS_DIR,
+    actuated_joint_names,
+    add_directive_models,
+    configure_barrett,
+    make_parser,
+    set_pd_gains,
+    table_top_z,
+)
 from usn_drake.station import ports
 from usn_drake.station.scenario import BarrettDriver, PandaDriver, Scenario, ScenarioError, object_display_name
 from usn_drake.systems.drivers import BarrettMotorsToDesiredState, GravityCompensation
 from usn_drake.systems.perception import ObjectCloudSegmenter
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 DROP_HEIGHT = 0.001  # the object starts 1 mm above the table, never inside it
 
 
@@ -82,52 +89,6 @@ def load_object_mesh(scenario: Scenario, scenario_path: Path | None) -> tuple[st
     return object_display_name(scenario), mesh
 
 
-def _actuator_indices(plant: MultibodyPlant, instance) -> list[JointActuatorIndex]:
-    """The instance's actuators in index order (GetJointActuatorIndices is empty before Finalize)."""
-    return [JointActuatorIndex(i) for i in range(plant.num_actuators())
-            if plant.get_joint_actuator(JointActuatorIndex(i)).model_instance() == instance]
-
-
-def _actuated_joint_names(plant: MultibodyPlant, instance) -> list[str]:
-    return [plant.get_joint_actuator(i).joint().name() for i in _actuator_indices(plant, instance)]
-
-
-def _set_gains(plant: MultibodyPlant, instance, kp, kd) -> None:
-    for i, index in enumerate(_actuator_indices(plant, instance)):
-        plant.get_mutable_joint_actuator(index).set_controller_gains(PdControllerGains(p=kp[i], d=kd[i]))
-
-
-def _barrett_gains(driver: BarrettDriver, joints: list[str]) -> tuple[list[float], list[float]]:
-    kp = [driver.kp_spread if j.endswith("_spread") else driver.kp_finger for j in joints]
-    kd = [driver.kd_spread if j.endswith("_spread") else driver.kd_finger for j in joints]
-    return kp, kd
-
-
-def configure_barrett(plant: MultibodyPlant, instance, driver: BarrettDriver) -> list[str]:
-    """The hand's PD gains and its grip (before Finalize): each proximal actuator's effort limit
-    is ``driver.grip_torque`` and each distal one's half of it, so a stopped finger squeezes with
-    that torque however far its motor target runs on. Returns the actuated joints' names."""
-    joints = _actuated_joint_names(plant, instance)
-    _set_gains(plant, instance, *_barrett_gains(driver, joints))
-    for name, index in zip(joints, _actuator_indices(plant, instance)):
-        if name.endswith("_proximal_joint") or name.endswith("_distal_joint"):
-            limit = driver.grip_torque * (0.5 if name.endswith("_distal_joint") else 1.0)
-            plant.get_mutable_joint_actuator(index).set_effort_limit(limit)
-    return joints
-
-
-def add_directive_models(plant: MultibodyPlant, scenario: Scenario) -> Parser:
-    """The scenario's directives' models (robot, hand, table) into ``plant``: the one place a
-    scenario's directives become models (the station, the hardware twin's plant and the motion
-    planner's robot plant all come here). Returns the parser, for more models."""
-    parser = make_parser(plant)
-    try:
-        ProcessModelDirectives(ModelDirectives(directives=scenario.directives), parser)
-    except Exception as exc:
-        raise ScenarioError(f"directives: {exc}") from None
-    return parser
-
-
 def add_scenario_plant(builder: DiagramBuilder, scenario: Scenario):
     """The plant (``scenario.plant_config``), its scene graph and the directives' models."""
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
@@ -140,24 +101,6 @@ def directives_plant(scenario: Scenario) -> MultibodyPlant:
     plant, _, _ = add_scenario_plant(DiagramBuilder(), scenario)
     plant.Finalize()
     return plant
-
-
-def make_parser(plant: MultibodyPlant) -> Parser:
-    """A parser that resolves ``package://usn_drake/...`` to the shipped ``models/``."""
-    parser = Parser(plant)
-    parser.package_map().Add("usn_drake", str(MODELS_DIR))
-    return parser
-
-
-def table_top_z(plant: MultibodyPlant, scenario: Scenario) -> float:
-    """World height of the table top: the z = 0 plane of ``scenario.table_frame`` (welded by the directives)."""
-    model, _, frame = scenario.table_frame.partition("::")
-    if not plant.HasModelInstanceNamed(model) or not plant.HasFrameNamed(frame, plant.GetModelInstanceByName(model)):
-        raise ScenarioError(f"table_frame: no frame {scenario.table_frame!r} in the directives' models")
-    X_WT = plant.GetFrameByName(frame, plant.GetModelInstanceByName(model)).CalcPoseInWorld(plant.CreateDefaultContext())
-    if abs(X_WT.rotation().matrix()[2, 2] - 1.0) > 1e-6:
-        raise ScenarioError(f"table_frame: {scenario.table_frame!r} must have its z axis up")
-    return float(X_WT.translation()[2])
 
 
 def object_mass(scenario: Scenario, name: str) -> float | None:
@@ -193,8 +136,8 @@ def _apply_prefinalize_driver_configs(plant: MultibodyPlant, scenario: Scenario)
         instance = plant.GetModelInstanceByName(instance_name)
         instances[instance_name] = instance
         if isinstance(driver, PandaDriver):
-            _set_gains(plant, instance, driver.kp, driver.kd)
-            for j, q in zip(_actuated_joint_names(plant, instance), driver.initial_position):
+            set_pd_gains(plant, instance, driver.kp, driver.kd)
+            for j, q in zip(actuated_joint_names(plant, instance), driver.initial_position):
                 plant.GetJointByName(j, instance).set_default_angle(q)
         elif isinstance(driver, BarrettDriver):
             joints = configure_barrett(plant, instance, driver)
@@ -228,7 +171,7 @@ def _apply_driver_configs_sim(builder: DiagramBuilder, plant: MultibodyPlant, sc
             builder.ExportOutput(state, names.state_estimated)
         else:
             hand = builder.AddNamedSystem(f"{instance_name}.motors",
-                                          BarrettMotorsToDesiredState(_actuated_joint_names(plant, instance)))
+                                          BarrettMotorsToDesiredState(actuated_joint_names(plant, instance)))
             builder.Connect(hand.get_output_port(), plant.get_desired_state_input_port(instance))
             builder.ExportInput(hand.get_input_port(), names.command)
             builder.ExportOutput(plant.get_state_output_port(instance), names.state_measured)

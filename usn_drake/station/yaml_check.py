@@ -17,13 +17,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from usn_drake.errors import UsnDrakeError
+from usn_drake.errors import ScenarioError
 
 _YAML_SPECIAL_FLOATS = {".nan": "nan", ".inf": "inf", "+.inf": "inf", "-.inf": "-inf"}
-
-
-class ScenarioError(UsnDrakeError, ValueError):
-    """A user mistake in a scenario file; the message names the file and key."""
 
 
 def _fields(schema) -> dict[str, object] | None:

@@ -75,7 +75,7 @@ _CONTROLS_H, _CONTROLS_W = 24, 260
 
 
 class PageCheckError(RuntimeError):
-    """Chromium is missing, failed, timed out or wrote no screenshot (``app.page_check``)."""
+    """Chromium is missing, failed, timed out or wrote no screenshot (``benchmarks.page_check``)."""
 
 
 def chromium_path() -> str | None:
