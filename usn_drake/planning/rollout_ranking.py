@@ -100,6 +100,10 @@ def _start_shape_process(obj: RolloutObject, table_z: float, plant_config_yaml: 
     _shape_judge = GraspRollouts(obj, table_z, config, driver, trial)
 
 
+def _ready() -> None:
+    """Nothing: the first task a shape process gets, so that it starts building its plant."""
+
+
 def _run_in_shape_process(X_WP, spread, palm_path, joints):
     return _shape_judge.run(X_WP, spread, palm_path, joints)
 
@@ -129,8 +133,11 @@ class ShapeRollouts:
         s = self.scene
         config = yaml_dump_typed(s.plant_config)
         context = multiprocessing.get_context("spawn")   # a fresh interpreter: no forked Drake state
-        return [ProcessPoolExecutor(1, mp_context=context, initializer=_start_shape_process,
-                                    initargs=(obj, s.table_z, config, s.driver, s.trial)) for obj in self.objects]
+        pools = [ProcessPoolExecutor(1, mp_context=context, initializer=_start_shape_process,
+                                     initargs=(obj, s.table_z, config, s.driver, s.trial)) for obj in self.objects]
+        for pool in pools:   # a pool starts its process at its first task: start them now
+            pool.submit(_ready)
+        return pools
 
     @property
     def shapes(self) -> int:
