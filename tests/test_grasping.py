@@ -1117,7 +1117,7 @@ def test_plan_closes_on_the_samples_only_the_candidates_that_reach_the_mean(cyli
         ranked = [int(i) for i in rank_candidates(scores, metric) if reach[i]]
         ranked = [i for i in ranked if not held[i]] + [i for i in ranked if held[i]]
 
-        def no_wide_spread(X_WP, joints, spread):   # a verdict per grasp, as the table check's
+        def no_wide_spread(X_WP, joints, spread, held_back):   # a verdict per grasp, as the table check's
             ok = spread < 1.5
             return ok, ["refused" if not k else "" for k in ok]
 
@@ -1162,7 +1162,7 @@ def test_bounded_plan_keeps_the_grasps_ranks_and_scores_of_scoring_every_pair(cy
     stop[5::7] = 0.12
     cands = Candidates(c.X_WP, c.spread, stop)
 
-    def no_wide_spread(X_WP, joints, spread):
+    def no_wide_spread(X_WP, joints, spread, held_back):
         ok = spread < 1.5
         return ok, np.where(ok, "", "refused")
 

@@ -119,6 +119,35 @@ def test_fingertips_may_land_on_the_table_only_when_allowed():
     assert deep.reason[0] == "closed_hand_below_table"
     low = check_table_clearance(X[None], q[None], 0.0, rest + 0.005, 0.0, 0.0, fingertips_on_table=True)
     assert low.reason[0] == "closed_hand_below_table"
+    # Grasp by grasp: the same grasp twice, the tips allowed onto the table for the first only.
+    each = check_table_clearance(np.stack([X, X]), np.stack([q, q]), 0.0, table, 0.0, 0.0,
+                                 fingertips_on_table=np.array([True, False]))
+    assert each.ok.tolist() == [True, False] and each.reason[1] == "closed_hand_below_table"
+
+
+def test_fingertips_land_on_the_table_only_in_stand_off_grasps(monkeypatch):
+    """The selector lets the tips onto the table for the grasps held back short of the shape (a low
+    object's pinch), never for a grasp with the palm on the shape."""
+    import usn_drake.grasping.clearance as clearance
+    from usn_drake.grasping.robust import RobustGraspSettings, rank_executable_grasps, sdfs_from_mesh
+
+    seen = []
+    check = clearance.check_table_clearance
+
+    def spy(X_WP, joints, spread, table_z, clearance_m, pregrasp, hand=None, fingertips_on_table=False):
+        seen.append(np.broadcast_to(np.asarray(fingertips_on_table, bool), (len(np.reshape(X_WP, (-1, 4, 4))),)))
+        return check(X_WP, joints, spread, table_z, clearance_m, pregrasp, hand, fingertips_on_table)
+
+    monkeypatch.setattr(clearance, "check_table_clearance", spy)
+    mean, samples = sdfs_from_mesh(trimesh.creation.box((0.16, 0.04, 0.03), trimesh.transformations.translation_matrix(
+        [0.55, 0.0, 0.015])))
+    for allowed in (True, False):
+        seen.clear()
+        ranked = rank_executable_grasps(mean, samples, 0.0, RobustGraspSettings(
+            top=None, top_down=True, pinch=True, fingertips_on_table=allowed))
+        assert ranked.grasps
+        selector = seen[-1]    # the ranking's check (the stand-off search checks held-back ones only)
+        assert selector.any() == allowed and not selector.all()
 
 
 def test_top_down_family_faces_straight_down_over_the_footprint():

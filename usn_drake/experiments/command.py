@@ -89,6 +89,11 @@ def add_experiment_parser(sub) -> argparse.ArgumentParser:
     tr = which.add_parser("trials", help="E3 (Table III): full Drake trials per object, yaw, viewpoint and method")
     _common(tr)
     tr.add_argument("--objects", type=_names, help="comma-separated (default: the 12 holdout YCB objects)")
+    tr.add_argument("--meshes", metavar="PATHS",
+                    help="your own objects instead of --objects: comma-separated mesh files or folders of them "
+                         "(.obj, .stl, .ply, .off, .glb; metres, closed), each named by its file's stem and "
+                         "weighed by a <stem>.json {\"mass\": kg} beside it, else the scenario's density x volume "
+                         "(models/objects/unseen holds six)")
     tr.add_argument("--methods", type=_names, default=("usn", "sn", "va", "oracle"),
                     help="comma-separated, of usn, sn, va, oracle (default: all four)")
     tr.add_argument("--samples", type=positive_int, default=20, help="USN samples")
@@ -227,7 +232,9 @@ def _trials(args: argparse.Namespace) -> int:
     if config.keep_files:
         for key, params in items:
             params["files_dir"] = str(Path(args.out) / "trials" / key.replace("/", "__"))
-    run_and_report(args, "trials", config.as_json(), items, trials.trial_item, trials.summarize,
+    settings = config.as_json()
+    trials.check_meshes_unchanged(Path(args.out), settings)
+    run_and_report(args, "trials", settings, items, trials.trial_item, trials.summarize,
                    trials.write_outputs, items_per_worker=trials.TRIALS_PER_WORKER)
     return 0
 

@@ -18,8 +18,9 @@ Height is linear along a translation, so the way in is lowest at one of its
 two ends; checking the open hand at both ends and the closed hand at contact
 covers the whole motion.
 
-With ``fingertips_on_table`` the closed hand's distal links may go below the
-table top by up to ``FINGERTIP_DEPTH``: a flat object is only reached by
+With ``fingertips_on_table`` (for every grasp, or grasp by grasp: the selector allows it for
+stand-off grasps only) the closed hand's distal links may go below the table top by up to
+``FINGERTIP_DEPTH``: a flat object is only reached by
 fingertips that land on the table and slide along it while they close (the
 kinematic closure passes through the table; in Drake, or on the robot, the
 torque-limited finger stalls on the table and its distal link curls in). The
@@ -119,7 +120,7 @@ def open_hand_joints(spread: np.ndarray) -> np.ndarray:
 
 
 def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float, pregrasp_distance: float,
-                          hand: BarrettHandModel | None = None, fingertips_on_table: bool = False
+                          hand: BarrettHandModel | None = None, fingertips_on_table: bool | np.ndarray = False
                           ) -> ClearanceResult:
     """Whether C grasps keep the hand ``clearance`` above a table at height ``table_z`` (world z up).
 
@@ -131,8 +132,8 @@ def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float
     Checked in the order of execution: the open hand (``open_hand_joints``) at the
     pre-grasp pose, then at the contact pose (the straight way in is lowest at
     one of those ends), then the closed hand at the contact pose (with
-    ``fingertips_on_table``: its distal links only down to ``FINGERTIP_DEPTH`` below the table
-    top, the rest of it clear).
+    ``fingertips_on_table``, for every grasp or (C,) grasp by grasp: its distal links only down to
+    ``FINGERTIP_DEPTH`` below the table top, the rest of it clear).
     """
     X = np.asarray(X_WP, float).reshape(-1, 4, 4)
     q = np.asarray(joints, float).reshape(-1, N_JOINTS)
@@ -143,13 +144,14 @@ def check_table_clearance(X_WP, joints, spread, table_z: float, clearance: float
     X_pre[:, :3, 3] -= pregrasp_distance * X[:, :3, 2]
     up = np.array([0.0, 0.0, 1.0])
     closed = whole_closed = hand_lowest_height(X, q, up, hand)
-    if fingertips_on_table:
+    tips_allowed = np.broadcast_to(np.asarray(fingertips_on_table, bool), (C,))
+    if tips_allowed.any():
         hand = hand or default_hand()
         rigid = {b.link for b in hand.boxes} | {c.link for c in hand.cylinders}
         tips_lowest = hand_lowest_height(X, q, up, hand, links=FINGERTIP_LINKS)
         rest_lowest = hand_lowest_height(X, q, up, hand, links=rigid - set(FINGERTIP_LINKS))
         # The tips may sink FINGERTIP_DEPTH below the top; shift their height so one threshold serves.
-        closed = np.minimum(rest_lowest, tips_lowest + FINGERTIP_DEPTH + clearance)
+        closed = np.where(tips_allowed, np.minimum(rest_lowest, tips_lowest + FINGERTIP_DEPTH + clearance), closed)
     heights = np.stack([hand_lowest_height(X_pre, open_q, up, hand), hand_lowest_height(X, open_q, up, hand),
                         closed])           # 3 x C, in REASONS order
     failed = heights < table_z + clearance

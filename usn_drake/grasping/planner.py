@@ -250,8 +250,9 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
     be kept (``_exact_prefix``). The kept grasps, their ranks and scores are those of scoring
     every pair; past the last kept grasp the ranking follows the bounds (``ranked_exactly``).
 
-    ``accept(X_WP (K,4,4), joints (K,7), spread (K,)) -> (ok (K,) bool, reasons)`` judges each grasp
-    on its own (it is called once, on every candidate that reaches the mean, in candidate order)
+    ``accept(X_WP (K,4,4), joints (K,7), spread (K,), held_back (K,) bool) -> (ok (K,) bool,
+    reasons)`` judges each grasp on its own (``held_back``: a stand-off grasp, closed from short
+    of the shape; it is called once, on every candidate that reaches the mean, in candidate order)
     and filters the ranking before the ``top`` are kept (e.g. the table check), so refused grasps never
     crowd out executable ones; a grasp's ``rank`` stays its place in the whole ranking. Candidates
     with a stand-off (``Candidates.stop_travel``) rank after all the others."""
@@ -274,7 +275,8 @@ def plan_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDistanceBatch, 
                  else np.zeros(len(live), bool))
     ok, reasons = np.ones(len(live), bool), [None] * len(live)
     if accept is not None and len(live):
-        ok, reasons = accept(mean_closure.X_WP[live, 0], mean_closure.joints[live, 0], mean_closure.joints[live, 0, 0])
+        ok, reasons = accept(mean_closure.X_WP[live, 0], mean_closure.joints[live, 0], mean_closure.joints[live, 0, 0],
+                             held_back)
         ok = np.asarray(ok, bool)
     t = time.perf_counter()
     S = len(sample_sdf)

@@ -171,9 +171,12 @@ def rank_executable_grasps(mean_sdf: SignedDistanceBatch, sample_sdf: SignedDist
                                        settings.pregrasp_distance, settings.fingertips_on_table)
     timings["candidates"] = time.perf_counter() - t
 
-    def clear_of_table(X_WP, joints, spread):
+    def clear_of_table(X_WP, joints, spread, held_back):
+        # Fingertips may land on the table only in a stand-off grasp (a low object's pinch): with
+        # the palm on the shape, tips that reach the table stall there short of the object.
         check = check_table_clearance(X_WP, joints, spread, table_z, settings.table_clearance,
-                                      settings.pregrasp_distance, fingertips_on_table=settings.fingertips_on_table)
+                                      settings.pregrasp_distance,
+                                      fingertips_on_table=settings.fingertips_on_table & np.asarray(held_back, bool))
         return check.ok, check.reason
 
     plan = plan_grasps(mean_sdf, sample_sdf, cands, metric=settings.metric, mu=settings.mu, top=settings.top,

@@ -136,7 +136,8 @@ class GraspingConfig:
             the weight turning as in the trial) on rollout_samples sampled shapes
             and executes the first held on all of them
             (``planning.rollout_ranking``).
-        fingertips_on_table: the closed hand's fingertips (distal links) may land on
+        fingertips_on_table: in a stand-off grasp (the fingers closed from short of a
+            low shape), the closed hand's fingertips (distal links) may land on
             the table and slide along it, down to 2 cm below its top in the
             kinematic closure (a flat object is out of reach otherwise); the palm,
             knuckles, proximal links and the open hand keep table_clearance.
