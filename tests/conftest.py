@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import usn_drake  # noqa: F401  (first: its NumPy memory setting must precede the NumPy import)
+from usn_drake.process_settings import apply_process_settings
 
-# isort: split
+apply_process_settings()   # as the command does: NumPy's huge-page advice off, here and in children
 
 import numpy as np
 import pytest

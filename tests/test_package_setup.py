@@ -1,4 +1,5 @@
-"""The package's import-time setting: NumPy's huge-page advice off unless the user chose."""
+"""Importing the package changes nothing; the command turns NumPy's huge-page advice off unless the
+user chose, here and in the processes it starts."""
 
 from __future__ import annotations
 
@@ -6,29 +7,40 @@ import os
 import subprocess
 import sys
 
-PROBE = "import usn_drake, numpy; print(numpy._core.multiarray._get_madvise_hugepage())"
+GET = "numpy._core.multiarray._get_madvise_hugepage()"
+IMPORT_ONLY = f"import os, numpy, usn_drake; print({GET}, os.environ.get('NUMPY_MADVISE_HUGEPAGE'))"
+APPLIED = ("import numpy; from usn_drake.process_settings import apply_process_settings; "
+           f"apply_process_settings(); print({GET})")
+CHILD = ("import subprocess, sys; from usn_drake.process_settings import apply_process_settings; "
+         "apply_process_settings(); "
+         f"print(subprocess.run([sys.executable, '-c', 'import numpy; print({GET})'], capture_output=True, "
+         "text=True).stdout.strip())")
+COMMAND = ("import numpy, usn_drake.cli as cli; cli.main(['objects']); "
+           f"print({GET}, file=__import__('sys').stderr)")
 
 
-NUMPY_FIRST = "import numpy, usn_drake; print(numpy._core.multiarray._get_madvise_hugepage())"
-
-
-def _probe(env_value: str | None, probe: str = PROBE) -> str:
+def _probe(code: str, env_value: str | None = None) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
     if env_value is not None:
         env["NUMPY_MADVISE_HUGEPAGE"] = env_value
-    return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True,
-                          check=True).stdout.strip()
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
 
 
-def test_importing_the_package_first_turns_numpy_huge_page_advice_off():
-    assert _probe(None) == "False"
+def test_importing_the_package_changes_nothing():
+    # NumPy's default advice (on for a kernel that has it) and no environment variable set.
+    default = _probe(f"import numpy; print({GET})").stdout.strip()
+    assert _probe(IMPORT_ONLY).stdout.split() == [default, "None"]
+
+
+def test_the_settings_turn_the_advice_off_here_and_in_children():
+    assert _probe(APPLIED).stdout.strip() == "False"
+    assert _probe(CHILD).stdout.strip() == "False"
 
 
 def test_a_user_setting_wins():
-    assert _probe("1") == "True"
+    assert _probe(APPLIED, "1").stdout.strip() == "True"
+    assert _probe(CHILD, "1").stdout.strip() == "True"
 
 
-def test_a_script_that_imported_numpy_first_gets_the_same_setting():
-    """NumPy read the environment before the package could set it: the runtime switch stands in."""
-    assert _probe(None, NUMPY_FIRST) == "False"
-    assert _probe("1", NUMPY_FIRST) == "True"
+def test_the_command_applies_them():
+    assert _probe(COMMAND).stderr.strip().splitlines()[-1] == "False"

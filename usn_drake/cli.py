@@ -20,6 +20,7 @@ from usn_drake.commands.common import (
 from usn_drake.commands.run_report import HELD_SCORE, trial_report_lines
 from usn_drake.commands.shapes import friction_coefficient
 from usn_drake.errors import HardwareFault, UsnDrakeError
+from usn_drake.process_settings import apply_process_settings
 
 __all__ = ["EXIT_ERROR", "EXIT_HARDWARE_FAULT", "EXIT_OK", "EXIT_STATUSES", "EXIT_TRIAL_FAILED", "EXIT_USER_ERROR",
            "HELD_SCORE", "UserError", "build_parser", "friction_coefficient", "main", "trial_report_lines"]
@@ -56,6 +57,7 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command line (default: ``sys.argv``); every outcome is an exit status, see ``EXIT_STATUSES``."""
+    apply_process_settings()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
