@@ -60,8 +60,12 @@ def test_mesh_items_keys_masses_and_their_scenarios(tmp_path):
 
 def test_meshes_and_objects_are_exclusive(tmp_path, capsys):
     from usn_drake.cli import main
+    from usn_drake.experiments import trials
+    from usn_drake.experiments.store import ExperimentError
 
     folder = _boxes(tmp_path / "own")
+    with pytest.raises(ExperimentError, match="--meshes and --objects: give one or the other"):   # first: no trial
+        trials.TrialsConfig.from_args(_args("--meshes", str(folder), "--objects", "025_mug"))
     assert main(["experiment", "trials", "--out", str(tmp_path / "e3"), "--meshes", str(folder),
                  "--objects", "025_mug"]) == 2
     assert "--meshes and --objects: give one or the other" in capsys.readouterr().err

@@ -135,7 +135,7 @@ class TrialsConfig:
             return None
 
 
-def load_meshes(paths: str, objects=None) -> tuple[MeshObject, ...]:
+def load_meshes(paths: str, objects: tuple[str, ...] | None = None) -> tuple[MeshObject, ...]:
     """``--meshes PATHS`` as trial objects (ExperimentError: with ``--objects`` too, or naming each
     file that cannot be one)."""
     from usn_drake.data.trial_meshes import mesh_objects
@@ -143,7 +143,7 @@ def load_meshes(paths: str, objects=None) -> tuple[MeshObject, ...]:
     from usn_drake.errors import DatasetError
     from usn_drake.experiments.store import ExperimentError
 
-    if False:
+    if objects:
         raise ExperimentError("--meshes and --objects: give one or the other (--objects names YCB objects, "
                               "--meshes your own mesh files)")
     try:
