@@ -330,7 +330,7 @@ def test_cli_reports_an_image_of_the_wrong_size_as_a_user_error(tmp_path, capsys
         raise ImageSizeMismatch("cameras.cam (depth on LCM channel X): the image is 320 x 240 pixels, the "
                                 "scenario's camera 640 x 480 (width x height)")
 
-    monkeypatch.setattr(trial_run, "run_scenario", camera_of_another_size)
+    monkeypatch.setattr(trial_run, "run_with_options", camera_of_another_size)
     out = tmp_path / "o"
     assert main(["run", str(DEFAULT_SCENARIO), "--hardware", "--until", "perception", "--out", str(out),
                  "--quiet"]) == 2

@@ -214,11 +214,11 @@ def test_ycb_object_weighs_its_published_mass(station, default_scenario, tmp_pat
     which, with the mass."""
     import trimesh
 
-    from usn_drake.app.trial_run import _object_summary
+    from usn_drake.app.run_files import object_summary
     from usn_drake.data.ycb_masses import published_mass
 
     def summary(st):
-        return _object_summary(st, st.scenario, st.diagram.CreateDefaultContext())
+        return object_summary(st, st.scenario, st.diagram.CreateDefaultContext())
 
     assert default_scenario.object.name == "006_mustard_bottle" and default_scenario.object.mass == 0.0
     assert _object_mass(station) == pytest.approx(0.603)

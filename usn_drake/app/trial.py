@@ -113,30 +113,8 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     ``fixed_grasps`` (``Grasp`` records) are offered to the motion planner instead of Algorithm
     1's ranking (the completion still runs: its mean shape is the arm's obstacle)."""
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import LogVectorOutput
 
-    from usn_drake.planning.robot_plant import PALM_FRAME, RobotPlantFactory
-    from usn_drake.station import ports
-    from usn_drake.station.builder import build_station
-    from usn_drake.systems.completion_system import ShapeCompletionSystem
-    from usn_drake.systems.grasp_selector import GraspSelectorSystem
-    from usn_drake.systems.motion_planner import MotionPlannerSystem
-    from usn_drake.systems.outcome_monitor import OutcomeMonitor
-
-    if hardware:
-        from usn_drake.station.hardware import FIRST_MESSAGE_TIMEOUT, build_hardware_interface
-
-        if scenario.completion.method == "oracle":
-            raise ScenarioError("completion.method: 'oracle' needs the true mesh, which only a simulation has")
-        station = build_hardware_interface(scenario, lcm, meshcat=meshcat,
-                                           first_message_timeout=first_message_timeout or FIRST_MESSAGE_TIMEOUT)
-    else:
-        if first_message_timeout is not None:
-            raise ValueError("first_message_timeout applies to the hardware interface only (hardware=True)")
-        station = build_station(scenario, scenario_path, meshcat=meshcat)
-    arm_name, hand_name = _driver_names(scenario)
-    arm_ports = ports.driver_port_names(arm_name, scenario.model_drivers[arm_name])
-    hand_ports = ports.driver_port_names(hand_name, scenario.model_drivers[hand_name])
+    station = _trial_station(scenario, scenario_path, meshcat, hardware, lcm, first_message_timeout)
     # On hardware the heavy work runs in a process beside the diagram, which keeps the drivers'
     # commands flowing (``systems.background``); in simulation it runs in the events.
     worker = None
@@ -146,36 +124,84 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
         worker = PlanningWorker()
     builder = DiagramBuilder()
     builder.AddNamedSystem("station", station.diagram)
-    s = station.diagram
-    c, t = scenario.completion, scenario.trial
+    completion, selector, planner = _add_planning_systems(builder, scenario, station, completer, worker,
+                                                          fixed_grasps, hardware)
+    arm_source, hand_source, records = _add_command_sources(builder, scenario, arm_source, hand_source)
+    monitor = None if hardware else _add_monitor(builder, scenario, station)
+    _connect_trial(builder, scenario, station.diagram, completion, selector, planner, arm_source, hand_source)
+    palm_logger = None if monitor is None else _connect_monitor(builder, station.diagram, planner, monitor)
+    _export_trial_outputs(builder, scenario, station.diagram, planner)
+    diagram = builder.Build()
+    diagram.set_name("usn_drake_trial")
+    return TrialDiagram(diagram, station, completion, selector, planner, monitor, arm_source, hand_source,
+                        palm_logger, worker=worker, command_sources=records)
+
+
+def _trial_station(scenario: Scenario, scenario_path: Path | None, meshcat, hardware: bool, lcm,
+                   first_message_timeout: float | None):
+    """The simulated station, or the LCM hardware interface; the oracle, which needs the true
+    mesh, only with the first, and the first-message wait only with the second."""
+    if hardware:
+        from usn_drake.station.hardware import FIRST_MESSAGE_TIMEOUT, build_hardware_interface
+
+        if scenario.completion.method == "oracle":
+            raise ScenarioError("completion.method: 'oracle' needs the true mesh, which only a simulation has")
+        return build_hardware_interface(scenario, lcm, meshcat=meshcat,
+                                        first_message_timeout=first_message_timeout or FIRST_MESSAGE_TIMEOUT)
+    if first_message_timeout is not None:
+        raise ValueError("first_message_timeout applies to the hardware interface only (hardware=True)")
+    from usn_drake.station.builder import build_station
+
+    return build_station(scenario, scenario_path, meshcat=meshcat)
+
+
+def _add_planning_systems(builder, scenario: Scenario, station, completer, worker, fixed_grasps: tuple | None,
+                          hardware: bool) -> tuple[object, object, object]:
+    """The shape completion, the grasp selector and the motion planner, added in that order; with
+    a ``worker`` each hands its heavy work to that process."""
+    from usn_drake.planning.robot_plant import RobotPlantFactory
+    from usn_drake.systems.completion_system import ShapeCompletionSystem
+    from usn_drake.systems.grasp_selector import GraspSelectorSystem
+    from usn_drake.systems.motion_planner import MotionPlannerSystem
+
+    c, p = scenario.completion, scenario.perception
     if c.method == "oracle":
         completion = ShapeCompletionSystem(true_mesh_W=station.object_mesh_in_world(), seed=scenario.random_seed,
-                                           request_time=scenario.perception.settle_time,
-                                           min_points=scenario.perception.min_points)
+                                           request_time=p.settle_time, min_points=p.min_points)
     else:
         completion = ShapeCompletionSystem(completer or load_completer(scenario), samples=c.samples,
-                                           seed=scenario.random_seed, request_time=scenario.perception.settle_time,
-                                           min_points=scenario.perception.min_points, worker=worker)
+                                           seed=scenario.random_seed, request_time=p.settle_time,
+                                           min_points=p.min_points, worker=worker)
     builder.AddNamedSystem("shape_completion", completion)
-    settings = grasp_settings(scenario)
     selector = builder.AddNamedSystem("grasp_selector", GraspSelectorSystem(
-        settings, station.table_z, worker=worker, fixed_grasps=fixed_grasps))
+        grasp_settings(scenario), station.table_z, worker=worker, fixed_grasps=fixed_grasps))
     # The robot diagram is built now, once (in the worker: when it is sent there), not for each plan;
     # each plan adds its obstacle.
+    arm_name, _ = _driver_names(scenario)
     planner = builder.AddNamedSystem("motion_planner", MotionPlannerSystem(
-        RobotPlantFactory(scenario, arm_name), t, seed=scenario.random_seed, worker=worker,
+        RobotPlantFactory(scenario, arm_name), scenario.trial, seed=scenario.random_seed, worker=worker,
         judge=rollout_judge(scenario, station, hardware)))
-    arm_source, hand_source, records = _add_command_sources(builder, scenario, arm_source, hand_source)
+    return completion, selector, planner
 
-    monitor = None
-    if not hardware:
-        plant = station.plant
-        palm = plant.GetFrameByName(PALM_FRAME, plant.GetModelInstanceByName(hand_name))
-        obj = plant.GetBodyByName("object")
-        monitor = builder.AddNamedSystem("outcome_monitor", OutcomeMonitor(
-            int(obj.index()), int(palm.body().index()), palm.GetFixedPoseInBodyFrame(),
-            station.object_mesh.centroid, t))
 
+def _add_monitor(builder, scenario: Scenario, station):
+    """The outcome monitor (simulation only: it judges the trial from the object's true pose)."""
+    from usn_drake.planning.robot_plant import PALM_FRAME
+    from usn_drake.systems.outcome_monitor import OutcomeMonitor
+
+    _, hand_name = _driver_names(scenario)
+    plant = station.plant
+    palm = plant.GetFrameByName(PALM_FRAME, plant.GetModelInstanceByName(hand_name))
+    obj = plant.GetBodyByName("object")
+    return builder.AddNamedSystem("outcome_monitor", OutcomeMonitor(
+        int(obj.index()), int(palm.body().index()), palm.GetFixedPoseInBodyFrame(),
+        station.object_mesh.centroid, scenario.trial))
+
+
+def _connect_trial(builder, scenario: Scenario, s, completion, selector, planner, arm_source, hand_source) -> None:
+    """The picture to the completion, its estimate to the selector and the planner, the ranked
+    grasps to the planner, its plan to the command sources and theirs to the station (``s``)."""
+    arm_ports, hand_ports = _driver_ports(scenario)
     builder.Connect(s.GetOutputPort("object_cloud"), completion.GetInputPort("object_cloud"))
     builder.Connect(s.GetOutputPort("camera_pose"), completion.GetInputPort("camera_pose"))
     builder.Connect(completion.GetOutputPort("shape_estimate"), selector.GetInputPort("shape_estimate"))
@@ -184,21 +210,30 @@ def build_trial(scenario: Scenario, scenario_path: Path | None = None, meshcat=N
     builder.Connect(s.GetOutputPort(arm_ports.position_measured), planner.GetInputPort("panda.position_measured"))
     for system, command in ((arm_source, arm_ports.command), (hand_source, hand_ports.command)):
         _connect_command_source(builder, planner.GetOutputPort("plan"), system, s, command)
-    palm_logger = None
-    if monitor is not None:
-        builder.Connect(planner.GetOutputPort("plan"), monitor.GetInputPort("plan"))
-        builder.Connect(s.GetOutputPort(ports.SIM_ONLY_BODY_POSES), monitor.GetInputPort("body_poses"))
-        palm_logger = LogVectorOutput(monitor.GetOutputPort("object_in_palm"), builder, 0.05)
-        palm_logger.set_name("object_in_palm_log")
-        builder.ExportOutput(monitor.GetOutputPort("outcome"), "outcome")
+
+
+def _connect_monitor(builder, s, planner, monitor):
+    """The monitor fed the plan and the true body poses; exports its verdict as ``outcome`` and
+    returns the log of the object in the palm (``trial.png``)."""
+    from pydrake.systems.primitives import LogVectorOutput
+
+    from usn_drake.station import ports
+
+    builder.Connect(planner.GetOutputPort("plan"), monitor.GetInputPort("plan"))
+    builder.Connect(s.GetOutputPort(ports.SIM_ONLY_BODY_POSES), monitor.GetInputPort("body_poses"))
+    palm_logger = LogVectorOutput(monitor.GetOutputPort("object_in_palm"), builder, 0.05)
+    palm_logger.set_name("object_in_palm_log")
+    builder.ExportOutput(monitor.GetOutputPort("outcome"), "outcome")
+    return palm_logger
+
+
+def _export_trial_outputs(builder, scenario: Scenario, s, planner) -> None:
+    """What a run reads from the trial: the picture, the robot's state and the plan."""
+    arm_ports, hand_ports = _driver_ports(scenario)
     for name in ("object_cloud", "camera_pose", arm_ports.position_measured, arm_ports.state_estimated,
                  hand_ports.state_measured):
         builder.ExportOutput(s.GetOutputPort(name), name)
     builder.ExportOutput(planner.GetOutputPort("plan"), "plan")
-    diagram = builder.Build()
-    diagram.set_name("usn_drake_trial")
-    return TrialDiagram(diagram, station, completion, selector, planner, monitor, arm_source, hand_source,
-                        palm_logger, worker=worker, command_sources=records)
 
 
 def build_hold_still(station, scenario: Scenario, arm_source: Callable | None = None,
@@ -275,6 +310,13 @@ def _connect_command_source(builder, plan_port, system, station, command: str) -
             raise ValueError(f"{role}: input {name!r} matches no station output (the station's outputs: "
                              f"{', '.join(available)})")
         builder.Connect(station.GetOutputPort(name), system.GetInputPort(name))
+
+
+def _driver_ports(scenario: Scenario) -> tuple:
+    """The arm's and the hand's driver port names (``ports.driver_port_names``)."""
+    from usn_drake.station import ports
+
+    return tuple(ports.driver_port_names(name, scenario.model_drivers[name]) for name in _driver_names(scenario))
 
 
 def _driver_names(scenario: Scenario) -> tuple[str, str]:

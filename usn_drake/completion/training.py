@@ -21,7 +21,7 @@ import csv
 import io
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -176,10 +176,45 @@ def _write_log(path: Path, rows: list[dict]) -> None:
     write_atomically(path, buf.getvalue())
 
 
+@dataclass
+class _TrainingRun:
+    """A run's model and optimiser and where it stands: the next epoch and step, the log so far
+    and the best holdout-model Jaccard. ``last.pt`` keeps all of it, with the RNG state, so that
+    a rerun of the same command goes on where this one stopped."""
+
+    config: TrainConfig
+    model: torch.nn.Module
+    optimiser: torch.optim.Optimizer
+    last: Path
+    epoch: int = 0
+    step_in_epoch: int = 0
+    rows: list[dict] = field(default_factory=list)
+    best: float = -1.0
+    n_params: int = 0
+
+    def resume(self) -> None:
+        """Go on from ``last.pt``: the same model kind, and a cosine schedule's own curve."""
+        record = read_checkpoint(self.last)
+        config = self.config
+        if record.get("train_config", {}).get("model") != config.model:
+            raise ValueError(f"{self.last}: a {record.get('kind')} run; use another --out for {config.model}")
+        _check_schedule_resumes(self.last, record.get("train_config", {}), config)
+        self.model.load_state_dict(record["state_dict"])
+        self.optimiser.load_state_dict(record["optimizer"])
+        self.epoch, self.step_in_epoch = record["epoch"], record["step_in_epoch"]
+        self.rows, self.best = record["log"], record["best"]
+        torch.set_rng_state(record["torch_rng"])
+        print(f"resuming {self.last}: epoch {self.epoch + 1}, step {self.step_in_epoch}")
+
+    def checkpoint(self, epoch: int, step: int) -> None:
+        """Write ``last.pt`` (atomically) as at ``step`` of ``epoch``."""
+        save_checkpoint(self.last, self.model, meta={"parameters": self.n_params}, extra={
+            "optimizer": self.optimiser.state_dict(), "epoch": epoch, "step_in_epoch": step, "log": self.rows,
+            "best": self.best, "torch_rng": torch.get_rng_state(), "train_config": asdict(self.config)})
+
+
 def train(config: TrainConfig, progress: bool = True) -> dict:
     """Train (or resume) a network; returns a summary with the final validation numbers."""
-    from tqdm import tqdm
-
     if config.threads:
         torch.set_num_threads(config.threads)
     device = _device(config.device)
@@ -189,6 +224,35 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     val = {s: load_split(Path(config.data), s) for s in ("holdout_view", "holdout_model")}
 
     torch.manual_seed(config.seed)
+    model = _initial_model(config).to(device, memory_format=torch.channels_last_3d)
+    run = _TrainingRun(config, model, torch.optim.Adam(model.parameters(), lr=config.lr), out / "last.pt")
+    if run.last.exists():
+        run.resume()
+    steps_per_epoch = (len(train_data) + config.batch_size - 1) // config.batch_size
+    if config.max_steps_per_epoch:
+        steps_per_epoch = min(steps_per_epoch, config.max_steps_per_epoch)
+    run.n_params = count_parameters(model)
+
+    while run.epoch < config.epochs:
+        seen, loss_sum, wall = _train_epoch(run, train_data, device, steps_per_epoch, progress)
+        metrics = _validate(model, val, device, config.val_examples)
+        row = _epoch_row(run.epoch, metrics, loss_sum / max(seen, 1), run.optimiser.param_groups[0]["lr"], wall,
+                         seen)
+        run.rows.append(row)
+        print("  ".join(f"{k} {v}" for k, v in row.items()), flush=True)
+        run.epoch, run.step_in_epoch = run.epoch + 1, 0
+        if row["holdout_model_jaccard"] > run.best:
+            run.best = row["holdout_model_jaccard"]
+            save_checkpoint(out / "best.pt", model, meta={"epoch": run.epoch, **row, "parameters": run.n_params})
+        run.checkpoint(run.epoch, 0)
+        _write_log(out / "log.csv", run.rows)
+    return {"epochs": run.epoch, "log": run.rows, "best_holdout_model_jaccard": run.best, "parameters": run.n_params,
+            "device": str(device)}
+
+
+def _initial_model(config: TrainConfig) -> torch.nn.Module:
+    """A new network, or (``init``) one with an existing checkpoint's weights and network config,
+    ``network``'s overrides applied."""
     network = dict(config.network or {})
     init_state = None
     if config.init:
@@ -200,79 +264,63 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     model = build_network(config.model, network)
     if init_state is not None:
         model.load_state_dict(init_state)
-    model = model.to(device, memory_format=torch.channels_last_3d)
-    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
-    epoch, step_in_epoch, rows, best = 0, 0, [], -1.0
-    last = out / "last.pt"
-    if last.exists():
-        record = read_checkpoint(last)
-        if record.get("train_config", {}).get("model") != config.model:
-            raise ValueError(f"{last}: a {record.get('kind')} run; use another --out for {config.model}")
-        _check_schedule_resumes(last, record.get("train_config", {}), config)
-        model.load_state_dict(record["state_dict"])
-        optimiser.load_state_dict(record["optimizer"])
-        epoch, step_in_epoch = record["epoch"], record["step_in_epoch"]
-        rows, best = record["log"], record["best"]
-        torch.set_rng_state(record["torch_rng"])
-        print(f"resuming {last}: epoch {epoch + 1}, step {step_in_epoch}")
+    return model
 
-    steps_per_epoch = (len(train_data) + config.batch_size - 1) // config.batch_size
-    if config.max_steps_per_epoch:
-        steps_per_epoch = min(steps_per_epoch, config.max_steps_per_epoch)
-    n_params = count_parameters(model)
 
-    def checkpoint(ep: int, step: int) -> None:
-        save_checkpoint(last, model, meta={"parameters": n_params}, extra={
-            "optimizer": optimiser.state_dict(), "epoch": ep, "step_in_epoch": step, "log": rows,
-            "best": best, "torch_rng": torch.get_rng_state(), "train_config": asdict(config)})
+def _train_epoch(run: _TrainingRun, train_data: SplitData, device: torch.device, steps_per_epoch: int,
+                 progress: bool) -> tuple[int, float, float]:
+    """The rest of the current epoch's steps, checkpointed every ``checkpoint_every``; returns the
+    examples seen, their summed loss and the wall-clock seconds.
 
-    while epoch < config.epochs:
-        order = np.random.default_rng([config.seed, epoch]).permutation(len(train_data))
-        # Its own stream per epoch, from the seed (a resumed epoch draws its masks afresh).
-        aug_gen = torch.Generator().manual_seed(config.seed * 1_000_003 + epoch)
-        model.train()
-        t0, seen, loss_sum = time.perf_counter(), 0, 0.0
-        bar = tqdm(total=steps_per_epoch, initial=step_in_epoch, desc=f"{config.model} epoch {epoch + 1}",
-                   unit="step", disable=not progress)
-        for step in range(step_in_epoch, steps_per_epoch):
-            idx = np.sort(order[step * config.batch_size:(step + 1) * config.batch_size])
-            x = augment_inputs(batch_tensor(train_data, "inputs", idx, device), config.input_dropout, aug_gen)
-            y = batch_tensor(train_data, "targets", idx, device)
-            rate = learning_rate(config, epoch, step, steps_per_epoch)
-            for group in optimiser.param_groups:
-                group["lr"] = rate
-            loss = bce_clamped(model(x), y)
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            seen += len(idx)
-            loss_sum += loss.item() * len(idx)
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss.item():.4f}")
-            if (step + 1) % config.checkpoint_every == 0:
-                checkpoint(epoch, step + 1)
-        bar.close()
-        wall = time.perf_counter() - t0
-        metrics = {s: evaluate_split(model, d, device, limit=config.val_examples) for s, d in val.items()}
-        # The holdout objects the station meets and the shapes never trained on, each in full.
-        for group, idx in holdout_subsets(val["holdout_model"].object_names).items():
-            metrics[group] = evaluate_split(model, val["holdout_model"], device, indices=idx)
-        row = {"epoch": epoch + 1, "train_bce": round(loss_sum / max(seen, 1), 5),
-               "holdout_view_bce": round(metrics["holdout_view"]["bce"], 5),
-               "holdout_view_jaccard": round(metrics["holdout_view"]["jaccard"], 4),
-               "holdout_model_bce": round(metrics["holdout_model"]["bce"], 5),
-               "holdout_model_jaccard": round(metrics["holdout_model"]["jaccard"], 4),
-               **{f"{g}_jaccard": round(metrics[g]["jaccard"], 4) for g in ("holdout_ycb", "holdout_unseen_family",
-                                                                            "holdout_own_meshes") if g in metrics},
-               "lr_end": float(f"{optimiser.param_groups[0]['lr']:.3g}"),
-               "epoch_wall_s": round(wall, 1), "train_examples_per_s": round(seen / max(wall, 1e-9), 1)}
-        rows.append(row)
-        print("  ".join(f"{k} {v}" for k, v in row.items()), flush=True)
-        epoch, step_in_epoch = epoch + 1, 0
-        if row["holdout_model_jaccard"] > best:
-            best = row["holdout_model_jaccard"]
-            save_checkpoint(out / "best.pt", model, meta={"epoch": epoch, **row, "parameters": n_params})
-        checkpoint(epoch, 0)
-        _write_log(out / "log.csv", rows)
-    return {"epochs": epoch, "log": rows, "best_holdout_model_jaccard": best, "parameters": n_params,
-            "device": str(device)}
+    The order and the input-dropout masks come from the seed and the epoch alone, so a resumed
+    epoch goes through the same batches (drawing its masks afresh)."""
+    from tqdm import tqdm
+
+    config, epoch, model, optimiser = run.config, run.epoch, run.model, run.optimiser
+    order = np.random.default_rng([config.seed, epoch]).permutation(len(train_data))
+    aug_gen = torch.Generator().manual_seed(config.seed * 1_000_003 + epoch)
+    model.train()
+    t0, seen, loss_sum = time.perf_counter(), 0, 0.0
+    bar = tqdm(total=steps_per_epoch, initial=run.step_in_epoch, desc=f"{config.model} epoch {epoch + 1}",
+               unit="step", disable=not progress)
+    for step in range(run.step_in_epoch, steps_per_epoch):
+        idx = np.sort(order[step * config.batch_size:(step + 1) * config.batch_size])
+        x = augment_inputs(batch_tensor(train_data, "inputs", idx, device), config.input_dropout, aug_gen)
+        y = batch_tensor(train_data, "targets", idx, device)
+        rate = learning_rate(config, epoch, step, steps_per_epoch)
+        for group in optimiser.param_groups:
+            group["lr"] = rate
+        loss = bce_clamped(model(x), y)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        seen += len(idx)
+        loss_sum += loss.item() * len(idx)
+        bar.update(1)
+        bar.set_postfix(loss=f"{loss.item():.4f}")
+        if (step + 1) % config.checkpoint_every == 0:
+            run.checkpoint(epoch, step + 1)
+    bar.close()
+    return seen, loss_sum, time.perf_counter() - t0
+
+
+def _validate(model, val: dict[str, SplitData], device: torch.device, limit: int) -> dict[str, dict]:
+    """Each validation split on up to ``limit`` examples, and the holdout objects the station meets
+    and the shapes never trained on, each group in full."""
+    metrics = {s: evaluate_split(model, d, device, limit=limit) for s, d in val.items()}
+    for group, idx in holdout_subsets(val["holdout_model"].object_names).items():
+        metrics[group] = evaluate_split(model, val["holdout_model"], device, indices=idx)
+    return metrics
+
+
+def _epoch_row(epoch: int, metrics: dict[str, dict], train_bce: float, lr: float, wall: float, seen: int) -> dict:
+    """log.csv's row for the epoch just trained (``epoch`` counted from 0)."""
+    return {"epoch": epoch + 1, "train_bce": round(train_bce, 5),
+            "holdout_view_bce": round(metrics["holdout_view"]["bce"], 5),
+            "holdout_view_jaccard": round(metrics["holdout_view"]["jaccard"], 4),
+            "holdout_model_bce": round(metrics["holdout_model"]["bce"], 5),
+            "holdout_model_jaccard": round(metrics["holdout_model"]["jaccard"], 4),
+            **{f"{g}_jaccard": round(metrics[g]["jaccard"], 4) for g in ("holdout_ycb", "holdout_unseen_family",
+                                                                         "holdout_own_meshes") if g in metrics},
+            "lr_end": float(f"{lr:.3g}"),
+            "epoch_wall_s": round(wall, 1), "train_examples_per_s": round(seen / max(wall, 1e-9), 1)}

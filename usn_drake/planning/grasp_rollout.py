@@ -59,6 +59,7 @@ HOLD_MARGIN = 0.5           # held: within this fraction of the trial's slip tol
 LOAD_STEP = 0.1             # g: a planned path's loads closer than this to the last one kept are merged
 PALM_PATH_HOLD = 0.1        # s each kept load of a planned path is held
 HELD_SCORE = 0.5            # a held rollout scores above this, any other at most this
+DOWN = np.array([0.0, 0.0, -1.0])   # the weight's direction with the hand unturned
 
 
 @dataclass(frozen=True)
@@ -204,24 +205,29 @@ class GraspRollouts:
         ``joints``: the grasp's planned closed joints, for the trial's finger timing
         (``planning.hand_closing``). ``loads``: (stage, load in units of the weight in this
         scene's world, seconds) to apply after the lift instead of either."""
-        from pydrake.math import RigidTransform
-        from pydrake.multibody.math import SpatialVelocity
-        from pydrake.systems.analysis import Simulator
-
         t0 = time.perf_counter()
         X_WP = np.asarray(X_WP, float)
-        simulator = Simulator(self.diagram)
-        context = simulator.get_mutable_context()
-        plant, pc = self.plant, self.plant.GetMyMutableContextFromRoot(context)
-        command_port, force_port = self.diagram.get_input_port(0), self.diagram.get_input_port(1)
-        approach = X_WP[:3, 2]
+        episode = _Episode(self, X_WP, HOLD_MARGIN * self.trial.slip_tolerance)
+        self._set_up(episode, spread)
+        start = episode.com_W()
+        self._approach(episode)
+        self._close(episode, spread, joints)
+        pushed = float(np.linalg.norm(episode.com_W() - start))
+        episode.held_at = episode.com_in_palm()
+        self._lift_off_table(episode)
+        self._drop_table(episode)
+        self._apply_loads(episode, self._load_schedule(X_WP, palm_path, loads))
+        tm = self.trial
+        return RolloutResult(episode.failed is None, episode.failed, episode.max_shift, pushed, episode.t,
+                             time.perf_counter() - t0, HOLD_MARGIN * tm.slip_tolerance, tm.drop_distance)
 
-        def palm_at(offset_W: np.ndarray) -> None:
-            X = X_WP.copy()
-            X[:3, 3] += offset_W
-            plant.SetFreeBodyPose(pc, self.base, RigidTransform(X) @ self.X_BP.inverse())
+    def _set_up(self, episode: _Episode, spread: float) -> None:
+        """The open hand its approach's length back from the grasp, the shape where it was seen on
+        the table under it, both locked in place, and the weight straight down."""
+        from pydrake.math import RigidTransform
 
-        palm_at(-APPROACH_BACK * approach)
+        plant, pc = self.plant, episode.pc
+        episode.palm_at(-APPROACH_BACK * episode.approach)
         centre = self.X_WO.translation()
         plant.SetFreeBodyPose(pc, self.table, RigidTransform([centre[0], centre[1], self.table_z]))
         plant.SetFreeBodyPose(pc, self.body, self.X_WO)
@@ -230,88 +236,133 @@ class GraspRollouts:
             plant.GetJointByName(name, self.hand).set_angle(pc, q)
         for joint in self._locked:
             joint.Lock(pc)
-        down = np.array([0.0, 0.0, -1.0])
-        force_port.FixValue(context, self._object_force(down))
-        command_port.FixValue(context, np.array([spread, 0.0, 0.0, 0.0]))
-        simulator.Initialize()
+        episode.force_port.FixValue(episode.context, self._object_force(DOWN))
+        episode.command_port.FixValue(episode.context, np.array([spread, 0.0, 0.0, 0.0]))
+        episode.simulator.Initialize()
 
-        def com_W() -> np.ndarray:
-            return np.asarray(plant.EvalBodyPoseInWorld(pc, self.body).multiply(self.com_B))
-
-        def com_in_palm() -> np.ndarray:
-            X_WPalm = plant.EvalBodyPoseInWorld(pc, self.base) @ self.X_BP
-            return np.asarray(X_WPalm.inverse().multiply(com_W()))
-
-        def moved_from(held_at: np.ndarray) -> float:
-            shift = float(np.linalg.norm(com_in_palm() - held_at))
-            return shift if np.isfinite(shift) else np.inf
-
-        tm = self.trial
-        start = com_W()
-        # The approach: the locked base moved one plant step at a time at the trial's line speed.
-        dt = plant.time_step()
-        steps = max(1, int(np.ceil(APPROACH_BACK / (tm.line_speed * dt))))
-        t = 0.0
+    def _approach(self, episode: _Episode) -> None:
+        """The locked base moved one plant step at a time at the trial's line speed, so that the
+        open fingers push the shape as the arm's would."""
+        dt = self.plant.time_step()
+        steps = max(1, int(np.ceil(APPROACH_BACK / (self.trial.line_speed * dt))))
         for k in range(1, steps + 1):
-            palm_at(-APPROACH_BACK * (1.0 - k / steps) * approach)
-            t += dt
-            simulator.AdvanceTo(t)
+            episode.palm_at(-APPROACH_BACK * (1.0 - k / steps) * episode.approach)
+            episode.advance(episode.t + dt)
+
+    def _close(self, episode: _Episode, spread: float, joints) -> None:
+        """The flexion motors closed as the trial's hand schedule closes them, then held while the
+        grip settles."""
+        tm = self.trial
         closing = closing_knots(tm.finger_timing, tm.close_duration, tm.finger_close_angle,
                                 None if joints is None else contact_motors(joints))
-        t_close = t
+        t_close = episode.t
         t_closed = t_close + tm.close_duration + tm.settle_duration
-        while t < t_closed - 1e-9:
-            t = min(t + CHECK_EVERY, t_closed)
-            command_port.FixValue(context, np.array([spread, *motors_at(closing, t - t_close)]))
-            simulator.AdvanceTo(t)
-        pushed = float(np.linalg.norm(com_W() - start))
-        held_at = com_in_palm()
-        max_shift, failed = 0.0, None
-        # The lift's start, with the table still there: the palm rises at the line speed, so a
-        # long object still resting on the table pivots about that contact as in the trial.
-        steps = max(1, int(np.ceil(LIFT_OFF_TABLE / (tm.line_speed * dt))))
-        # The base is driven, not locked, here: friction carries the object up only if the
-        # fingers have their true velocity (a locked base moved pose by pose has none).
-        self._base_joint.Unlock(pc)
+        while episode.t < t_closed - 1e-9:
+            t = min(episode.t + CHECK_EVERY, t_closed)
+            episode.command_port.FixValue(episode.context, np.array([spread, *motors_at(closing, t - t_close)]))
+            episode.advance(t)
+
+    def _lift_off_table(self, episode: _Episode) -> None:
+        """The lift's start, with the table still there: the palm rises ``LIFT_OFF_TABLE`` at the
+        line speed, so that a long object still resting on the table pivots about that contact as
+        in the trial. The base is driven, not locked, here: friction carries the object up only
+        if the fingers have their true velocity (a locked base moved pose by pose has none)."""
+        from pydrake.multibody.math import SpatialVelocity
+
+        dt = self.plant.time_step()
+        steps = max(1, int(np.ceil(LIFT_OFF_TABLE / (self.trial.line_speed * dt))))
+        self._base_joint.Unlock(episode.pc)
         rise = SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, LIFT_OFF_TABLE / (steps * dt)]))
         for k in range(1, steps + 1):
-            palm_at(np.array([0.0, 0.0, LIFT_OFF_TABLE * (k - 1) / steps]))
-            plant.SetFreeBodySpatialVelocity(pc, self.base, rise)
-            t += dt
-            simulator.AdvanceTo(t)
+            episode.palm_at(np.array([0.0, 0.0, LIFT_OFF_TABLE * (k - 1) / steps]))
+            self.plant.SetFreeBodySpatialVelocity(episode.pc, self.base, rise)
+            episode.advance(episode.t + dt)
             if k % CHECK_STEPS == 0 or k == steps:
-                max_shift = max(max_shift, moved_from(held_at))
-                if failed is None and max_shift > HOLD_MARGIN * tm.slip_tolerance:
-                    failed = "lift"
-        palm_at(np.array([0.0, 0.0, LIFT_OFF_TABLE]))
-        self._base_joint.Lock(pc)
-        # Then the table falls away (the rest of the lift is what the object feels, below).
-        X_T = plant.EvalBodyPoseInWorld(pc, self.table)
-        plant.SetFreeBodyPose(pc, self.table, RigidTransform(X_T.translation() - [0.0, 0.0, TABLE_DROP]))
+                episode.check("lift")
+        episode.palm_at(np.array([0.0, 0.0, LIFT_OFF_TABLE]))
+        self._base_joint.Lock(episode.pc)
+
+    def _drop_table(self, episode: _Episode) -> None:
+        """The table falls away: the rest of the lift is what the object feels (``_apply_loads``)."""
+        from pydrake.math import RigidTransform
+
+        X_T = self.plant.EvalBodyPoseInWorld(episode.pc, self.table)
+        self.plant.SetFreeBodyPose(episode.pc, self.table,
+                                   RigidTransform(X_T.translation() - [0.0, 0.0, TABLE_DROP]))
+
+    def _load_schedule(self, X_WP: np.ndarray, palm_path, loads) -> list[tuple[str, np.ndarray, float]]:
+        """(stage, load in units of the weight, seconds) after the lift: the given ``loads``, the
+        planned path's felt loads, or else a short hang and the weight turned about the approach
+        as the last joint's turn would turn it."""
         if loads is not None:
-            schedule = [(stage, np.asarray(load, float), float(seconds)) for stage, load, seconds in loads]
-        elif palm_path is not None:
-            schedule = self._felt_loads(X_WP, palm_path)
-        else:
-            schedule = [("lift", down, LIFT_TIME)]
-            for deg in TURN_STEPS_DEG:
-                # Turning the hand by +theta about the approach turns the weight by -theta in the palm's frame.
-                turn = Rotation.from_rotvec(-np.radians(deg * tm.rotation_deg / 90.0) * approach)
-                schedule.append(("rotate", turn.apply(down), TURN_STEP_TIME))
+            return [(stage, np.asarray(load, float), float(seconds)) for stage, load, seconds in loads]
+        if palm_path is not None:
+            return self._felt_loads(X_WP, palm_path)
+        schedule = [("lift", DOWN, LIFT_TIME)]
+        approach = X_WP[:3, 2]
+        for deg in TURN_STEPS_DEG:
+            # Turning the hand by +theta about the approach turns the weight by -theta in the palm's frame.
+            turn = Rotation.from_rotvec(-np.radians(deg * self.trial.rotation_deg / 90.0) * approach)
+            schedule.append(("rotate", turn.apply(DOWN), TURN_STEP_TIME))
+        return schedule
+
+    def _apply_loads(self, episode: _Episode, schedule: list[tuple[str, np.ndarray, float]]) -> None:
+        """Each load of ``schedule`` in turn for its seconds, the shift checked as it goes; a
+        shape farther than the drop distance is gone, and nothing more is tried."""
+        drop = self.trial.drop_distance
         for stage, direction, duration in schedule:
-            if max_shift > tm.drop_distance:
+            if episode.max_shift > drop:
                 break
-            force_port.FixValue(context, self._object_force(direction))   # direction: load in units of the weight
-            end = t + duration
-            while t < end - 1e-9:
-                t = min(t + CHECK_EVERY, end)
-                simulator.AdvanceTo(t)
-                max_shift = max(max_shift, moved_from(held_at))
-                if failed is None and max_shift > HOLD_MARGIN * tm.slip_tolerance:
-                    failed = stage
-                if max_shift > tm.drop_distance:
-                    break
-            if max_shift > tm.drop_distance:
-                break
-        return RolloutResult(failed is None, failed, max_shift, pushed, t, time.perf_counter() - t0,
-                             HOLD_MARGIN * tm.slip_tolerance, tm.drop_distance)
+            episode.force_port.FixValue(episode.context, self._object_force(direction))
+            end = episode.t + duration
+            while episode.t < end - 1e-9 and episode.max_shift <= drop:
+                episode.advance(min(episode.t + CHECK_EVERY, end))
+                episode.check(stage)
+
+
+class _Episode:
+    """One rollout in progress on a ``GraspRollouts`` plant: its simulator, the palm's pose, and
+    how far the shape has moved in the palm since the fingers closed (``held_at``)."""
+
+    def __init__(self, rollouts: GraspRollouts, X_WP: np.ndarray, tolerance: float):
+        from pydrake.systems.analysis import Simulator
+
+        self.rollouts, self.X_WP, self.tolerance = rollouts, X_WP, tolerance
+        self.approach = X_WP[:3, 2]
+        self.simulator = Simulator(rollouts.diagram)
+        self.context = self.simulator.get_mutable_context()
+        self.pc = rollouts.plant.GetMyMutableContextFromRoot(self.context)
+        self.command_port, self.force_port = rollouts.diagram.get_input_port(0), rollouts.diagram.get_input_port(1)
+        self.t = 0.0
+        self.held_at: np.ndarray | None = None
+        self.max_shift, self.failed = 0.0, None
+
+    def palm_at(self, offset_W: np.ndarray) -> None:
+        """The hand's base placed so that its palm is at the grasp's pose moved by ``offset_W``."""
+        from pydrake.math import RigidTransform
+
+        r = self.rollouts
+        X = self.X_WP.copy()
+        X[:3, 3] += offset_W
+        r.plant.SetFreeBodyPose(self.pc, r.base, RigidTransform(X) @ r.X_BP.inverse())
+
+    def advance(self, t: float) -> None:
+        self.t = t
+        self.simulator.AdvanceTo(t)
+
+    def com_W(self) -> np.ndarray:
+        r = self.rollouts
+        return np.asarray(r.plant.EvalBodyPoseInWorld(self.pc, r.body).multiply(r.com_B))
+
+    def com_in_palm(self) -> np.ndarray:
+        r = self.rollouts
+        X_WPalm = r.plant.EvalBodyPoseInWorld(self.pc, r.base) @ r.X_BP
+        return np.asarray(X_WPalm.inverse().multiply(self.com_W()))
+
+    def check(self, stage: str) -> None:
+        """The largest shift so far (infinite once the physics is no longer finite), and the stage
+        it first went past the tolerance in."""
+        shift = float(np.linalg.norm(self.com_in_palm() - self.held_at))
+        self.max_shift = max(self.max_shift, shift if np.isfinite(shift) else np.inf)
+        if self.failed is None and self.max_shift > self.tolerance:
+            self.failed = stage
