@@ -480,7 +480,7 @@ def test_finger_timing_and_grip_torque_are_checked(tmp_path):
 @pytest.mark.slow
 def test_a_flat_bar_is_lifted_in_a_trial(tmp_path):
     """A bar 3 cm tall lying on the table (16 x 4 cm, 150 g): the oracle's plan with rollouts,
-    the top-down and pinch families and the fingers timed to touch together lifts it through the whole trial
+    the top-down family and the fingers timed to touch together lifts it through the whole trial
     (reach, close, lift, return, rotate) with a palm straight down."""
     from usn_drake.app.trial_run import run_scenario
     from usn_drake.station.scenario import SCENARIO_DIR, load_scenario
